@@ -1,0 +1,135 @@
+"""The reference paper's worked examples, as data (sections 2 and 5).
+
+Used by the tests, by ``docs/paper_reproduction.md`` and by ``pipeline paper``. Where the printed
+paper is wrong or silent (``../shared/reference/NOTES.md``), the choice made here is documented on
+the function.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import InputError
+from .polyhedron import Polyhedron
+from .statics import planar_quasi_statics_matrix, quasi_statics_matrix
+
+__all__ = [
+    "whitney_two_point",
+    "whitney_halfspace",
+    "WHITNEY_COUNTEREXAMPLE",
+    "square_peg_three_point",
+    "SQUARE_PEG_POINTS",
+    "PAPER_SECTION5_FACETS",
+]
+
+
+def _positive(value, name):
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be a positive finite number; got {value!r}")
+    return float(value)
+
+
+def whitney_two_point(mu: float, L: float, r: float):
+    """Section 2: Whitney's two-point contact of a 2-D peg, as (polyhedron, A).
+
+    Contact 1 (hole vertex on peg wall) at ``(-r, L)``, contact 2 (hole wall on peg vertex) at
+    ``(r, 0)`` in the peg frame, which reproduces the matrix of equation (1). Constraints (2), (3):
+    ``mu f1x - f1y <= 0`` and ``-mu f2x - f2y <= 0``.
+
+    Returns
+    -------
+    P : Polyhedron
+        In R^4, coordinates ``(f1x, f1y, f2x, f2y)``.
+    A : ndarray, shape (3, 4)
+        Wrench ``(Fx, Fy, M)``.
+    """
+    mu, L, r = _positive(mu, "mu"), _positive(L, "L"), _positive(r, "r")
+    N = np.array([[mu, -1.0, 0.0, 0.0], [0.0, 0.0, -mu, -1.0]])
+    A = planar_quasi_statics_matrix([[-r, L], [r, 0.0]])
+    return Polyhedron(N, np.zeros(2)), A
+
+
+def whitney_halfspace(mu: float, L: float, r: float) -> Polyhedron:
+    """The closed-form image of :func:`whitney_two_point` (NOTES.md, section 2).
+
+    ``(2 mu^2 r + mu L) Fx + L Fy + 2 mu M <= 0`` when ``L >= 2 mu r``; all of R^3 when
+    ``L < 2 mu r`` (the kernel direction of A then satisfies both constraints without limit).
+    """
+    mu, L, r = _positive(mu, "mu"), _positive(L, "L"), _positive(r, "r")
+    if L < 2 * mu * r:
+        return Polyhedron.whole_space(3)
+    n = np.array([2 * mu**2 * r + mu * L, L, 2 * mu])
+    return Polyhedron((n / np.linalg.norm(n))[None, :], np.zeros(1))
+
+
+#: Section 2's counterexample: mu = 0.25, L = r = 1; forces f1 = (3, 0), f2 = (-1, 1) give the
+#: wrench (-2, -1, 2), which satisfies the projected constraint while f1 violates constraint (2).
+WHITNEY_COUNTEREXAMPLE = {
+    "mu": 0.25,
+    "L": 1.0,
+    "r": 1.0,
+    "forces": np.array([3.0, 0.0, -1.0, 1.0]),
+    "wrench": np.array([-2.0, -1.0, 2.0]),
+}
+
+#: Section 5's contact points r1, r2, r3 in the peg frame (origin 4 above the peg's base).
+SQUARE_PEG_POINTS = np.array([[-1.0, -4.0, 1.0], [1.0, -4.0, 1.0], [1.0, -4.0, -1.0]])
+
+#: The two facets the paper prints for section 5 (rows ``normal . w <= 0``).
+PAPER_SECTION5_FACETS = np.array([
+    [-0.9428, 0.2357, 0.0, 0.0, 0.0, -0.2357],
+    [0.6860, 0.0, 0.6860, -0.1715, 0.0, 0.1715],
+])
+
+
+def square_peg_three_point(mu: float = 0.25, f_min: float = 0.0, f_max: float = 1.0,
+                           variant: str = "text"):
+    """Section 5: the square peg's three-point contact, as (polyhedron, A).
+
+    Parameters
+    ----------
+    mu : float
+        Friction coefficient; the cone half-angle is ``theta = atan(mu)`` (NOTES.md: the paper's
+        "sin theta is the coefficient of friction" contradicts its own 2-D form). The paper does not
+        give mu; 0.25 is its section 2 value.
+    f_min, f_max : float
+        Bias and maximum normal force. The paper gives neither; its printed facets have offset 0,
+        which happens for ``f_min = 0``.
+    variant : {"text", "printed"}
+        ``"text"``: the nine constraints as stated in the text (the referee's choice). ``"printed"``:
+        the printed matrix (5), whose rows 6 and 9 disagree with the text (NOTES.md).
+
+    Returns
+    -------
+    P : Polyhedron
+        In R^9, coordinates ``(f1x, f1y, f1z, f2x, f2y, f2z, f3x, f3y, f3z)``, nine inequalities.
+    A : ndarray, shape (6, 9)
+        Built from equation (4) and :data:`SQUARE_PEG_POINTS` (not the printed A, which differs
+        in sign in several moment entries).
+    """
+    mu = _positive(mu, "mu")
+    if not (math.isfinite(f_min) and math.isfinite(f_max) and 0 <= f_min < f_max):
+        raise InputError(f"need 0 <= f_min < f_max; got f_min={f_min!r}, f_max={f_max!r}")
+    if variant not in ("text", "printed"):
+        raise InputError(f"variant must be 'text' or 'printed'; got {variant!r}")
+    th = math.atan(mu)
+    s, c = math.sin(th), math.cos(th)
+    N = np.zeros((9, 9))
+    N[0, 2] = 1.0  # (1) -f1z >= f_min
+    N[1, 3] = 1.0  # (2) -f2x >= f_min
+    N[2, 6] = -1.0  # (3) f3x >= f_min
+    N[3, 2] = -1.0  # (4) -f1z <= f_max
+    N[4, 3] = -1.0  # (5) -f2x <= f_max
+    N[5, 6] = 1.0  # (6) f3x <= f_max
+    N[6, [1, 2]] = [-c, -s]  # (7) f1y cos + f1z sin >= 0
+    N[7, [3, 4]] = [-s, -c]  # (8) f2x sin + f2y cos >= 0
+    N[8, [6, 8]] = [s, -c]  # (9) -f3x sin + f3z cos >= 0
+    if variant == "printed":
+        N[5] = 0.0
+        N[5, 7] = 1.0
+        N[8] = 0.0
+        N[8, [5, 6]] = [s, -c]
+    d = np.array([-f_min, -f_min, -f_min, f_max, f_max, f_max, 0.0, 0.0, 0.0])
+    return Polyhedron(N, d), quasi_statics_matrix(SQUARE_PEG_POINTS)

@@ -1,0 +1,482 @@
+r"""Images of polyhedra under linear maps (paper section 3), exact in every case.
+
+Given ``P = {x in R^n1 : N x <= d [, E x = e]}`` and ``A`` of shape (n2, n1), :func:`project`
+returns the image ``A P`` in the canonical H-representation of :class:`~pipeline.polyhedron.Polyhedron`
+(unit normals, no duplicate or redundant rows, equalities for the affine hull of a
+lower-dimensional image, ``empty=True`` for an empty input). The methods:
+
+``"ktuple"``
+    The paper's halfspace intersection projection procedure, vectorised over all k-tuples
+    (``k = n1 - n2 + 1``): independence of the tuple's normals, an orthonormal basis ``u`` of the
+    tuple's affine space by Gram-Schmidt (computed as a Householder QR, its numerically stable
+    form), independence of ``A u``, the sample point ``p``, the normal ``n'`` and the theorem 2
+    side test on the vectors ``v_i``; then LP redundancy removal. The procedure is exact only when
+    the input is nonempty and full-dimensional, has at least k rows, ``A`` has full row rank and
+    the lineality space of ``P`` meets the kernel of ``A`` only at 0 (see :func:`ktuple_exactness`
+    for why); otherwise it raises :class:`~pipeline.errors.ProjectionError` saying which
+    condition fails, never a wrong answer.
+``"dd"``
+    Double description through cddlib: H-to-V in R^n1, map the generators, V-to-H in R^n2. The
+    referee: exact (up to floating point) for every input, but the lifted vertex count grows as the
+    product of the per-contact vertex counts.
+``"block"``
+    For separable constraints (every row involves the variables of one block only, as contact
+    force constraints do), ``A P`` is the Minkowski sum of the blocks' images. Each block is
+    converted to generators in its own low dimension, the generator sums are pruned to extreme
+    points after every block, and only the final sum is converted to halfspaces in R^n2. Nothing
+    is lifted to R^n1.
+``"auto"``
+    ``"block"`` when the input splits into two or more blocks, ``"dd"`` otherwise.
+
+The mathematics:
+
+.. math::
+
+    A P = \{ A x : N x \le d,\ E x = e \}, \qquad
+    A (P_1 \times \dots \times P_b) = A_1 P_1 \oplus \dots \oplus A_b P_b .
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .doubledescription import (
+    Generators,
+    generators_from_halfspaces,
+    halfspaces_from_generators,
+    prune_points,
+    recession_basis,
+)
+from .errors import InputError, ProjectionError
+from .lp import solve_lp
+from .polyhedron import Polyhedron, check_matrix, check_vector, merge_duplicates
+from .tolerances import DEFAULT, Tolerances
+
+__all__ = [
+    "ProjectionResult",
+    "project",
+    "ktuple_candidates",
+    "ktuple_exactness",
+    "separable_blocks",
+    "verify_projection",
+    "METHODS",
+]
+
+METHODS = ("auto", "ktuple", "dd", "block")
+
+
+@dataclass(frozen=True)
+class ProjectionResult:
+    """Image of a polyhedron and how it was computed.
+
+    Attributes
+    ----------
+    region : Polyhedron
+        The image, in canonical form.
+    stats : dict
+        ``method`` (the one that ran), ``seconds``, and per-method counters: for ``"ktuple"`` the
+        paper's ``tuples``, ``independent``, ``boundary``, ``distinct``, plus ``irredundant``; for
+        ``"dd"`` the lifted ``points``, ``rays``, ``lines``; for ``"block"`` the ``blocks`` and the
+        ``points`` kept after pruning.
+    """
+
+    region: Polyhedron
+    stats: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------- input handling
+def _as_polyhedron(N, d) -> Polyhedron:
+    if isinstance(N, Polyhedron):
+        return N
+    N = check_matrix(N, "N")
+    d = check_vector(d, "d", size=N.shape[0])
+    zero = np.flatnonzero(np.all(N == 0.0, axis=1))
+    if zero.size:
+        raise InputError(f"N row {int(zero[0])} is all zeros (a constraint 0 <= {d[zero[0]]:g} constrains nothing)")
+    return Polyhedron(N, d)
+
+
+def _check_map(A, n1: int) -> np.ndarray:
+    A = check_matrix(A, "A")
+    if A.shape[1] != n1:
+        raise InputError(f"A must have {n1} columns (the dimension of the polyhedron); got shape {A.shape}")
+    if A.shape[0] == 0:
+        raise InputError(f"A must have at least one row; got shape {A.shape}")
+    return A
+
+
+def project(N, d=None, A=None, method: str = "auto", tol: Tolerances = DEFAULT) -> ProjectionResult:
+    """Image ``{A x : N x <= d}`` of a polyhedron under a linear map.
+
+    Parameters
+    ----------
+    N : array-like, shape (m, n1), or Polyhedron
+        Constraint normals; or a :class:`Polyhedron` (then the second argument is ``A``).
+    d : array-like, shape (m,)
+        Constraint offsets.
+    A : array-like, shape (n2, n1)
+        The linear map (for contact forces: the quasi-statics matrix).
+    method : {"auto", "ktuple", "dd", "block"}
+    tol : Tolerances
+
+    Returns
+    -------
+    ProjectionResult
+
+    Raises
+    ------
+    InputError
+        Shapes that do not match, non-finite entries, all-zero rows, an unknown method.
+    ProjectionError
+        ``method="ktuple"`` on an input where the procedure is not exact; ``method="block"`` on an
+        input that is not separable.
+    """
+    if isinstance(N, Polyhedron) and A is None:
+        P, A = N, d
+    else:
+        if d is None:
+            raise InputError("d (the constraint offsets) is required when N is an array")
+        P = _as_polyhedron(N, d)
+    if A is None:
+        raise InputError("A (the linear map) is required")
+    A = _check_map(A, P.dim)
+    if method not in METHODS:
+        raise InputError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    start = time.perf_counter()
+    if method == "auto":
+        method = "block" if len(separable_blocks(P, tol)) >= 2 else "dd"
+    if method == "dd":
+        region, stats = _project_dd(P, A, tol)
+    elif method == "block":
+        region, stats = _project_block(P, A, tol)
+    else:
+        region, stats = _project_ktuple(P, A, tol)
+    stats = {"method": method, **stats, "seconds": time.perf_counter() - start}
+    return ProjectionResult(region, stats)
+
+
+# ---------------------------------------------------------------------- double description
+def _project_dd(P: Polyhedron, A: np.ndarray, tol: Tolerances):
+    n2 = A.shape[0]
+    if P.empty:
+        return Polyhedron.empty_set(n2), {"points": 0, "rays": 0, "lines": 0}
+    gen = generators_from_halfspaces(P.normals, P.offsets, P.eq_normals, P.eq_offsets, tol)
+    stats = {"points": gen.points.shape[0], "rays": gen.rays.shape[0], "lines": gen.lines.shape[0]}
+    return halfspaces_from_generators(gen.mapped(A), tol), stats
+
+
+# ---------------------------------------------------------------------- block (Minkowski sum)
+def separable_blocks(P: Polyhedron, tol: Tolerances = DEFAULT):
+    """Split the variables of ``P`` into independent blocks.
+
+    Returns
+    -------
+    list of (cols, rows, eq_rows)
+        ``cols``: variable indices of the block; ``rows`` and ``eq_rows``: the inequality and
+        equality rows that involve only those variables. A variable that no row involves forms a
+        block of its own with no rows (it is free).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = P.dim
+    M = np.vstack([P.normals, P.eq_normals])
+    m = M.shape[0]
+    scale = np.abs(M).max(axis=1, keepdims=True) if m else np.ones((0, 1))
+    r, c = np.nonzero(np.abs(M) > tol.zero * scale)
+    # Bipartite graph: nodes 0..n-1 are variables, n..n+m-1 are rows.
+    graph = coo_matrix((np.ones(r.size), (c, n + r)), shape=(n + m, n + m))
+    _, label = connected_components(graph, directed=False)
+    blocks = []
+    n_ineq = P.normals.shape[0]
+    for lab in np.unique(label[:n]):
+        cols = np.flatnonzero(label[:n] == lab)
+        rows = np.flatnonzero(label[n:] == lab)
+        blocks.append((cols, rows[rows < n_ineq], rows[rows >= n_ineq] - n_ineq))
+    return blocks
+
+
+def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances):
+    n2 = A.shape[0]
+    blocks = separable_blocks(P, tol)
+    if P.empty:
+        return Polyhedron.empty_set(n2), {"blocks": len(blocks), "points": 0}
+    images = []
+    for cols, rows, eq_rows in blocks:
+        if rows.size == 0 and eq_rows.size == 0:
+            gen = Generators(np.zeros((1, cols.size)), np.zeros((0, cols.size)), np.eye(cols.size))
+        else:
+            gen = generators_from_halfspaces(
+                P.normals[np.ix_(rows, cols)], P.offsets[rows],
+                P.eq_normals[np.ix_(eq_rows, cols)], P.eq_offsets[eq_rows], tol,
+            )
+        if gen.empty:
+            return Polyhedron.empty_set(n2), {"blocks": len(blocks), "points": 0}
+        images.append(gen.mapped(A[:, cols]))
+    rays = np.vstack([g.rays for g in images])
+    lines = np.vstack([g.lines for g in images])
+    L, pointed = recession_basis(rays, lines, tol)
+    # Minkowski sum of the point sets, pruned to extreme points of (sum + recession cone) after each
+    # block: a point that is not extreme in a partial sum plus the full cone cannot become extreme.
+    images.sort(key=lambda g: g.points.shape[0])
+    total = None
+    for g in images:
+        pts = g.points - (g.points @ L.T) @ L if L.shape[0] else g.points
+        total = pts if total is None else (total[:, None, :] + pts[None, :, :]).reshape(-1, n2)
+        if total.shape[0] > 1:
+            total = prune_points(total, pointed, tol)
+    region = halfspaces_from_generators(Generators(total, pointed, L), tol)
+    return region, {"blocks": len(blocks), "points": int(total.shape[0])}
+
+
+# ---------------------------------------------------------------------- the paper's k-tuples
+def ktuple_exactness(P: Polyhedron, A: np.ndarray, tol: Tolerances = DEFAULT) -> str | None:
+    """Why the k-tuple procedure cannot give the exact image of ``P`` under ``A``, or None.
+
+    The procedure finds every facet of ``A P`` when ``P`` is nonempty and full-dimensional,
+    has at least ``k = n1 - n2 + 1`` rows, ``A`` has rank ``n2`` and the lineality space ``L`` of
+    ``P`` meets ``ker A`` only at 0. Sketch: a facet ``F'`` of ``A P`` has a preimage face ``F``;
+    among the faces ``G`` of ``F`` with ``dim A G = n2 - 1`` take a minimal one. If
+    ``dim G > n2 - 1``, each fibre ``G ∩ A^-1(y)`` is a polyhedron of positive dimension whose
+    lineality lies in ``L ∩ ker A = {0}``, so it has a vertex on a proper face of ``G``; finitely
+    many proper faces would then cover the (n2-1)-dimensional ``A G``, and one of them would
+    contradict minimality. So ``dim G = n2 - 1``: ``G`` lies on ``k`` hyperplanes with independent
+    normals, ``A u`` is independent, and by Farkas and Caratheodory some ``k`` of the rows active at
+    ``G`` pass the theorem 2 side test. Without these conditions facets can be missed (NOTES.md:
+    ``x1 <= 0`` in R^3 onto ``x1``).
+    """
+    n1, n2 = P.dim, A.shape[0]
+    k = n1 - n2 + 1
+    if n2 >= n1:
+        return f"the k-tuple procedure needs n2 < n1 (a projection to a lower dimension); got n1={n1}, n2={n2}"
+    if P.empty or P.is_empty(tol):
+        return "the input polyhedron is empty"
+    if P.normals.shape[0] < k:
+        return f"the input has {P.normals.shape[0]} halfspaces, fewer than k = n1 - n2 + 1 = {k}"
+    if P.eq_normals.shape[0] or P.with_implicit_equalities(tol).eq_normals.shape[0]:
+        return "the input polyhedron is lower-dimensional (it has equalities, stated or implicit)"
+    s = np.linalg.svd(A, compute_uv=False)
+    if int(np.sum(s > tol.rank * max(1.0, s[0]))) < n2:
+        return f"A has rank below {n2}, so the image is lower-dimensional"
+    N = P.normals / np.linalg.norm(P.normals, axis=1)[:, None]
+    _, sn, vt = np.linalg.svd(N)
+    rank = int(np.sum(sn > tol.rank * max(1.0, sn[0])))
+    Z = vt[rank:].T  # lineality space of P
+    if Z.shape[1]:
+        AZ = A @ Z
+        sz = np.linalg.svd(AZ, compute_uv=False)
+        if int(np.sum(sz > tol.rank * max(1.0, np.abs(A).max()))) < Z.shape[1]:
+            return "the lineality space of the input meets the kernel of A, so facets of the image need not be images of (n2-1)-faces"
+    return None
+
+
+def _tuple_chunks(m: int, k: int, chunk: int):
+    it = itertools.combinations(range(m), k)
+    while True:
+        block = np.fromiter(itertools.chain.from_iterable(itertools.islice(it, chunk)), dtype=np.intp)
+        if block.size == 0:
+            return
+        yield block.reshape(-1, k)
+
+
+def ktuple_candidates(N, d, A, tol: Tolerances = DEFAULT, *, vectorized: bool = True, chunk: int = 8192):
+    """Run the paper's halfspace intersection projection procedure and return its raw output.
+
+    Every returned halfspace contains the image (theorem 2); the list may be incomplete and
+    redundant where :func:`ktuple_exactness` says the procedure does not apply.
+
+    Parameters
+    ----------
+    N : ndarray, shape (m1, n1)
+    d : ndarray, shape (m1,)
+    A : ndarray, shape (n2, n1)
+    vectorized : bool
+        True: batched numpy linear algebra over chunks of tuples. False: a plain per-tuple Python
+        loop over the same steps (the benchmark's baseline).
+
+    Returns
+    -------
+    normals : ndarray, shape (c, n2)
+        Unit normals of the candidate halfspaces ``normals @ w <= offsets``, one per boundary tuple.
+    offsets : ndarray, shape (c,)
+    counters : dict
+        ``tuples`` (all k-tuples), ``independent`` (tuples with independent normals),
+        ``image_independent`` (of those, with independent ``A u``), ``boundary`` (passing the side
+        test).
+    """
+    N = np.asarray(N, dtype=float)
+    d = np.asarray(d, dtype=float)
+    A = np.asarray(A, dtype=float)
+    m1, n1 = N.shape
+    n2 = A.shape[0]
+    k = n1 - n2 + 1
+    scale = np.linalg.norm(N, axis=1)
+    N, d = N / scale[:, None], d / scale
+    counters = {"tuples": math.comb(m1, k) if 0 < k <= m1 else 0, "independent": 0, "image_independent": 0, "boundary": 0}
+    if counters["tuples"] == 0:
+        return np.zeros((0, n2)), np.zeros(0), counters
+    step = _ktuple_batch if vectorized else _ktuple_loop
+    normals, offsets = [], []
+    for T in _tuple_chunks(m1, k, chunk if vectorized else 1 << 30):
+        nn, dd, c = step(N, d, A, T, k, tol)
+        normals.append(nn)
+        offsets.append(dd)
+        for key in ("independent", "image_independent", "boundary"):
+            counters[key] += c[key]
+    return np.vstack(normals), np.concatenate(offsets), counters
+
+
+def _ktuple_batch(N, d, A, T, k, tol: Tolerances):
+    n1 = N.shape[1]
+    n2 = A.shape[0]
+    NT = N[T]  # (B, k, n1)
+    # Gram-Schmidt of the tuple normals, completed to R^n1: Householder QR of NT^T.
+    Q, R = np.linalg.qr(np.transpose(NT, (0, 2, 1)), mode="complete")
+    diag = np.abs(np.diagonal(R, axis1=1, axis2=2))  # (B, k)
+    indep = diag.min(axis=1) > tol.rank
+    counts = {"independent": int(indep.sum())}
+    NT, Q, T = NT[indep], Q[indep], T[indep]
+    U = Q[:, :, k:]  # (B, n1, n2-1): basis of the tuple's affine space
+    AU = A @ U  # (B, n2, n2-1)
+    Us, s, _ = np.linalg.svd(AU, full_matrices=True)
+    smax = np.maximum(1.0, s[:, 0])
+    ok = s[:, -1] > tol.rank * smax
+    counts["image_independent"] = int(ok.sum())
+    NT, U, T, Us = NT[ok], U[ok], T[ok], Us[ok]
+    nprime = Us[:, :, -1]  # (B, n2): orthogonal to the columns of A U
+    # One inverse gives both p (n_i . p = d_i, u_j . p = 0) and v_i = -(column i of the inverse).
+    M = np.concatenate([NT, np.transpose(U, (0, 2, 1))], axis=1)  # (B, n1, n1)
+    Minv = np.linalg.inv(M)
+    rhs = np.concatenate([d[T], np.zeros((T.shape[0], n1 - k))], axis=1)
+    p = np.einsum("bij,bj->bi", Minv, rhs)
+    V = -Minv[:, :, :k]  # (B, n1, k)
+    AV = A @ V  # (B, n2, k)
+    side = np.einsum("bi,bik->bk", nprime, AV) / np.maximum(np.linalg.norm(AV, axis=1), tol.zero)
+    below = np.all(side <= tol.side, axis=1)
+    above = ~below & np.all(side >= -tol.side, axis=1)
+    offs = np.einsum("bi,bi->b", nprime, p @ A.T)
+    normals = np.vstack([nprime[below], -nprime[above]])
+    offsets = np.concatenate([offs[below], -offs[above]])
+    counts["boundary"] = int(below.sum() + above.sum())
+    return normals, offsets, counts
+
+
+def _ktuple_loop(N, d, A, T, k, tol: Tolerances):
+    """The same steps as :func:`_ktuple_batch`, one tuple at a time (benchmark baseline)."""
+    n1 = N.shape[1]
+    counts = {"independent": 0, "image_independent": 0, "boundary": 0}
+    normals, offsets = [], []
+    for t in T:
+        NT = N[t]
+        Q, R = np.linalg.qr(NT.T, mode="complete")
+        if np.abs(np.diag(R)).min() <= tol.rank:
+            continue
+        counts["independent"] += 1
+        U = Q[:, k:]
+        Us, s, _ = np.linalg.svd(A @ U, full_matrices=True)
+        if s[-1] <= tol.rank * max(1.0, s[0]):
+            continue
+        counts["image_independent"] += 1
+        nprime = Us[:, -1]
+        Minv = np.linalg.inv(np.vstack([NT, U.T]))
+        p = Minv @ np.concatenate([d[t], np.zeros(n1 - k)])
+        AV = A @ (-Minv[:, :k])
+        side = nprime @ AV / np.maximum(np.linalg.norm(AV, axis=0), tol.zero)
+        if np.all(side <= tol.side):
+            normals.append(nprime)
+            offsets.append(nprime @ (A @ p))
+        elif np.all(side >= -tol.side):
+            normals.append(-nprime)
+            offsets.append(-nprime @ (A @ p))
+        else:
+            continue
+        counts["boundary"] += 1
+    n2 = A.shape[0]
+    return (np.array(normals).reshape(-1, n2), np.array(offsets), counts)
+
+
+def _project_ktuple(P: Polyhedron, A: np.ndarray, tol: Tolerances):
+    reason = ktuple_exactness(P, A, tol)
+    if reason is not None:
+        raise ProjectionError(f"method='ktuple' cannot give the exact image: {reason}; use method='dd' or 'auto'")
+    normals, offsets, counters = ktuple_candidates(P.normals, P.offsets, A, tol)
+    if normals.shape[0]:
+        nd, od = merge_duplicates(normals, offsets, tol)
+    else:
+        nd, od = normals, offsets
+    counters["distinct"] = int(nd.shape[0])
+    region = Polyhedron(nd, od).canonical(tol, irredundant=True) if nd.shape[0] else Polyhedron.whole_space(A.shape[0])
+    counters["irredundant"] = int(region.normals.shape[0])
+    return region, counters
+
+
+# ---------------------------------------------------------------------- independent LP check
+def verify_projection(N, d, A, region: Polyhedron, tol: Tolerances = DEFAULT, *, irredundancy: bool = True) -> dict:
+    """Check a claimed image against the original system by support-function LPs.
+
+    For each inequality ``a . w <= b`` of ``region``: ``max a . (A x)`` over ``P`` must equal ``b``
+    (valid and tight, theorem 2). For each equality: the max and min of ``a . (A x)`` must both
+    equal its offset. With ``irredundancy``, removing any one inequality must enlarge the region.
+    An empty region must come from an infeasible ``P``.
+
+    Returns
+    -------
+    dict
+        ``ok`` (bool), ``worst_gap`` (largest ``|support - offset|``), ``invalid`` (row indices with
+        support above the offset), ``loose`` (below), ``redundant`` (row indices), ``messages``.
+    """
+    P = _as_polyhedron(N, d)
+    A = _check_map(A, P.dim)
+    Nn, dn = P.normals, P.offsets
+    E, e = P.eq_normals, P.eq_offsets
+    out = {"invalid": [], "loose": [], "redundant": [], "worst_gap": 0.0, "messages": []}
+    feasible = solve_lp(np.zeros(P.dim), Nn, dn, E, e).optimal
+    if region.empty or not feasible:
+        if region.empty != (not feasible):
+            out["messages"].append(f"region.empty={region.empty} but the input is {'feasible' if feasible else 'infeasible'}")
+        out["ok"] = not out["messages"]
+        return out
+
+    def support(c):
+        res = solve_lp(-(c @ A), Nn, dn, E, e)
+        return np.inf if res.status == "unbounded" else -res.value
+
+    for i, (a, b) in enumerate(zip(region.normals, region.offsets)):
+        h = support(a)
+        gap = h - b
+        slack = tol.feasibility * max(1.0, abs(b))
+        if gap > slack:
+            out["invalid"].append(i)
+        elif gap < -slack:
+            out["loose"].append(i)
+        if np.isfinite(gap):
+            out["worst_gap"] = max(out["worst_gap"], abs(gap))
+        else:
+            out["worst_gap"] = np.inf
+    for i, (a, b) in enumerate(zip(region.eq_normals, region.eq_offsets)):
+        hi, lo = support(a), -support(-a)
+        slack = tol.feasibility * max(1.0, abs(b))
+        if not (abs(hi - b) <= slack and abs(lo - b) <= slack):
+            out["messages"].append(f"equality {i}: the image spans [{lo}, {hi}], not {b}")
+    if irredundancy:
+        m = region.normals.shape[0]
+        for i in range(m):
+            others = np.delete(np.arange(m), i)
+            A_ub = np.vstack([region.normals[others], region.normals[i]])
+            b_ub = np.concatenate([region.offsets[others], [region.offsets[i] + 1.0]])
+            res = solve_lp(-region.normals[i], A_ub, b_ub, region.eq_normals, region.eq_offsets)
+            if res.optimal and -res.value <= region.offsets[i] + tol.redundancy * 10:
+                out["redundant"].append(i)
+    if out["invalid"]:
+        out["messages"].append(f"rows {out['invalid']} do not contain the image")
+    if out["loose"]:
+        out["messages"].append(f"rows {out['loose']} are not tight")
+    if out["redundant"]:
+        out["messages"].append(f"rows {out['redundant']} are redundant")
+    out["ok"] = not out["messages"]
+    return out

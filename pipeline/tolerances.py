@@ -1,0 +1,52 @@
+"""Numerical tolerances, gathered in one place.
+
+Every function that compares floating-point quantities takes a ``tol: Tolerances`` argument,
+defaulting to :data:`DEFAULT`. Values are absolute and apply to quantities that the code has
+first normalised (unit normals, orthonormal bases), so they do not depend on the problem's units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Tolerances", "DEFAULT"]
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Tolerances of the numerical routines.
+
+    Attributes
+    ----------
+    rank : float
+        Relative singular-value threshold for rank decisions (independence of normals, of
+        projected bases, dimension of affine hulls): a singular value ``s`` counts as zero when
+        ``s <= rank * max(1, s_max)``.
+    zero : float
+        Absolute threshold below which a normalised coefficient or offset counts as zero
+        (all-zero rows, degenerate directions).
+    feasibility : float
+        Constraint slack accepted by membership tests and LP-based checks, for unit normals.
+    duplicate : float
+        Two unit normals (and their offsets) closer than this are the same halfspace.
+    redundancy : float
+        A row is redundant when the LP maximum of its left-hand side over the other rows exceeds
+        its offset by at most this.
+    interior : float
+        A set whose largest inscribed ball (Chebyshev radius, unit normals) is at most this is
+        treated as lower-dimensional.
+    side : float
+        Threshold of the theorem 2 side test in the k-tuple procedure (``n' . A v_i``, with ``n'``
+        and ``v_i`` normalised).
+    """
+
+    rank: float = 1e-9
+    zero: float = 1e-12
+    feasibility: float = 1e-7
+    duplicate: float = 1e-7
+    redundancy: float = 1e-8
+    interior: float = 1e-8
+    side: float = 1e-9
+
+
+DEFAULT = Tolerances()
