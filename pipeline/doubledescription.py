@@ -1,13 +1,17 @@
-"""Conversions between H- and V-representations through cddlib (pycddlib-standalone, module ``cdd``).
+"""Conversions between H- and V-representations.
 
-cddlib works in floating point here, with a compiled-in zero tolerance of 1e-7, and has known
-failure modes on degenerate input (see ``../shared/reference/NOTES.md``). This module therefore
-conditions every call: rows are scaled to unit normals, all-zero rows never reach cdd, and
-:func:`halfspaces_from_generators` reduces its input to a full-dimensional, pointed
-V-representation first (it quotients out lines, moves rays that positively span a subspace into
-the lines, and works in coordinates of the affine hull), so the whole-space and lower-dimensional
-cases are handled here and not by cdd. Errors from cdd are re-raised as
-:class:`~pipeline.errors.BackendError`.
+H-to-V (:func:`generators_from_halfspaces`) runs cddlib's double description (pycddlib-standalone,
+module ``cdd``). cddlib works in floating point here, with a compiled-in zero tolerance of 1e-7,
+and has known failure modes on degenerate input (``../shared/reference/NOTES.md``), so every call
+is conditioned: rows are scaled to unit normals and all-zero rows never reach cdd.
+
+V-to-H (:func:`halfspaces_from_generators`) and extreme-point pruning (:func:`prune_points`) do
+not use cdd: measured on contact problems, float cddlib dropped facets that contain several ray
+directions exactly. They reduce the generators to a full-dimensional pointed polyhedron (lines and
+the ray cone's lineality quotiented out, coordinates of the affine hull), homogenise it into a
+pointed cone, slice the cone into a polytope, take candidate facets from joggled qhull
+(scipy.spatial) and rebuild each from the exact generators incident to it. The whole-space and affine-subspace cases never reach a backend. Backend
+errors are re-raised as :class:`~pipeline.errors.BackendError`.
 """
 
 from __future__ import annotations
@@ -153,6 +157,162 @@ def ray_lineality(rays: np.ndarray, tol: Tolerances = DEFAULT) -> np.ndarray:
     return res.x > 1e-7
 
 
+def _homogenized_slice(Y: np.ndarray, R: np.ndarray, tol: Tolerances):
+    """Slice ``cone({(1, y)} u {(0, r)})`` by a hyperplane ``h . z = 1`` into a polytope.
+
+    For a pointed polyhedron ``conv(Y) + cone(R)`` the homogenised cone is pointed, so some ``h``
+    has ``h . g > 0`` on every generator ``g``; then ``g / (h . g)`` are points of a polytope ``K``
+    whose vertices are the extreme generators and whose facets are the cone's facets.
+
+    Returns
+    -------
+    K : ndarray, shape (k, r)
+        Coordinates of the sliced generators in an orthonormal basis ``W`` of ``h^perp``.
+    h : ndarray, shape (r + 1,)
+    W : ndarray, shape (r + 1, r)
+    """
+    r = Y.shape[1]
+    G = np.vstack([np.hstack([np.ones((Y.shape[0], 1)), Y]), np.hstack([np.zeros((R.shape[0], 1)), R])])
+    Gn = G / np.linalg.norm(G, axis=1)[:, None]
+    # max s  s.t.  Gn h >= s,  -1 <= h <= 1: a well-centred slicing direction.
+    c = np.zeros(r + 2)
+    c[-1] = -1.0
+    A_ub = np.hstack([-Gn, np.ones((Gn.shape[0], 1))])
+    res = solve_lp(c, A_ub, np.zeros(Gn.shape[0]), bounds=[(-1.0, 1.0)] * (r + 1) + [(None, 1.0)])
+    if not res.optimal or res.x[-1] <= tol.zero:
+        raise BackendError("the generators do not span a pointed cone (no slicing hyperplane)")
+    h = res.x[:-1]
+    h = h / np.linalg.norm(h)
+    _, _, vt = np.linalg.svd(h[None, :])
+    W = vt[1:].T
+    K = (G / (G @ h)[:, None]) @ W
+    return K, h, W
+
+
+#: Distance (in the unit-scaled coordinates of :func:`_polished_facets`) within which a generator
+#: counts as lying on a facet.
+_INCIDENCE = 1e-9
+
+
+def _slice_facets(K: np.ndarray) -> np.ndarray:
+    """Facet equations ``[a, b]`` (``a . k + b <= 0``, unit ``a``) of ``conv(K)``, full-dimensional.
+
+    Joggled qhull (``QJ``: the input randomly perturbed, so no facet merging, which raised topology
+    errors on Minkowski sums) triangulates the boundary. Each simplex's hyperplane is recomputed
+    through the same vertices in the unperturbed coordinates and kept when those vertices are
+    affinely independent and the hyperplane supports every point within ``_INCIDENCE``. A simplex
+    that misses by at most 1e-6 (a hyperplane through a small simplex is inaccurate far from it) is
+    refitted through every point near it and tested again. Offsets are the exact support values.
+
+    Works best on vertex sets: many interior points close to the boundary (as in a lifted
+    double description's mapped points) let qhull's perturbation produce slivers only, and facets
+    can be missed; callers prune such input first (:func:`prune_points_lp`).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    k, r = K.shape
+    if r == 1:
+        return np.array([[1.0, -K[:, 0].max()], [-1.0, K[:, 0].min()]])
+    try:
+        hull = ConvexHull(K, qhull_options="QJ")
+    except QhullError as exc:
+        raise BackendError(f"qhull failed on {k} points in R^{r}: {str(exc).splitlines()[0]}") from exc
+    S = K[hull.simplices]  # (F, r, r): r vertices per facet simplex
+    D = S[:, 1:, :] - S[:, :1, :]  # (F, r-1, r)
+    _, sv, vt = np.linalg.svd(D, full_matrices=True)
+    indep = sv[:, -1] > 1e-7 * np.maximum(sv[:, 0], 1e-300)
+    a = vt[indep, -1, :]
+    b = -np.einsum("fi,fi->f", a, S[indep, 0, :])
+    flip = a @ K.mean(axis=0) + b > 0
+    a[flip], b[flip] = -a[flip], -b[flip]
+    a, b = merge_duplicates(a, b, Tolerances(duplicate=1e-10))
+    excess = (K @ a.T + b).max(axis=0)
+    valid = excess <= _INCIDENCE
+    refit = []
+    for j in np.flatnonzero(~valid & (excess <= 1e-6)):
+        near = K[np.abs(K @ a[j] + b[j]) <= 1e-6]
+        centre = near.mean(axis=0)
+        _, svj, vtj = np.linalg.svd(near - centre)
+        if near.shape[0] < r or svj[r - 2] <= 1e-7 * max(svj[0], 1e-300):
+            continue
+        g = vtj[r - 1] if vtj[r - 1] @ a[j] >= 0 else -vtj[r - 1]
+        if (K @ g).max() - centre @ g <= _INCIDENCE:
+            refit.append(g)
+    a = np.vstack([a[valid], np.array(refit).reshape(-1, r)])
+    b = -(K @ a.T).max(axis=0)
+    return np.hstack([a, b[:, None]])
+
+
+def _polished_facets(Y: np.ndarray, R: np.ndarray, tol: Tolerances):
+    """Facets of ``conv(Y) + cone(R)`` (full-dimensional, pointed, ``|Y| <= 1``) and its vertices.
+
+    Returns
+    -------
+    G : ndarray, shape (f, r)
+        Unit facet normals, ``G y <= b``; ``b`` is recomputed as the exact support over ``Y``.
+    b : ndarray, shape (f,)
+    vertex : ndarray of bool, shape (k,)
+        Which rows of ``Y`` are vertices (their incident facet normals span R^r).
+    """
+    r = Y.shape[1]
+    K, h, W = _homogenized_slice(Y, R, tol)
+    eqs = _slice_facets(K)
+    # A facet a . k + b <= 0 of the slice is the cone facet phi . z <= 0 with phi = W a + b h, and
+    # with z = (1, y): phi_y . y <= -phi_0. phi_y ~ 0 is the facet t >= 0 at infinity.
+    phi = eqs[:, :-1] @ W.T + eqs[:, -1:] * h[None, :]
+    G = phi[:, 1:]
+    norm = np.linalg.norm(G, axis=1)
+    keep = norm > 1e-9 * np.linalg.norm(phi, axis=1)
+    G = G[keep] / norm[keep, None]
+    if G.shape[0] == 0:
+        raise BackendError("no facet found for a full-dimensional pointed polyhedron")
+    b = (Y @ G.T).max(axis=0)
+    G, b = merge_duplicates(G, b, tol)
+    b = (Y @ G.T).max(axis=0)  # merged rows keep the exact support of their normal
+    inc = Y @ G.T >= b - 1e-8
+    vertex = np.zeros(Y.shape[0], dtype=bool)
+    for i in range(Y.shape[0]):
+        Gi = G[inc[i]]
+        vertex[i] = Gi.shape[0] >= r and np.linalg.matrix_rank(Gi, tol=1e-7) == r
+    return G, b, vertex
+
+
+def prune_points_lp(points: np.ndarray, directions: np.ndarray, tol: Tolerances = DEFAULT) -> np.ndarray:
+    """Drop points that lie in ``conv(other points) + cone(directions)``, one LP per point.
+
+    Slower than :func:`prune_points` but indifferent to degeneracy; used on inputs with many
+    interior points (a lifted double description's mapped vertices), where the hull-based test is
+    fragile. Points are tested in order and removed as soon as found redundant.
+
+    Parameters
+    ----------
+    points : ndarray, shape (k, n)
+    directions : ndarray, shape (r, n)
+        Rays and lines (give a line as two opposite rays).
+    """
+    points = np.unique(np.round(points, 12), axis=0)
+    k = points.shape[0]
+    if k <= 1:
+        return points
+    scale = max(1.0, float(np.abs(points).max()))
+    P = points / scale
+    Rd = directions / np.maximum(np.linalg.norm(directions, axis=1), 1e-300)[:, None] if directions.shape[0] else directions
+    alive = np.ones(k, dtype=bool)
+    for i in range(k):
+        alive[i] = False
+        others = P[alive]
+        # p_i = others^T lam + Rd^T mu, lam >= 0, sum lam = 1, mu >= 0
+        A_eq = np.vstack([np.hstack([others.T, Rd.T]), np.hstack([np.ones(others.shape[0]), np.zeros(Rd.shape[0])])])
+        b_eq = np.concatenate([P[i], [1.0]])
+        try:
+            res = solve_lp(np.zeros(A_eq.shape[1]), None, None, A_eq, b_eq, [(0.0, None)] * A_eq.shape[1])
+            redundant = res.optimal
+        except BackendError:
+            redundant = False  # keeping a point is never wrong, only slower
+        alive[i] = not redundant
+    return points[alive]
+
+
 def prune_points(points: np.ndarray, directions: np.ndarray, tol: Tolerances = DEFAULT) -> np.ndarray:
     """Drop points that are not extreme in ``conv(points) + cone(directions)``.
 
@@ -161,36 +321,27 @@ def prune_points(points: np.ndarray, directions: np.ndarray, tol: Tolerances = D
     points : ndarray, shape (k, n)
         Expressed in coordinates where the set is pointed (lines already quotiented out).
     directions : ndarray, shape (r, n)
-        Rays of the recession cone.
+        Rays of the (pointed) recession cone.
 
     Returns
     -------
     ndarray, shape (k', n)
-        The extreme points (a superset of them when cdd's tolerance keeps near-duplicates).
+        The vertices, by the incidence test of :func:`_polished_facets`.
     """
-    cdd = _cdd()
-    k, n = points.shape
-    if k <= 1:
-        return points
-    # Exact duplicates first (cheap); cdd then removes the non-extreme ones.
     points = np.unique(np.round(points, 12), axis=0)
     if points.shape[0] <= 1:
         return points
-    scale = max(1.0, float(np.abs(points).max()))
-    arr = np.vstack([
-        np.hstack([np.ones((points.shape[0], 1)), points / scale]),
-        np.hstack([np.zeros((directions.shape[0], 1)), directions]),
-    ])
-    try:
-        mat = cdd.matrix_from_array(arr, rep_type=cdd.RepType.GENERATOR)
-        redundant = cdd.redundant_rows(mat)
-    except (RuntimeError, ValueError, MemoryError) as exc:
-        raise BackendError(f"cddlib failed pruning {points.shape[0]} generators in R^{n}: {exc!r}") from exc
-    keep = np.ones(points.shape[0], dtype=bool)
-    for i in redundant:
-        if i < points.shape[0]:
-            keep[i] = False
-    return points[keep]
+    x0 = points[0]
+    B = _orth(np.vstack([points - x0, directions]), tol)
+    if B.shape[0] == 0:
+        return points[:1]
+    Y = (points - x0) @ B.T
+    scale = max(1.0, float(np.abs(Y).max()))
+    R = directions @ B.T
+    R = R[np.linalg.norm(R, axis=1) > tol.zero]
+    R = R / np.linalg.norm(R, axis=1)[:, None] if R.shape[0] else R
+    _, _, vertex = _polished_facets(Y / scale, R, tol)
+    return points[vertex]
 
 
 def recession_basis(rays: np.ndarray, lines: np.ndarray, tol: Tolerances = DEFAULT):
@@ -221,12 +372,12 @@ def recession_basis(rays: np.ndarray, lines: np.ndarray, tol: Tolerances = DEFAU
 def halfspaces_from_generators(gen: Generators, tol: Tolerances = DEFAULT) -> Polyhedron:
     """V-to-H conversion, returning a canonical polyhedron (facets only, no LP redundancy pass).
 
-    The input is reduced before cdd sees it: lines and the lineality of the ray cone are
-    quotiented out, and the remaining generators are expressed in coordinates of their affine
-    hull, so cdd converts a full-dimensional pointed polyhedron (or nothing at all, when the set is
-    an affine subspace).
+    Lines and the lineality of the ray cone are quotiented out and the remaining generators are
+    expressed in coordinates of their affine hull; the full-dimensional pointed polyhedron left is
+    homogenised, sliced into a polytope (:func:`_homogenized_slice`) and handed to joggled qhull;
+    every facet is then rebuilt from the exact generators (:func:`_polished_facets`). An affine
+    subspace needs no conversion at all.
     """
-    cdd = _cdd()
     n = gen.points.shape[1]
     if gen.empty:
         return Polyhedron.empty_set(n)
@@ -247,21 +398,8 @@ def halfspaces_from_generators(gen: Generators, tol: Tolerances = DEFAULT) -> Po
     if R.shape[0]:
         R = R / np.linalg.norm(R, axis=1)[:, None]
     scale = max(1.0, float(np.abs(Y).max()) if Y.size else 1.0)
-    arr = np.vstack([np.hstack([np.ones((Y.shape[0], 1)), Y / scale]),
-                     np.hstack([np.zeros((R.shape[0], 1)), R])])
-    try:
-        mat = cdd.matrix_from_array(arr, rep_type=cdd.RepType.GENERATOR)
-        ineq = cdd.copy_inequalities(cdd.polyhedron_from_matrix(mat))
-    except (RuntimeError, ValueError, MemoryError) as exc:
-        raise BackendError(f"cddlib failed converting {arr.shape[0]} generators in R^{r} to halfspaces: {exc!r}") from exc
-    H = np.array(ineq.array, dtype=float).reshape(-1, r + 1)
-    if ineq.lin_set:
-        raise BackendError("cddlib found an equality in a full-dimensional reduced polyhedron")
-    b, G = H[:, 0] * scale, -H[:, 1:]  # rows: G y <= b (y unscaled)
-    norm = np.linalg.norm(G, axis=1)
-    keep = norm > 1e-9
-    b, G, norm = b[keep], G[keep], norm[keep]
-    G, b = G / norm[:, None], b / norm
+    G, b, _ = _polished_facets(Y / scale, R, tol)
+    b = b * scale
     # Back to R^n: G (B (x - x0)) <= b  ->  (G B) x <= b + (G B) x0.
     Nn = G @ B
     dn = b + Nn @ x0

@@ -69,10 +69,16 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None) -> LPRe
         A_eq = b_eq = None
     if bounds is None:
         bounds = [(None, None)] * n
-    try:
-        res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    except ValueError as exc:  # scipy's shape and value checks
-        raise BackendError(f"HiGHS rejected the linear program: {exc}") from exc
+    # Round-off in a computed objective (e.g. a^T A for a direction orthogonal to range(A)) can
+    # leave entries of 1e-17; HiGHS then sometimes stops with status "Not Set".
+    c = np.where(np.abs(c) < 1e-13, 0.0, c)
+    for method in ("highs", "highs-ipm", "highs-ds"):  # retry with the other HiGHS solvers
+        try:
+            res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method=method)
+        except ValueError as exc:  # scipy's shape and value checks
+            raise BackendError(f"HiGHS rejected the linear program: {exc}") from exc
+        if res.status in (0, 2, 3):
+            break
     if res.status == 0:
         duals = None
         if A_ub is not None and getattr(res, "ineqlin", None) is not None:

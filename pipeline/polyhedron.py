@@ -509,30 +509,38 @@ def _canonical_rows(N, d, E, e, tol: Tolerances, irredundant: bool) -> Polyhedro
 
 
 def merge_duplicates(N: np.ndarray, d: np.ndarray, tol: Tolerances = DEFAULT):
-    """Merge rows with the same unit normal, keeping the smallest offset.
+    """Merge rows with the same unit normal (max-norm distance ``tol.duplicate``), keeping the
+    smallest offset; each group keeps its first normal, in input order.
 
     Parameters
     ----------
     N : ndarray, shape (m, n)
         Unit normals.
     d : ndarray, shape (m,)
+
+    Returns
+    -------
+    N : ndarray, shape (m', n)
+    d : ndarray, shape (m',)
     """
     m = N.shape[0]
     if m <= 1:
         return N, d
-    # Sort so that equal normals tend to be adjacent, then sweep with an explicit distance test.
-    order = np.lexsort(np.round(N / tol.duplicate).T[::-1])
-    N, d = N[order], d[order]
-    keep_rows, keep_offs = [], []
-    used = np.zeros(m, dtype=bool)
-    for i in range(m):
-        if used[i]:
-            continue
-        close = np.flatnonzero(~used & (np.abs(N - N[i]).max(axis=1) <= tol.duplicate))
-        used[close] = True
-        keep_rows.append(N[i])
-        keep_offs.append(d[close].min())
-    return np.array(keep_rows), np.array(keep_offs)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(N).query_pairs(tol.duplicate, p=np.inf, output_type="ndarray")
+    if pairs.shape[0] == 0:
+        return N, d
+    graph = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    _, label = connected_components(graph, directed=False)
+    first = np.full(label.max() + 1, m)
+    np.minimum.at(first, label, np.arange(m))
+    low = np.full(label.max() + 1, np.inf)
+    np.minimum.at(low, label, d)
+    order = np.argsort(first)
+    return N[first[order]], low[order]
 
 
 def irredundant_rows(N, d, E=None, e=None, tol: Tolerances = DEFAULT) -> np.ndarray:

@@ -50,6 +50,7 @@ from .doubledescription import (
     generators_from_halfspaces,
     halfspaces_from_generators,
     prune_points,
+    prune_points_lp,
     recession_basis,
 )
 from .errors import InputError, ProjectionError
@@ -167,7 +168,14 @@ def _project_dd(P: Polyhedron, A: np.ndarray, tol: Tolerances):
         return Polyhedron.empty_set(n2), {"points": 0, "rays": 0, "lines": 0}
     gen = generators_from_halfspaces(P.normals, P.offsets, P.eq_normals, P.eq_offsets, tol)
     stats = {"points": gen.points.shape[0], "rays": gen.rays.shape[0], "lines": gen.lines.shape[0]}
-    return halfspaces_from_generators(gen.mapped(A), tol), stats
+    image = gen.mapped(A)
+    # Most mapped vertices are interior to the image; drop them by LP (robust to degeneracy)
+    # before the facet computation, which is at its best on vertex sets.
+    L, pointed = recession_basis(image.rays, image.lines, tol)
+    pts = image.points - (image.points @ L.T) @ L if L.shape[0] else image.points
+    pts = prune_points_lp(pts, np.vstack([pointed, L, -L]), tol)
+    stats["image_points"] = int(pts.shape[0])
+    return halfspaces_from_generators(Generators(pts, pointed, L), tol), stats
 
 
 # ---------------------------------------------------------------------- block (Minkowski sum)
@@ -416,25 +424,36 @@ def _project_ktuple(P: Polyhedron, A: np.ndarray, tol: Tolerances):
 
 
 # ---------------------------------------------------------------------- independent LP check
-def verify_projection(N, d, A, region: Polyhedron, tol: Tolerances = DEFAULT, *, irredundancy: bool = True) -> dict:
+def verify_projection(N, d, A, region: Polyhedron, tol: Tolerances = DEFAULT, *, irredundancy: bool = True,
+                      directions=None) -> dict:
     """Check a claimed image against the original system by support-function LPs.
 
     For each inequality ``a . w <= b`` of ``region``: ``max a . (A x)`` over ``P`` must equal ``b``
     (valid and tight, theorem 2). For each equality: the max and min of ``a . (A x)`` must both
     equal its offset. With ``irredundancy``, removing any one inequality must enlarge the region.
-    An empty region must come from an infeasible ``P``.
+    For each of the extra ``directions`` c (completeness: a missing facet shows as a direction
+    where the region reaches further than the image), ``max c . w`` over the region must equal
+    ``max c . (A x)`` over ``P``. An empty region must come from an infeasible ``P``.
+
+    Parameters
+    ----------
+    N, d : array-like or Polyhedron (then pass ``d=None``)
+    A : array-like, shape (n2, n1)
+    region : Polyhedron
+    directions : array-like, shape (q, n2), optional
 
     Returns
     -------
     dict
         ``ok`` (bool), ``worst_gap`` (largest ``|support - offset|``), ``invalid`` (row indices with
-        support above the offset), ``loose`` (below), ``redundant`` (row indices), ``messages``.
+        support above the offset), ``loose`` (below), ``redundant`` (row indices), ``incomplete``
+        (indices of ``directions`` where the region overreaches), ``messages``.
     """
-    P = _as_polyhedron(N, d)
+    P = N if isinstance(N, Polyhedron) else _as_polyhedron(N, d)
     A = _check_map(A, P.dim)
     Nn, dn = P.normals, P.offsets
     E, e = P.eq_normals, P.eq_offsets
-    out = {"invalid": [], "loose": [], "redundant": [], "worst_gap": 0.0, "messages": []}
+    out = {"invalid": [], "loose": [], "redundant": [], "incomplete": [], "worst_gap": 0.0, "messages": []}
     feasible = solve_lp(np.zeros(P.dim), Nn, dn, E, e).optimal
     if region.empty or not feasible:
         if region.empty != (not feasible):
@@ -443,7 +462,10 @@ def verify_projection(N, d, A, region: Polyhedron, tol: Tolerances = DEFAULT, *,
         return out
 
     def support(c):
-        res = solve_lp(-(c @ A), Nn, dn, E, e)
+        g = c @ A
+        if np.abs(g).max() <= tol.zero * max(1.0, np.abs(A).max()):
+            return 0.0  # c is orthogonal to range(A): c . A x vanishes identically
+        res = solve_lp(-g, Nn, dn, E, e)
         return np.inf if res.status == "unbounded" else -res.value
 
     for i, (a, b) in enumerate(zip(region.normals, region.offsets)):
@@ -472,6 +494,14 @@ def verify_projection(N, d, A, region: Polyhedron, tol: Tolerances = DEFAULT, *,
             res = solve_lp(-region.normals[i], A_ub, b_ub, region.eq_normals, region.eq_offsets)
             if res.optimal and -res.value <= region.offsets[i] + tol.redundancy * 10:
                 out["redundant"].append(i)
+    if directions is not None:
+        for i, c in enumerate(check_matrix(directions, "directions", cols=A.shape[0])):
+            h_image = support(c)
+            h_region = region.support(c)
+            if h_region > h_image + tol.feasibility * max(1.0, abs(h_image)):
+                out["incomplete"].append(i)
+        if out["incomplete"]:
+            out["messages"].append(f"the region overreaches the image in directions {out['incomplete'][:10]}")
     if out["invalid"]:
         out["messages"].append(f"rows {out['invalid']} do not contain the image")
     if out["loose"]:
