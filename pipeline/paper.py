@@ -133,3 +133,46 @@ def square_peg_three_point(mu: float = 0.25, f_min: float = 0.0, f_max: float = 
         N[8, [5, 6]] = [s, -c]
     d = np.array([-f_min, -f_min, -f_min, f_max, f_max, f_max, 0.0, 0.0, 0.0])
     return Polyhedron(N, d), quasi_statics_matrix(SQUARE_PEG_POINTS)
+
+
+def reproduce(mu: float = 0.25, L: float = 1.0, r: float = 1.0) -> dict:
+    """Recompute the paper's worked examples; plain data for the CLI and the docs.
+
+    Returns
+    -------
+    dict
+        ``section2``: the projected halfspace(s) for (mu, L, r) by every method, the closed form,
+        and the counterexample's guarantee check. ``section5``: the k-tuple counters for the text
+        and printed constraint matrices, and the exact image (mu = 0.25, f_min = 0, f_max = 1).
+    """
+    from .guarantee import check_guarantee
+    from .projection import ktuple_candidates, project
+
+    P, A = whitney_two_point(mu, L, r)
+    methods = {m: project(P, A, method=m) for m in ("ktuple", "dd", "block")}
+    ce_P, ce_A = whitney_two_point(WHITNEY_COUNTEREXAMPLE["mu"], WHITNEY_COUNTEREXAMPLE["L"], WHITNEY_COUNTEREXAMPLE["r"])
+    report = check_guarantee(ce_P, ce_A, WHITNEY_COUNTEREXAMPLE["wrench"])
+    section2 = {
+        "mu": mu, "L": L, "r": r,
+        "regime": "facet (L >= 2 mu r)" if L >= 2 * mu * r else "all of R^3 (L < 2 mu r)",
+        "closed_form": whitney_halfspace(mu, L, r).to_dict(),
+        "methods": {m: res.region.to_dict() for m, res in methods.items()},
+        "counterexample": {
+            "wrench": WHITNEY_COUNTEREXAMPLE["wrench"].tolist(),
+            "verdict": report.verdict,
+            "witnesses": {int(i): p.forces.tolist() for i, p in report.witnesses.items()},
+        },
+    }
+    counters = {}
+    for variant in ("text", "printed"):
+        Pv, Av = square_peg_three_point(variant=variant)
+        counters[variant] = ktuple_candidates(Pv.normals, Pv.offsets, Av)[2]
+    P5, A5 = square_peg_three_point()
+    res5 = project(P5, A5, method="ktuple")
+    section5 = {
+        "counters": counters,
+        "ktuple_stats": {k: v for k, v in res5.stats.items() if k != "seconds"},
+        "exact_image": project(P5, A5, method="dd").region.to_dict(),
+        "paper_facets": PAPER_SECTION5_FACETS.tolist(),
+    }
+    return {"section2": section2, "section5": section5}

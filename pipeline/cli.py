@@ -1,0 +1,129 @@
+"""Command-line interface: argument parsing and printing only; the work is in the library.
+
+``pipeline paper``     recompute the paper's worked examples (sections 2, 4 and 5).
+``pipeline project``   project a polyhedron given as JSON (``{"N": ..., "d": ..., "A": ...}``).
+
+Errors of the project's own are printed as one line on stderr, without a traceback, with exit
+status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, PipelineError
+
+__all__ = ["main"]
+
+
+def _fmt_rows(normals, offsets, eq_normals=np.zeros((0, 1)), eq_offsets=np.zeros(0)) -> str:
+    def clean(v):  # no "-0.0000" in the output
+        return np.round(np.asarray(v, dtype=float), 4) + 0.0
+
+    normals, offsets, eq_normals, eq_offsets = map(clean, (normals, offsets, eq_normals, eq_offsets))
+    lines = []
+    for a, b in zip(normals, offsets):
+        lines.append("  " + " ".join(f"{x:+8.4f}" for x in a) + f"  . w <= {b:+.4f}")
+    for a, b in zip(eq_normals, eq_offsets):
+        lines.append("  " + " ".join(f"{x:+8.4f}" for x in a) + f"  . w == {b:+.4f}")
+    return "\n".join(lines) if lines else "  (no constraint: the whole space)"
+
+
+def _cmd_paper(args) -> int:
+    from .paper import reproduce
+
+    data = reproduce(args.mu, args.L, args.r)
+    if args.json:
+        print(json.dumps(data, indent=2))
+        return 0
+    s2, s5 = data["section2"], data["section5"]
+    print(f"Section 2: Whitney's two-point contact, mu={s2['mu']}, L={s2['L']}, r={s2['r']}: {s2['regime']}")
+    print("  wrench (Fx, Fy, M); closed form:")
+    cf = s2["closed_form"]
+    print(_fmt_rows(cf["normals"], cf["offsets"]))
+    for m, reg in s2["methods"].items():
+        print(f"  method={m}:")
+        print(_fmt_rows(reg["normals"], reg["offsets"], reg["eq_normals"], reg["eq_offsets"]))
+    ce = s2["counterexample"]
+    print(f"Section 2/4 counterexample: wrench {ce['wrench']} -> {ce['verdict']}")
+    for row, f in ce["witnesses"].items():
+        print(f"  forces {np.round(f, 4).tolist()} produce it and violate constraint ({int(row) + 2})")
+    print("Section 5: square peg, three-point contact (mu=0.25, f_min=0, f_max=1)")
+    for variant, c in s5["counters"].items():
+        print(f"  {variant:7s} constraints: {c['tuples']} 4-tuples, {c['independent']} independent, "
+              f"{c['boundary']} pass the side test")
+    st = s5["ktuple_stats"]
+    print(f"  distinct {st['distinct']}, irredundant {st['irredundant']}; the exact image (wrench [F, M]):")
+    im = s5["exact_image"]
+    print(_fmt_rows(im["normals"], im["offsets"], im["eq_normals"], im["eq_offsets"]))
+    print("  the paper prints:")
+    print(_fmt_rows(s5["paper_facets"], [0.0, 0.0]))
+    return 0
+
+
+def _load_problem(path: Path):
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such file") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected an object with fields N, d, A")
+    for key in ("N", "d", "A"):
+        if key not in data:
+            raise InputError(f"{path}: missing field {key!r}")
+    return data
+
+
+def _cmd_project(args) -> int:
+    from .output import write_json
+    from .projection import project
+
+    data = _load_problem(Path(args.problem))
+    try:
+        res = project(data["N"], data["d"], data["A"], method=args.method)
+    except InputError as exc:
+        raise InputError(f"{args.problem}: {exc}") from exc
+    out = {"region": res.region.to_dict(), "stats": res.stats}
+    if args.output:
+        write_json(args.output, out)
+        print(f"wrote {args.output}: {res.region!r} by method={res.stats['method']} in {res.stats['seconds']:.3f} s")
+    else:
+        print(json.dumps(out, indent=2))
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pipeline", description="Plan the forces of robotic insertions from CAD.")
+    sub = p.add_subparsers(dest="command", required=True)
+    pp = sub.add_parser("paper", help="recompute the reference paper's worked examples")
+    pp.add_argument("--mu", type=float, default=0.25, help="friction coefficient of section 2 (default 0.25)")
+    pp.add_argument("--L", type=float, default=1.0, help="insertion depth of section 2 (default 1)")
+    pp.add_argument("--r", type=float, default=1.0, help="peg radius of section 2 (default 1)")
+    pp.add_argument("--json", action="store_true", help="print JSON instead of a summary")
+    pp.set_defaults(func=_cmd_paper)
+    pj = sub.add_parser("project", help="project {x : N x <= d} through A (JSON file with N, d, A)")
+    pj.add_argument("problem", help="JSON file with fields N (m x n1), d (m), A (n2 x n1)")
+    pj.add_argument("--method", default="auto", help="auto, ktuple, dd or block (default auto)")
+    pj.add_argument("-o", "--output", help="write the result here (atomically) instead of printing it")
+    pj.set_defaults(func=_cmd_project)
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except PipelineError as exc:
+        print(f"pipeline: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

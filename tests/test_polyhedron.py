@@ -1,0 +1,122 @@
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.errors import InfeasibleError, InputError, UnboundedError
+from pipeline.polyhedron import Polyhedron
+from pipeline.testing import assert_same_region
+
+
+def test_bad_input_names_the_argument():
+    with pytest.raises(InputError, match=r"normals has a non-finite entry nan at \(0, 1\)"):
+        Polyhedron([[1.0, np.nan]], [1.0])
+    with pytest.raises(InputError, match=r"offsets must have length 2; got shape \(3,\)"):
+        Polyhedron(np.eye(2), [1.0, 2.0, 3.0])
+    with pytest.raises(InputError, match="normals row 1 is all zeros"):
+        Polyhedron([[1.0, 0.0], [0.0, 0.0]], [1.0, 1.0])
+    with pytest.raises(InputError, match="eq_normals must have 2 columns"):
+        Polyhedron(np.eye(2), [1.0, 1.0], [[1.0, 0.0, 0.0]], [0.0])
+    with pytest.raises(InputError, match="must be a 2-D array"):
+        Polyhedron([1.0, 2.0], [1.0])
+
+
+def test_contains_and_support(unit_box):
+    assert unit_box.contains([0.5, 0.5])
+    assert not unit_box.contains([1.5, 0.5])
+    np.testing.assert_array_equal(unit_box.contains([[0, 0], [2, 0], [1, 1]]), [True, False, True])
+    assert unit_box.support([1.0, 2.0]) == pytest.approx(3.0)
+    assert Polyhedron(np.array([[1.0, 0.0]]), np.array([1.0])).support([0.0, 1.0]) == np.inf
+
+
+def test_emptiness():
+    P = Polyhedron(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.0, -1.0]))  # x <= 0 and x >= 1
+    assert P.is_empty()
+    assert P.canonical().empty
+    assert not Polyhedron(np.array([[1.0, 0.0]]), np.array([0.0])).is_empty()
+    with pytest.raises(InfeasibleError):
+        P.chebyshev_center()
+    with pytest.raises(InfeasibleError):
+        P.support([1.0, 0.0])
+
+
+def test_implicit_equalities_and_canonical_form_do_not_depend_on_the_rows():
+    # The segment x = 1, 0 <= y <= 2, described twice: once with x <= 1 and x >= 1 as inequalities,
+    # once with a skewed equality and extra redundant rows.
+    P = Polyhedron(np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), np.array([1.0, -1.0, 2.0, 0.0]))
+    Q = Polyhedron(np.array([[0.0, 2.0], [0.0, -1.0], [1.0, 1.0], [3.0, 3.0]]), np.array([4.0, 0.0, 10.0, 30.0]),
+                   np.array([[-2.0, 0.0]]), np.array([-2.0]))
+    cp, cq = P.canonical(), Q.canonical()
+    assert cp.eq_normals.shape == (1, 2) and cp.normals.shape == (2, 2)
+    np.testing.assert_allclose(cp.eq_normals, [[1.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(cp.eq_offsets, [1.0], atol=1e-12)
+    assert_same_region(cp, cq, 1e-9)
+    # Every canonical inequality normal is a unit vector orthogonal to the equality normals.
+    np.testing.assert_allclose(np.linalg.norm(cp.normals, axis=1), 1.0)
+    np.testing.assert_allclose(cp.normals @ cp.eq_normals.T, 0.0, atol=1e-12)
+
+
+def test_redundant_and_duplicate_rows_are_removed(unit_box):
+    N = np.vstack([unit_box.normals, [[1.0, 1.0]], [[3.0, 0.0]], [[2.0, 0.0]]])
+    d = np.concatenate([unit_box.offsets, [5.0], [3.0], [2.5]])
+    c = Polyhedron(N, d).canonical()
+    assert c.normals.shape[0] == 4
+    assert_same_region(c, unit_box.canonical(), 1e-9)
+
+
+def test_intersection(unit_box):
+    shifted = Polyhedron(unit_box.normals, unit_box.offsets + np.array([0.5, 0.0, -0.5, 0.0]))
+    both = unit_box.intersect(shifted).canonical()
+    assert both.contains([0.75, 0.5]) and not both.contains([0.25, 0.5])
+    with pytest.raises(InputError, match="dimensions 2 and 3"):
+        unit_box.intersect(Polyhedron.whole_space(3))
+
+
+def test_chebyshev_center_under_a_metric():
+    box = Polyhedron(np.vstack([np.eye(2), -np.eye(2)]), np.array([2.0, 1.0, 0.0, 0.0]))  # [0,2] x [0,1]
+    c, r = box.chebyshev_center()
+    assert r == pytest.approx(0.5)
+    # Metric |x|_M with M = diag(1, 4): the ball reaches r in x and r/2 in y, so r = 1, centre (1, 0.5).
+    c, r = box.chebyshev_center(metric=[1.0, 4.0])
+    assert r == pytest.approx(1.0)
+    np.testing.assert_allclose(c, [1.0, 0.5], atol=1e-9)
+    with pytest.raises(InputError, match="positive definite"):
+        box.chebyshev_center(metric=[1.0, -1.0])
+
+
+def test_chebyshev_center_of_a_lower_dimensional_set():
+    seg = Polyhedron(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([2.0, 0.0]), np.array([[1.0, 0.0]]), np.array([1.0]))
+    c, r = seg.chebyshev_center()
+    np.testing.assert_allclose(c, [1.0, 1.0], atol=1e-9)
+    assert r == pytest.approx(1.0)
+    with pytest.raises(UnboundedError):
+        Polyhedron(np.array([[1.0, 0.0]]), np.array([0.0])).chebyshev_center()
+
+
+def test_boundedness(unit_box):
+    assert unit_box.is_bounded()
+    assert not Polyhedron(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), np.zeros(3)).is_bounded()
+    assert Polyhedron(np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([0.0, -1.0])).is_bounded()  # empty
+    # A bounded segment inside a line: bounded although its inequalities alone do not span R^2.
+    seg = Polyhedron(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([2.0, 0.0]), np.array([[1.0, 0.0]]), np.array([1.0]))
+    assert seg.is_bounded()
+
+
+def test_affine_hull():
+    flat = Polyhedron(np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0],
+                                [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]), np.array([1.0, 1.0, 1.0, 1.0, 2.0, -2.0]))
+    hull = flat.affine_hull()
+    np.testing.assert_allclose(hull.eq_normals, [[0.0, 0.0, 1.0]], atol=1e-12)
+    np.testing.assert_allclose(hull.eq_offsets, [2.0], atol=1e-12)
+    assert hull.normals.shape[0] == 0
+
+
+def test_dict_round_trip(unit_box):
+    data = json.loads(json.dumps(unit_box.to_dict()))
+    back = Polyhedron.from_dict(data)
+    np.testing.assert_array_equal(back.normals, unit_box.normals)
+    assert back.empty is False and back.dim == 2
+    with pytest.raises(InputError, match="region has no field 'offsets'"):
+        Polyhedron.from_dict({"dim": 2, "normals": []}, name="region")
+    with pytest.raises(InputError, match=r"region.normals must have 2 columns"):
+        Polyhedron.from_dict({"dim": 2, "normals": [[1, 2, 3]], "offsets": [1]}, name="region")
