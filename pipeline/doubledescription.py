@@ -244,15 +244,13 @@ def _slice_facets(K: np.ndarray) -> np.ndarray:
 
 
 def _polished_facets(Y: np.ndarray, R: np.ndarray, tol: Tolerances):
-    """Facets of ``conv(Y) + cone(R)`` (full-dimensional, pointed, ``|Y| <= 1``) and its vertices.
+    """Facets of ``conv(Y) + cone(R)`` (full-dimensional, pointed, ``|Y| <= 1``).
 
     Returns
     -------
     G : ndarray, shape (f, r)
         Unit facet normals, ``G y <= b``; ``b`` is recomputed as the exact support over ``Y``.
     b : ndarray, shape (f,)
-    vertex : ndarray of bool, shape (k,)
-        Which rows of ``Y`` are vertices (their incident facet normals span R^r).
     """
     r = Y.shape[1]
     K, h, W = _homogenized_slice(Y, R, tol)
@@ -269,12 +267,7 @@ def _polished_facets(Y: np.ndarray, R: np.ndarray, tol: Tolerances):
     b = (Y @ G.T).max(axis=0)
     G, b = merge_duplicates(G, b, tol)
     b = (Y @ G.T).max(axis=0)  # merged rows keep the exact support of their normal
-    inc = Y @ G.T >= b - 1e-8
-    vertex = np.zeros(Y.shape[0], dtype=bool)
-    for i in range(Y.shape[0]):
-        Gi = G[inc[i]]
-        vertex[i] = Gi.shape[0] >= r and np.linalg.matrix_rank(Gi, tol=1e-7) == r
-    return G, b, vertex
+    return G, b
 
 
 def prune_points_lp(points: np.ndarray, directions: np.ndarray, tol: Tolerances = DEFAULT) -> np.ndarray:
@@ -326,7 +319,10 @@ def prune_points(points: np.ndarray, directions: np.ndarray, tol: Tolerances = D
     Returns
     -------
     ndarray, shape (k', n)
-        The vertices, by the incidence test of :func:`_polished_facets`.
+        The vertices of joggled qhull on the homogenised slice: a superset of the true vertices
+        (points on faces may survive the perturbation, which only costs time later), missing a
+        true vertex only when it lies within the perturbation (about 1e-11 of the scaled
+        coordinates) of the hull of the others.
     """
     points = np.unique(np.round(points, 12), axis=0)
     if points.shape[0] <= 1:
@@ -340,8 +336,18 @@ def prune_points(points: np.ndarray, directions: np.ndarray, tol: Tolerances = D
     R = directions @ B.T
     R = R[np.linalg.norm(R, axis=1) > tol.zero]
     R = R / np.linalg.norm(R, axis=1)[:, None] if R.shape[0] else R
-    _, _, vertex = _polished_facets(Y / scale, R, tol)
-    return points[vertex]
+    K, _, _ = _homogenized_slice(Y / scale, R, tol)
+    if K.shape[1] == 1:
+        keep = np.unique([int(np.argmin(K[:, 0])), int(np.argmax(K[:, 0]))])
+    else:
+        from scipy.spatial import ConvexHull, QhullError
+
+        try:
+            keep = ConvexHull(K, qhull_options="QJ").vertices
+        except QhullError as exc:
+            raise BackendError(f"qhull failed on {K.shape[0]} points in R^{K.shape[1]}: {str(exc).splitlines()[0]}") from exc
+    keep = np.sort(keep[keep < points.shape[0]])
+    return points[keep]
 
 
 def recession_basis(rays: np.ndarray, lines: np.ndarray, tol: Tolerances = DEFAULT):
@@ -398,7 +404,7 @@ def halfspaces_from_generators(gen: Generators, tol: Tolerances = DEFAULT) -> Po
     if R.shape[0]:
         R = R / np.linalg.norm(R, axis=1)[:, None]
     scale = max(1.0, float(np.abs(Y).max()) if Y.size else 1.0)
-    G, b, _ = _polished_facets(Y / scale, R, tol)
+    G, b = _polished_facets(Y / scale, R, tol)
     b = b * scale
     # Back to R^n: G (B (x - x0)) <= b  ->  (G B) x <= b + (G B) x0.
     Nn = G @ B

@@ -8,9 +8,9 @@ lower-dimensional image, ``empty=True`` for an empty input). The methods:
 ``"ktuple"``
     The paper's halfspace intersection projection procedure, vectorised over all k-tuples
     (``k = n1 - n2 + 1``): independence of the tuple's normals, an orthonormal basis ``u`` of the
-    tuple's affine space by Gram-Schmidt (computed as a Householder QR, its numerically stable
-    form), independence of ``A u``, the sample point ``p``, the normal ``n'`` and the theorem 2
-    side test on the vectors ``v_i``; then LP redundancy removal. The procedure is exact only when
+    tuple's affine space by Gram-Schmidt completed with the standard axes at the greatest angle
+    (the paper's GS), independence of ``A u`` and the normal ``n'`` (the paper's PERP, also by
+    Gram-Schmidt), the sample point ``p`` and the theorem 2 side test on the vectors ``v_i``; then LP redundancy removal. The procedure is exact only when
     the input is nonempty and full-dimensional, has at least k rows, ``A`` has full row rank and
     the lineality space of ``P`` meets the kernel of ``A`` only at 0 (see :func:`ktuple_exactness`
     for why); otherwise it raises :class:`~pipeline.errors.ProjectionError` saying which
@@ -260,8 +260,8 @@ def ktuple_exactness(P: Polyhedron, A: np.ndarray, tol: Tolerances = DEFAULT) ->
     """
     n1, n2 = P.dim, A.shape[0]
     k = n1 - n2 + 1
-    if n2 >= n1:
-        return f"the k-tuple procedure needs n2 < n1 (a projection to a lower dimension); got n1={n1}, n2={n2}"
+    if n2 > n1:
+        return f"the k-tuple procedure needs n2 <= n1 (a projection to a lower dimension); got n1={n1}, n2={n2}"
     if P.empty or P.is_empty(tol):
         return "the input polyhedron is empty"
     if P.normals.shape[0] < k:
@@ -339,35 +339,84 @@ def ktuple_candidates(N, d, A, tol: Tolerances = DEFAULT, *, vectorized: bool = 
     return np.vstack(normals), np.concatenate(offsets), counters
 
 
+def _gram_schmidt(W: np.ndarray, complete: int, tol: Tolerances):
+    """Batched Gram-Schmidt, the paper's GS_n: orthonormalise rows, then complete with axes.
+
+    Parameters
+    ----------
+    W : ndarray, shape (B, k, n)
+        k vectors per batch entry.
+    complete : int
+        How many more orthonormal vectors to add, each from the standard axis that forms the
+        greatest angle with the span so far (the paper's choice, for numerical reasons).
+
+    Returns
+    -------
+    Q : ndarray, shape (B, k, n)
+        Orthonormal rows spanning the rows of W (meaningful where ``independent``).
+    C : ndarray, shape (B, complete, n)
+        The completion, orthonormal and orthogonal to Q.
+    independent : ndarray of bool, shape (B,)
+        Whether the k rows were independent (no residual at or below ``tol.rank``).
+    """
+    B, k, n = W.shape
+    Wt = np.ascontiguousarray(W.transpose(1, 0, 2))  # (k, B, n): contiguous per vector
+    Qt = np.zeros_like(Wt)
+    independent = np.ones(B, dtype=bool)
+    for j in range(k):
+        w = Wt[j].copy()
+        for i in range(j):  # modified Gram-Schmidt
+            w -= np.einsum("bn,bn->b", w, Qt[i])[:, None] * Qt[i]
+        norm = np.sqrt(np.einsum("bn,bn->b", w, w))
+        independent &= norm > tol.rank
+        Qt[j] = w / np.maximum(norm, tol.zero)[:, None]
+    Q = Qt.transpose(1, 0, 2)
+    # The squared residual of axis a against the span so far is 1 - sum_j q_j[a]^2; each new
+    # vector u lowers it by u[a]^2. Take the axis with the largest residual each time.
+    res2 = 1.0 - (Q**2).sum(axis=1)  # (B, n)
+    C = np.zeros((B, complete, n))
+    rows = np.arange(B)
+    basis = Q
+    for c in range(complete):
+        axis = np.argmax(res2, axis=1)
+        coef = basis[rows, :, axis]  # (B, j): components of e_axis along the basis
+        u = -(coef[:, :, None] * basis).sum(axis=1)
+        u[rows, axis] += 1.0
+        u /= np.maximum(np.linalg.norm(u, axis=1), tol.zero)[:, None]
+        C[:, c, :] = u
+        res2 -= u**2
+        basis = np.concatenate([basis, u[:, None, :]], axis=1)
+    return Q, C, independent
+
+
 def _ktuple_batch(N, d, A, T, k, tol: Tolerances):
+    """The paper's procedure on a batch of k-tuples ``T`` (B, k); returns (normals, offsets, counts)."""
     n1 = N.shape[1]
     n2 = A.shape[0]
     NT = N[T]  # (B, k, n1)
-    # Gram-Schmidt of the tuple normals, completed to R^n1: Householder QR of NT^T.
-    Q, R = np.linalg.qr(np.transpose(NT, (0, 2, 1)), mode="complete")
-    diag = np.abs(np.diagonal(R, axis1=1, axis2=2))  # (B, k)
-    indep = diag.min(axis=1) > tol.rank
+    # GS_n1: orthonormal Q of the tuple normals and the tangents u_1..u_{n2-1} of the tuple's space S.
+    Q, U, indep = _gram_schmidt(NT, n1 - k, tol)
     counts = {"independent": int(indep.sum())}
-    NT, Q, T = NT[indep], Q[indep], T[indep]
-    U = Q[:, :, k:]  # (B, n1, n2-1): basis of the tuple's affine space
-    AU = A @ U  # (B, n2, n2-1)
-    Us, s, _ = np.linalg.svd(AU, full_matrices=True)
-    smax = np.maximum(1.0, s[:, 0])
-    ok = s[:, -1] > tol.rank * smax
+    NT, Q, U, T = NT[indep], Q[indep], U[indep], T[indep]
+    # PERP_n2: independence of the projected tangents A u_j, and n' orthogonal to all of them.
+    AU = U @ A.T  # (B, n2-1, n2)
+    _, nprime, ok = _gram_schmidt(AU, 1, Tolerances(rank=tol.rank * max(1.0, np.abs(A).max()), zero=tol.zero))
     counts["image_independent"] = int(ok.sum())
-    NT, U, T, Us = NT[ok], U[ok], T[ok], Us[ok]
-    nprime = Us[:, :, -1]  # (B, n2): orthogonal to the columns of A U
-    # One inverse gives both p (n_i . p = d_i, u_j . p = 0) and v_i = -(column i of the inverse).
-    M = np.concatenate([NT, np.transpose(U, (0, 2, 1))], axis=1)  # (B, n1, n1)
-    Minv = np.linalg.inv(M)
-    rhs = np.concatenate([d[T], np.zeros((T.shape[0], n1 - k))], axis=1)
-    p = np.einsum("bij,bj->bi", Minv, rhs)
-    V = -Minv[:, :, :k]  # (B, n1, k)
-    AV = A @ V  # (B, n2, k)
-    side = np.einsum("bi,bik->bk", nprime, AV) / np.maximum(np.linalg.norm(AV, axis=1), tol.zero)
+    NT, Q, T, nprime = NT[ok], Q[ok], T[ok], nprime[ok, 0, :]
+    # With NT = L Q (L lower triangular), p = Q^T L^-1 d solves n_i . p = d_i, u_j . p = 0, and
+    # v_i = -Q^T L^-1 e_i is orthogonal to the other normals and to S, with v_i . n_i = -1 < 0.
+    L = NT @ Q.transpose(0, 2, 1)
+    Linv = np.zeros_like(L)
+    eye = np.eye(k)
+    for j in range(k):  # forward substitution, vectorised over the batch
+        Linv[:, j, :] = (eye[j] - (L[:, j, None, :j] @ Linv[:, :j, :])[:, 0, :]) / L[:, j, j, None]
+    p = (Q.transpose(0, 2, 1) @ (Linv @ d[T][:, :, None]))[:, :, 0]
+    V = -(Q.transpose(0, 2, 1) @ Linv)  # (B, n1, k): columns v_i
+    AV = A @ V
+    side = (nprime[:, None, :] @ AV)[:, 0, :] / np.maximum(np.linalg.norm(AV, axis=1), tol.zero)
     below = np.all(side <= tol.side, axis=1)
     above = ~below & np.all(side >= -tol.side, axis=1)
-    offs = np.einsum("bi,bi->b", nprime, p @ A.T)
+    offs = ((p @ A.T) * nprime).sum(axis=1)
     normals = np.vstack([nprime[below], -nprime[above]])
     offsets = np.concatenate([offs[below], -offs[above]])
     counts["boundary"] = int(below.sum() + above.sum())
@@ -375,7 +424,11 @@ def _ktuple_batch(N, d, A, T, k, tol: Tolerances):
 
 
 def _ktuple_loop(N, d, A, T, k, tol: Tolerances):
-    """The same steps as :func:`_ktuple_batch`, one tuple at a time (benchmark baseline)."""
+    """The same steps one tuple at a time, with LAPACK on each small matrix (benchmark baseline).
+
+    Gram-Schmidt is done by Householder QR here (the same subspaces, another basis), which is how
+    a straightforward per-tuple implementation would be written.
+    """
     n1 = N.shape[1]
     counts = {"independent": 0, "image_independent": 0, "boundary": 0}
     normals, offsets = [], []
@@ -387,7 +440,7 @@ def _ktuple_loop(N, d, A, T, k, tol: Tolerances):
         counts["independent"] += 1
         U = Q[:, k:]
         Us, s, _ = np.linalg.svd(A @ U, full_matrices=True)
-        if s[-1] <= tol.rank * max(1.0, s[0]):
+        if s[-1] <= tol.rank * max(1.0, np.abs(A).max()):
             continue
         counts["image_independent"] += 1
         nprime = Us[:, -1]
@@ -404,8 +457,7 @@ def _ktuple_loop(N, d, A, T, k, tol: Tolerances):
         else:
             continue
         counts["boundary"] += 1
-    n2 = A.shape[0]
-    return (np.array(normals).reshape(-1, n2), np.array(offsets), counts)
+    return np.array(normals).reshape(-1, A.shape[0]), np.array(offsets), counts
 
 
 def _project_ktuple(P: Polyhedron, A: np.ndarray, tol: Tolerances):

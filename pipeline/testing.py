@@ -16,6 +16,7 @@ __all__ = [
     "random_dense_polytope",
     "assert_same_region",
     "region_difference",
+    "containment_gap",
 ]
 
 
@@ -151,3 +152,21 @@ def assert_same_region(P: Polyhedron, Q: Polyhedron, tol: float = 1e-6, what: st
             f"{what} differ (gap {gap:.3g}): {P!r} vs {Q!r}\n"
             f"first:\n{np.round(np.c_[P.normals, P.offsets], 6)}\nsecond:\n{np.round(np.c_[Q.normals, Q.offsets], 6)}"
         )
+
+
+def containment_gap(P: Polyhedron, Q: Polyhedron) -> float:
+    """Largest amount by which either region reaches past a facet of the other (by LP).
+
+    ``max over rows (a, b) of P of  max_{w in Q} a . w - b``, and the same with P and Q swapped.
+    Zero (up to round-off) means mutual containment: the same set, even when one description
+    keeps a near-duplicate row that the other merged. ``inf`` when either reaches infinitely far.
+    """
+    if P.empty or Q.empty:
+        return 0.0 if P.empty == Q.empty else np.inf
+    gap = 0.0
+    for X, Y in ((P, Q), (Q, P)):
+        for a, b in zip(X.normals, X.offsets):
+            gap = max(gap, Y.support(a) - b)
+        for a, b in zip(X.eq_normals, X.eq_offsets):
+            gap = max(gap, Y.support(a) - b, Y.support(-a) + b)
+    return float(gap)

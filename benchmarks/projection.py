@@ -1,0 +1,99 @@
+"""Projection benchmark: the paper's cost table, extended, with every method side by side.
+
+For contacts n and constraints per contact m, a seeded peg-like contact problem
+(:func:`pipeline.testing.random_contact_problem`, kind "peg") is projected into wrench space by
+each method in the same run. Columns: the number of k-tuples the paper's procedure visits, the
+times of ktuple (only up to ``--max-tuples``), lifted dd (only up to ``--max-dd-contacts``) and
+block, their ratios, the facet count and whether all methods that ran gave the same region.
+A second table times the vectorised k-tuple procedure against a plain per-tuple loop.
+
+Run: ``python benchmarks/projection.py`` (or ``make bench``). Times are the best of ``--repeat``
+runs, on one core (BLAS threads are limited to 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from pipeline.projection import ktuple_candidates, project  # noqa: E402
+from pipeline.testing import random_contact_problem, region_difference  # noqa: E402
+
+
+def best_time(fn, repeat):
+    best, out = math.inf, None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def fmt_t(t):
+    if t is None:
+        return "-"
+    return f"{t * 1e3:.1f} ms" if t < 1 else f"{t:.2f} s"
+
+
+def fmt_r(a, b):
+    return f"{a / b:.1f}x" if a is not None and b else "-"
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--contacts", type=int, nargs="+", default=[2, 3, 4, 5, 6, 8, 12])
+    ap.add_argument("--per-contact", type=int, nargs="+", default=[3, 4])
+    ap.add_argument("--max-tuples", type=int, default=200_000, help="skip ktuple above this many k-tuples")
+    ap.add_argument("--max-dd-contacts", type=int, default=8, help="skip lifted dd above this many contacts")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=7)
+    args = ap.parse_args()
+
+    project(*random_contact_problem(np.random.default_rng(0), 2, 3), method="block")  # warm up imports
+    header = f"| n | m | k-tuples | ktuple | dd (lifted) | block | dd / block | ktuple / block | facets | same |"
+    print(header)
+    print("|" + "---|" * (header.count("|") - 1))
+    for n in args.contacts:
+        for m in args.per_contact:
+            P, A = random_contact_problem(np.random.default_rng(args.seed * 1000 + 10 * n + m), n, m, "peg")
+            k = 3 * n - 6 + 1
+            tuples = math.comb(n * m, k) if 0 < k <= n * m else 0
+            t_block, r_block = best_time(lambda: project(P, A, method="block"), args.repeat)
+            regions = [r_block.region]
+            t_dd = t_kt = None
+            if n <= args.max_dd_contacts:
+                t_dd, r_dd = best_time(lambda: project(P, A, method="dd"), 1 if n >= 6 else args.repeat)
+                regions.append(r_dd.region)
+            if 0 < tuples <= args.max_tuples and n >= 2:
+                try:
+                    t_kt, r_kt = best_time(lambda: project(P, A, method="ktuple"), 1 if tuples > 20_000 else args.repeat)
+                    regions.append(r_kt.region)
+                except Exception as exc:  # the procedure refuses inputs where it is not exact
+                    t_kt = None
+                    print(f"<!-- ktuple n={n} m={m}: {exc} -->")
+            same = all(region_difference(regions[0], r) <= 1e-6 for r in regions[1:])
+            facets = r_block.region.normals.shape[0]
+            eqs = r_block.region.eq_normals.shape[0]
+            print(f"| {n} | {m} | {tuples:,} | {fmt_t(t_kt)} | {fmt_t(t_dd)} | {fmt_t(t_block)} | "
+                  f"{fmt_r(t_dd, t_block)} | {fmt_r(t_kt, t_block)} | {facets}{f' (+{eqs} eq)' if eqs else ''} | "
+                  f"{'yes' if same else 'NO'} ({len(regions)} methods) |", flush=True)
+
+    print()
+    print("| k-tuples | vectorised | per-tuple loop | loop / vectorised | same output |")
+    print("|---|---|---|---|---|")
+    P, A = random_contact_problem(np.random.default_rng(args.seed), 4, 4, "peg")  # C(16, 7) = 11,440 tuples
+    t_vec, (nv, ov, cv) = best_time(lambda: ktuple_candidates(P.normals, P.offsets, A), args.repeat)
+    t_loop, (nl, ol, cl) = best_time(lambda: ktuple_candidates(P.normals, P.offsets, A, vectorized=False), 1)
+    same = cv == cl and nv.shape == nl.shape
+    print(f"| {cv['tuples']:,} | {fmt_t(t_vec)} | {fmt_t(t_loop)} | {t_loop / t_vec:.1f}x | {'yes' if same else 'NO'} |")
+
+
+if __name__ == "__main__":
+    main()
