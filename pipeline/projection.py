@@ -371,6 +371,13 @@ def _gram_schmidt(W: np.ndarray, complete: int, tol: Tolerances):
         independent &= norm > tol.rank
         Qt[j] = w / np.maximum(norm, tol.zero)[:, None]
     Q = Qt.transpose(1, 0, 2)
+    return Q, _complete(Q, complete, tol), independent
+
+
+def _complete(Q: np.ndarray, complete: int, tol: Tolerances) -> np.ndarray:
+    """Orthonormal completion of the rows of ``Q`` (B, k, n) by ``complete`` standard axes, each the
+    axis at the greatest angle to the span so far; returns shape (B, complete, n)."""
+    B, k, n = Q.shape
     # The squared residual of axis a against the span so far is 1 - sum_j q_j[a]^2; each new
     # vector u lowers it by u[a]^2. Take the axis with the largest residual each time.
     res2 = 1.0 - (Q**2).sum(axis=1)  # (B, n)
@@ -386,7 +393,7 @@ def _gram_schmidt(W: np.ndarray, complete: int, tol: Tolerances):
         C[:, c, :] = u
         res2 -= u**2
         basis = np.concatenate([basis, u[:, None, :]], axis=1)
-    return Q, C, independent
+    return C
 
 
 def _ktuple_batch(N, d, A, T, k, tol: Tolerances):
@@ -394,10 +401,12 @@ def _ktuple_batch(N, d, A, T, k, tol: Tolerances):
     n1 = N.shape[1]
     n2 = A.shape[0]
     NT = N[T]  # (B, k, n1)
-    # GS_n1: orthonormal Q of the tuple normals and the tangents u_1..u_{n2-1} of the tuple's space S.
-    Q, U, indep = _gram_schmidt(NT, n1 - k, tol)
+    # GS_n1: orthonormal Q of the tuple normals, then (for independent tuples only) the tangents
+    # u_1..u_{n2-1} of the tuple's space S.
+    Q, _, indep = _gram_schmidt(NT, 0, tol)
     counts = {"independent": int(indep.sum())}
-    NT, Q, U, T = NT[indep], Q[indep], U[indep], T[indep]
+    NT, Q, T = NT[indep], Q[indep], T[indep]
+    U = _complete(Q, n1 - k, tol)
     # PERP_n2: independence of the projected tangents A u_j, and n' orthogonal to all of them.
     AU = U @ A.T  # (B, n2-1, n2)
     _, nprime, ok = _gram_schmidt(AU, 1, Tolerances(rank=tol.rank * max(1.0, np.abs(A).max()), zero=tol.zero))
