@@ -10,15 +10,17 @@ lower-dimensional image, ``empty=True`` for an empty input). The methods:
     (``k = n1 - n2 + 1``): independence of the tuple's normals, an orthonormal basis ``u`` of the
     tuple's affine space by Gram-Schmidt completed with the standard axes at the greatest angle
     (the paper's GS), independence of ``A u`` and the normal ``n'`` (the paper's PERP, also by
-    Gram-Schmidt), the sample point ``p`` and the theorem 2 side test on the vectors ``v_i``; then LP redundancy removal. The procedure is exact only when
-    the input is nonempty and full-dimensional, has at least k rows, ``A`` has full row rank and
+    Gram-Schmidt), the sample point ``p`` and the theorem 2 side test on the vectors ``v_i``;
+    then LP redundancy removal. The procedure is exact only when the input is nonempty and
+    full-dimensional, has at least k rows, ``A`` has full row rank and
     the lineality space of ``P`` meets the kernel of ``A`` only at 0 (see :func:`ktuple_exactness`
     for why); otherwise it raises :class:`~pipeline.errors.ProjectionError` saying which
     condition fails, never a wrong answer.
 ``"dd"``
-    Double description through cddlib: H-to-V in R^n1, map the generators, V-to-H in R^n2. The
-    referee: exact (up to floating point) for every input, but the lifted vertex count grows as the
-    product of the per-contact vertex counts.
+    Double description in the lifted space: cddlib's H-to-V in R^n1, the generators mapped by
+    ``A``, the mapped points pruned to the image's vertices by LP, then the V-to-H of
+    :mod:`pipeline.doubledescription` in R^n2. The referee: exact up to floating point for every
+    input, but the lifted vertex count grows as the product of the per-contact vertex counts.
 ``"block"``
     For separable constraints (every row involves the variables of one block only, as contact
     force constraints do), ``A P`` is the Minkowski sum of the blocks' images. Each block is
