@@ -1,0 +1,456 @@
+"""Parts from CAD meshes: loading, validation and repair, and their polyhedral features.
+
+A *part* is a closed, consistently oriented triangle mesh of one solid, in metres (the internal
+length unit), in the part's own frame. :func:`load_part` reads STL, OBJ, PLY, OFF or GLB with
+trimesh, converts the declared unit, merges vertices by position (exporters often split them by
+normal), and validates: degenerate faces, T-junction cracks (welded), winding consistency and
+outward orientation (fixed), watertightness and the number of bodies (checked). Every repair is
+reported in a :class:`MeshRepairWarning` that names the file; a mesh that cannot be used raises
+:class:`~pipeline.errors.MeshError` naming the file and the problem.
+
+:func:`extract_features` turns the mesh into the features point contacts are made of:
+planar polygon faces (coplanar adjacent triangles merged, with outward unit normal and boundary
+edges), sharp edges (between two different polygon faces, with both faces, convexity and
+dihedral angle) and vertices (endpoints of sharp edges). Everything is vectorised over triangles
+and edges, so a tessellated curved surface (a 144-sided peg) costs no Python loop per triangle.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, MeshError
+
+__all__ = ["UNITS", "MeshRepairWarning", "Part", "Features", "load_part", "part_from_arrays", "extract_features"]
+
+#: Length units a mesh file may declare, as metres per unit.
+UNITS = {"m": 1.0, "mm": 1e-3}
+
+#: Readable file endings.
+FORMATS = (".stl", ".obj", ".ply", ".off", ".glb")
+
+
+class MeshRepairWarning(UserWarning):
+    """A mesh was changed on loading (the message says how)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Part:
+    """A validated solid.
+
+    Attributes
+    ----------
+    name : str
+    source : str
+        The file it came from ("" when built from arrays).
+    vertices : ndarray, shape (n, 3)
+        Positions in metres, in the part frame.
+    faces : ndarray of int, shape (t, 3)
+        Triangles, counter-clockwise seen from outside (outward normals).
+    repairs : tuple of str
+        What loading changed.
+    """
+
+    name: str
+    source: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    repairs: tuple = ()
+
+    def trimesh(self):
+        """The part as a ``trimesh.Trimesh`` (no further processing)."""
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Features:
+    """Polyhedral features of a part, in the part frame (metres).
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3)
+        The mesh vertices (features index into them).
+    face_normals : ndarray, shape (F, 3)
+        Outward unit normal of each polygon face.
+    face_offsets : ndarray, shape (F,)
+        ``face_normals[i] . x = face_offsets[i]`` on face i.
+    face_areas : ndarray, shape (F,)
+    triangle_face : ndarray of int, shape (t,)
+        Polygon face of each mesh triangle.
+    face_boundaries : tuple of ndarray, shape (b_i, 2)
+        Vertex-index pairs of each face's boundary edges, oriented counter-clockwise seen from
+        outside (a face with a hole has an outer and an inner loop among them).
+    edges : ndarray of int, shape (E, 2)
+        Sharp edges as vertex-index pairs.
+    edge_faces : ndarray of int, shape (E, 2)
+        The two polygon faces meeting at each edge.
+    edge_convex : ndarray of bool, shape (E,)
+        True where the solid is convex across the edge.
+    edge_angles : ndarray, shape (E,)
+        Angle between the two face normals, radians (0 would be flat).
+    feature_vertices : ndarray of int, shape (V,)
+        Vertices that are endpoints of sharp edges.
+    """
+
+    vertices: np.ndarray
+    face_normals: np.ndarray
+    face_offsets: np.ndarray
+    face_areas: np.ndarray
+    triangle_face: np.ndarray
+    face_boundaries: tuple
+    edges: np.ndarray
+    edge_faces: np.ndarray
+    edge_convex: np.ndarray
+    edge_angles: np.ndarray
+    feature_vertices: np.ndarray
+
+    @property
+    def counts(self) -> dict:
+        """``{"faces": F, "edges": E, "vertices": V}``."""
+        return {"faces": int(self.face_normals.shape[0]), "edges": int(self.edges.shape[0]),
+                "vertices": int(self.feature_vertices.shape[0])}
+
+
+def _warn(repairs: list, source: str, text: str) -> None:
+    repairs.append(text)
+    warnings.warn(f"{source}: {text}", MeshRepairWarning, stacklevel=3)
+
+
+def _boundary_edges(faces: np.ndarray):
+    """Directed edges that belong to one triangle only: (edges (b, 2), owning face (b,), slot (b,))."""
+    directed = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1).reshape(-1, 2)
+    key = np.sort(directed, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    once = counts[inverse.reshape(-1)] == 1
+    idx = np.flatnonzero(once)
+    return directed[idx], idx // 3, idx % 3
+
+
+def _weld_t_junctions(vertices: np.ndarray, faces: np.ndarray, tol: float, max_rounds: int = 20):
+    """Split triangles whose boundary edge has another boundary vertex lying on it.
+
+    A T-junction crack is an edge a-b of one triangle with the vertices of a finer neighbouring
+    edge chain lying on it; splitting a-b at those vertices closes the crack. Returns the new faces
+    and how many triangles were split.
+    """
+    split = 0
+    for _ in range(max_rounds):
+        edges, owner, slot = _boundary_edges(faces)
+        if edges.shape[0] == 0:
+            break
+        bverts = np.unique(edges)
+        a, b = vertices[edges[:, 0]], vertices[edges[:, 1]]
+        ab = b - a
+        length2 = np.einsum("ij,ij->i", ab, ab)
+        P = vertices[bverts]
+        t = np.einsum("ejk,ek->ej", P[None, :, :] - a[:, None, :], ab) / np.maximum(length2[:, None], 1e-300)
+        foot = a[:, None, :] + t[:, :, None] * ab[:, None, :]
+        dist = np.linalg.norm(P[None, :, :] - foot, axis=2)
+        on = (dist <= tol) & (t > 1e-9) & (t < 1 - 1e-9)
+        on &= bverts[None, :] != edges[:, :1]
+        on &= bverts[None, :] != edges[:, 1:]
+        hit = np.flatnonzero(on.any(axis=1))
+        if hit.size == 0:
+            break
+        keep = np.ones(faces.shape[0], dtype=bool)
+        new = []
+        done = set()
+        for e in hit:
+            f = int(owner[e])
+            if f in done:  # one split per triangle per round; the rest next round
+                continue
+            done.add(f)
+            inner = bverts[on[e]][np.argsort(t[e, on[e]])]
+            i, j = edges[e]
+            c = faces[f][(slot[e] + 2) % 3]
+            chain = [i, *inner.tolist(), j]
+            new.extend([chain[q], chain[q + 1], c] for q in range(len(chain) - 1))
+            keep[f] = False
+            split += 1
+        faces = np.vstack([faces[keep], np.array(new, dtype=faces.dtype)])
+    return faces, split
+
+
+def part_from_arrays(vertices, faces, *, name: str = "part", source: str = "", unit: str = "m") -> Part:
+    """Validate and repair a triangle mesh given as arrays (see :func:`load_part`)."""
+    import trimesh
+
+    label = source or name
+    if unit not in UNITS:
+        raise InputError(f"{label}: unit must be one of {', '.join(UNITS)}; got {unit!r}")
+    V = np.asarray(vertices, dtype=float)
+    F = np.asarray(faces)
+    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] < 4:
+        raise MeshError(f"{label}: a solid needs at least 4 vertices of 3 coordinates; got shape {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] < 4:
+        raise MeshError(f"{label}: a solid needs at least 4 triangles; got faces of shape {F.shape}")
+    if not np.all(np.isfinite(V)):
+        raise MeshError(f"{label}: the mesh has non-finite vertex coordinates")
+    if F.min() < 0 or F.max() >= V.shape[0]:
+        raise MeshError(f"{label}: face indices out of range 0..{V.shape[0] - 1}")
+    repairs: list = []
+    V = V * UNITS[unit]
+    size = float(np.ptp(V, axis=0).max())
+    if size <= 0:
+        raise MeshError(f"{label}: the mesh has no extent")
+    mesh = trimesh.Trimesh(V, F, process=False)
+    n_before = mesh.vertices.shape[0]
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    if mesh.vertices.shape[0] < n_before:
+        _warn(repairs, label, f"merged {n_before - mesh.vertices.shape[0]} duplicate vertices by position")
+    good = mesh.nondegenerate_faces(height=1e-9 * size)
+    if not np.all(good):
+        mesh.update_faces(good)
+        mesh.remove_unreferenced_vertices()
+        _warn(repairs, label, f"removed {int((~good).sum())} degenerate faces")
+    if not mesh.is_watertight:
+        faces, split = _weld_t_junctions(np.asarray(mesh.vertices), np.asarray(mesh.faces), 1e-7 * size)
+        if split:
+            mesh = trimesh.Trimesh(np.asarray(mesh.vertices), faces, process=False)
+            _warn(repairs, label, f"welded T-junction cracks by splitting {split} triangles")
+    if not mesh.is_watertight:
+        open_edges = _boundary_edges(np.asarray(mesh.faces))[0].shape[0]
+        raise MeshError(f"{label}: the mesh is not closed ({open_edges} open edges remain after repair)")
+    bodies = mesh.split(only_watertight=False)
+    if len(bodies) != 1:
+        raise MeshError(f"{label}: the mesh has {len(bodies)} separate bodies; a part must be one solid")
+    if not mesh.is_winding_consistent:
+        trimesh.repair.fix_winding(mesh)
+        _warn(repairs, label, "made the triangle winding consistent")
+    if mesh.volume < 0:
+        mesh.invert()
+        _warn(repairs, label, "flipped the mesh so that normals point outwards")
+    if not mesh.is_winding_consistent or mesh.volume <= 1e-12 * size**3:
+        raise MeshError(f"{label}: the mesh does not enclose a volume (is it flat or self-intersecting?)")
+    return Part(name, source, np.array(mesh.vertices, dtype=float), np.array(mesh.faces, dtype=np.int64), tuple(repairs))
+
+
+def load_part(path, unit: str, name: str | None = None) -> Part:
+    """Load a mesh file as a validated part.
+
+    Parameters
+    ----------
+    path : str or Path
+        STL, OBJ, PLY, OFF or GLB.
+    unit : {"mm", "m"}
+        The file's length unit; the part is converted to metres.
+    name : str, optional
+        Defaults to the file's stem.
+
+    Raises
+    ------
+    MeshError
+        The file is missing or unreadable, or the mesh cannot be made a single closed solid.
+    InputError
+        An unknown unit.
+    """
+    import trimesh
+
+    path = Path(path)
+    if path.suffix.lower() not in FORMATS:
+        raise MeshError(f"{path}: unsupported format {path.suffix or '(none)'}; use one of {', '.join(FORMATS)}")
+    if not path.is_file():
+        raise MeshError(f"{path}: no such file")
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise MeshError(f"{path}: cannot read the mesh ({type(exc).__name__}: {exc})") from exc
+    if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
+        raise MeshError(f"{path}: the file holds no triangles")
+    return part_from_arrays(mesh.vertices, mesh.faces, name=name or path.stem, source=str(path), unit=unit)
+
+
+def _group_triangles(adj, angles, flat_tol, t):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    flat = angles < flat_tol
+    graph = coo_matrix((np.ones(int(flat.sum())), (adj[flat, 0], adj[flat, 1])), shape=(t, t))
+    return connected_components(graph, directed=False)[1]
+
+
+def extract_features(part: Part, angle_tol: float = 1e-3, planar_tol: float = 1e-4) -> Features:
+    """The part's polygon faces, sharp edges and vertices.
+
+    Parameters
+    ----------
+    part : Part
+    angle_tol : float
+        Adjacent triangles whose normals differ by less than this (radians) are one planar face.
+        The default, 1e-3 rad (0.06 degrees), absorbs the warp that rounded file coordinates
+        leave in flat quads (1e-6 to 1e-4 rad measured on the Factory meshes) and stays below
+        the steps of CAD tessellations of curved surfaces (2.5 degrees on the 144-sided peg).
+    planar_tol : float
+        A merged face whose vertices leave its plane by more than this times the part's size is
+        not planar (a fine tessellation merged step by step); its triangles are then grouped with
+        a strict angle (1e-9 rad) instead. The default leaves room for coordinates rounded to
+        1e-6 (OBJ files in metres) on parts of a few centimetres.
+
+    Returns
+    -------
+    Features
+    """
+    mesh = part.trimesh()
+    t = mesh.faces.shape[0]
+    adj = mesh.face_adjacency  # (p, 2) triangle pairs sharing an edge
+    adj_edges = mesh.face_adjacency_edges  # (p, 2) the shared edge's vertices
+    angles = mesh.face_adjacency_angles
+    size = float(np.ptp(mesh.vertices, axis=0).max())
+    tri_face = _group_triangles(adj, angles, angle_tol, t)
+    # Planarity check per group: distance of every triangle's vertices from its group's mean plane.
+    area = mesh.area_faces
+    n_groups = tri_face.max() + 1
+    gn = np.zeros((n_groups, 3))
+    np.add.at(gn, tri_face, mesh.face_normals * area[:, None])
+    gn /= np.linalg.norm(gn, axis=1)[:, None]
+    gc = np.zeros((n_groups, 3))
+    np.add.at(gc, tri_face, mesh.triangles_center * area[:, None])
+    gc /= np.bincount(tri_face, weights=area, minlength=n_groups)[:, None]
+    height = np.abs(np.einsum("tkj,tj->tk", mesh.triangles - gc[tri_face][:, None, :], gn[tri_face])).max(axis=1)
+    bad_group = np.zeros(n_groups, dtype=bool)
+    np.maximum.at(bad_group, tri_face, height > planar_tol * size)
+    if bad_group.any():
+        strict = _group_triangles(adj, angles, 1e-9, t)
+        bad_tri = bad_group[tri_face]
+        tri_face = np.where(bad_tri, n_groups + strict, tri_face)
+    _, tri_face = np.unique(tri_face, return_inverse=True)
+    tri_face = _merge_touching_coplanar(mesh, tri_face, angle_tol, planar_tol * size)
+    n_faces = int(tri_face.max()) + 1
+    flat = tri_face[adj[:, 0]] == tri_face[adj[:, 1]]
+    # Face normal: area-weighted mean of its triangles' normals (they agree within angle_tol).
+    normals = np.zeros((n_faces, 3))
+    np.add.at(normals, tri_face, mesh.face_normals * area[:, None])
+    face_area = np.bincount(tri_face, weights=area, minlength=n_faces)
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    centroid = np.zeros((n_faces, 3))
+    np.add.at(centroid, tri_face, mesh.triangles_center * area[:, None])
+    centroid /= face_area[:, None]
+    offsets = np.einsum("ij,ij->i", normals, centroid)
+    sharp = ~flat
+    mesh_edges = np.sort(adj_edges[sharp], axis=1)
+    mesh_edge_faces = np.sort(tri_face[adj[sharp]], axis=1)
+    edges, edge_faces, chain = _merge_collinear(mesh_edges, mesh_edge_faces, mesh.vertices.shape[0])
+    first = np.unique(chain, return_index=True)[1]
+    edge_convex = np.asarray(mesh.face_adjacency_convex)[sharp][first]
+    edge_angles = angles[sharp][first]
+    # Boundary edges of each polygon face: triangle edges whose neighbour lies in another face,
+    # kept in the triangle's (counter-clockwise from outside) direction.
+    directed = np.stack([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]], axis=1).reshape(-1, 2)
+    owner = np.repeat(np.arange(t), 3)
+    sharp_keys = {(int(a), int(b)) for a, b in mesh_edges}
+    key = np.sort(directed, axis=1)
+    on_boundary = np.fromiter(((int(a), int(b)) in sharp_keys for a, b in key), dtype=bool, count=key.shape[0])
+    bf = tri_face[owner[on_boundary]]
+    bd = directed[on_boundary]
+    order = np.argsort(bf, kind="stable")
+    splits = np.searchsorted(bf[order], np.arange(n_faces + 1))
+    boundaries = tuple(bd[order][splits[i]:splits[i + 1]] for i in range(n_faces))
+    return Features(
+        vertices=np.asarray(mesh.vertices),
+        face_normals=normals,
+        face_offsets=offsets,
+        face_areas=face_area,
+        triangle_face=tri_face,
+        face_boundaries=boundaries,
+        edges=edges,
+        edge_faces=edge_faces,
+        edge_convex=edge_convex,
+        edge_angles=edge_angles,
+        feature_vertices=np.unique(edges),
+    )
+
+
+def _merge_touching_coplanar(mesh, tri_face: np.ndarray, angle_tol: float, dist_tol: float) -> np.ndarray:
+    """Join polygon faces that lie in one plane and share a vertex.
+
+    Coplanar pieces of one face can meet at vertices only (a T-junction inside a face of a
+    subdivided export); for contacts they are one planar face. Coplanar faces that do not touch
+    (two separate studs) stay apart.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = int(tri_face.max()) + 1
+    area = mesh.area_faces
+    normal = np.zeros((n, 3))
+    np.add.at(normal, tri_face, mesh.face_normals * area[:, None])
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    point = mesh.vertices[mesh.faces[np.unique(tri_face, return_index=True)[1], 0]]
+    offset = np.einsum("ij,ij->i", normal, point)
+    rows = np.repeat(tri_face, 3)
+    inc = coo_matrix((np.ones(rows.size), (rows, mesh.faces.reshape(-1))), shape=(n, mesh.vertices.shape[0])).tocsr()
+    inc.data[:] = 1.0
+    touching = (inc @ inc.T).tocoo()
+    i, j = touching.row, touching.col
+    sel = i < j
+    i, j = i[sel], j[sel]
+    # Same plane: the smaller face's vertices lie within dist_tol of the larger face's plane, and
+    # the normals agree in direction (slivers from welded cracks have inaccurate normals, so
+    # the test is on distances, not angles).
+    face_area = np.bincount(tri_face, weights=area, minlength=n)
+    cand = np.flatnonzero(np.einsum("ij,ij->i", normal[i], normal[j]) > 0.5)
+    order = np.argsort(tri_face, kind="stable")
+    starts = np.searchsorted(tri_face[order], np.arange(n + 1))
+    same = np.zeros(i.size, dtype=bool)
+    for c in cand:
+        big, small = (i[c], j[c]) if face_area[i[c]] >= face_area[j[c]] else (j[c], i[c])
+        pts = mesh.triangles[order[starts[small]:starts[small + 1]]].reshape(-1, 3)
+        same[c] = np.abs(pts @ normal[big] - offset[big]).max() <= dist_tol
+    if not same.any():
+        return tri_face
+    graph = coo_matrix((np.ones(int(same.sum())), (i[same], j[same])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    return label[tri_face]
+
+
+def _merge_collinear(edges: np.ndarray, faces: np.ndarray, n_vertices: int):
+    """Merge chains of mesh edges between the same two planar faces into single feature edges.
+
+    Two planes meet in one line, so mesh edges with the same face pair that share a vertex are
+    pieces of one straight edge (subdivided meshes split edges into many). Returns the feature
+    edges (endpoint pairs), their face pairs and, for every mesh edge, the feature edge it joined.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    m = edges.shape[0]
+    if m == 0:
+        return edges, faces, np.zeros(0, dtype=int)
+    # Key each mesh edge end as (vertex, face pair); ends with the same key belong to one chain.
+    _, pair_id = np.unique(faces, axis=0, return_inverse=True)
+    ends = np.concatenate([edges[:, 0], edges[:, 1]]).astype(np.int64) + n_vertices * np.concatenate([pair_id, pair_id])
+    _, end_id = np.unique(ends, return_inverse=True)
+    ids = np.concatenate([np.arange(m), np.arange(m)])
+    graph = coo_matrix((np.ones(2 * m), (ids, m + end_id)), shape=(m + end_id.max() + 1,) * 2)
+    _, label = connected_components(graph, directed=False)
+    _, chain = np.unique(label[:m], return_inverse=True)
+    # A chain's endpoints are the vertices that occur once among its mesh edges.
+    key = np.concatenate([chain, chain]).astype(np.int64) * n_vertices + np.concatenate([edges[:, 0], edges[:, 1]])
+    uniq, counts = np.unique(key, return_counts=True)
+    tips = uniq[counts == 1]
+    tip_chain, tip_vertex = tips // n_vertices, tips % n_vertices
+    n_chains = int(chain.max()) + 1
+    out = np.full((n_chains, 2), -1, dtype=np.int64)
+    order = np.argsort(tip_chain, kind="stable")
+    tip_chain, tip_vertex = tip_chain[order], tip_vertex[order]
+    start = np.searchsorted(tip_chain, np.arange(n_chains))
+    ok = np.bincount(tip_chain, minlength=n_chains) == 2
+    out[ok, 0] = tip_vertex[start[ok]]
+    out[ok, 1] = tip_vertex[start[ok] + 1]
+    # A chain without two tips (a closed loop cannot be straight) keeps its mesh edges as they are.
+    if not ok.all():
+        loose = np.flatnonzero(~ok[chain])
+        chain = chain.copy()
+        chain[loose] = n_chains + np.arange(loose.size)
+        out = np.vstack([out, edges[loose]])
+        ok = np.concatenate([ok, np.ones(loose.size, dtype=bool)])
+    chain_faces = np.zeros((out.shape[0], 2), dtype=faces.dtype)
+    chain_faces[chain] = faces  # every mesh edge of a chain has the chain's face pair
+    remap = np.cumsum(ok) - 1
+    return np.sort(out[ok], axis=1), chain_faces[ok], remap[chain]
