@@ -96,6 +96,11 @@ class Features:
         Angle between the two face normals, radians (0 would be flat).
     feature_vertices : ndarray of int, shape (V,)
         Vertices that are endpoints of sharp edges.
+    vertex_edge_ptr, vertex_edges : ndarray of int, shapes (V + 1,) and (2E,)
+        Incident sharp edges of feature vertex ``feature_vertices[i]``:
+        ``vertex_edges[vertex_edge_ptr[i]:vertex_edge_ptr[i + 1]]`` (compressed rows).
+    vertex_face_ptr, vertex_faces : ndarray of int
+        Incident polygon faces of each feature vertex, in the same layout.
     """
 
     vertices: np.ndarray
@@ -109,6 +114,18 @@ class Features:
     edge_convex: np.ndarray
     edge_angles: np.ndarray
     feature_vertices: np.ndarray
+    vertex_edge_ptr: np.ndarray
+    vertex_edges: np.ndarray
+    vertex_face_ptr: np.ndarray
+    vertex_faces: np.ndarray
+
+    def incident_edges(self, i: int) -> np.ndarray:
+        """Sharp edges (indices into ``edges``) at feature vertex ``i``."""
+        return self.vertex_edges[self.vertex_edge_ptr[i]:self.vertex_edge_ptr[i + 1]]
+
+    def incident_faces(self, i: int) -> np.ndarray:
+        """Polygon faces at feature vertex ``i``."""
+        return self.vertex_faces[self.vertex_face_ptr[i]:self.vertex_face_ptr[i + 1]]
 
     @property
     def counts(self) -> dict:
@@ -351,6 +368,13 @@ def extract_features(part: Part, angle_tol: float = 1e-3, planar_tol: float = 1e
     order = np.argsort(bf, kind="stable")
     splits = np.searchsorted(bf[order], np.arange(n_faces + 1))
     boundaries = tuple(bd[order][splits[i]:splits[i + 1]] for i in range(n_faces))
+    fv = np.unique(edges)
+    slot = np.full(mesh.vertices.shape[0], -1)
+    slot[fv] = np.arange(fv.size)
+    ve_ptr, ve = _compressed(slot[edges.reshape(-1)], np.repeat(np.arange(edges.shape[0]), 2), fv.size)
+    tri_v = mesh.faces.reshape(-1)
+    at_feature = slot[tri_v] >= 0
+    vf_ptr, vf = _compressed(slot[tri_v][at_feature], np.repeat(tri_face, 3)[at_feature], fv.size)
     return Features(
         vertices=np.asarray(mesh.vertices),
         face_normals=normals,
@@ -362,8 +386,19 @@ def extract_features(part: Part, angle_tol: float = 1e-3, planar_tol: float = 1e
         edge_faces=edge_faces,
         edge_convex=edge_convex,
         edge_angles=edge_angles,
-        feature_vertices=np.unique(edges),
+        feature_vertices=fv,
+        vertex_edge_ptr=ve_ptr,
+        vertex_edges=ve,
+        vertex_face_ptr=vf_ptr,
+        vertex_faces=vf,
     )
+
+
+def _compressed(keys: np.ndarray, values: np.ndarray, n: int):
+    """Group ``values`` by ``keys`` in 0..n-1 into compressed rows (ptr (n + 1,), sorted unique values)."""
+    pairs = np.unique(np.stack([keys, values], axis=1), axis=0) if keys.size else np.zeros((0, 2), dtype=int)
+    ptr = np.searchsorted(pairs[:, 0], np.arange(n + 1))
+    return ptr, pairs[:, 1]
 
 
 def _merge_touching_coplanar(mesh, tri_face: np.ndarray, angle_tol: float, dist_tol: float) -> np.ndarray:

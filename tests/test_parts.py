@@ -47,6 +47,11 @@ def test_agh_polyhedra(name, faces, edges, vertices, concave):
         tris = part.faces[f.triangle_face == i]
         np.testing.assert_allclose(part.vertices[tris] @ f.face_normals[i], f.face_offsets[i], atol=1e-9)
     assert euler(f) == 2  # genus 0 pegs; the boxes have genus 1 and two annular faces: 2 - 2 + 2
+    # Every vertex of these polyhedra has three edges and three faces; an edge's faces meet at its ends.
+    for i in range(vertices):
+        assert f.incident_edges(i).size == 3 and f.incident_faces(i).size == 3
+        for e in f.incident_edges(i):
+            assert set(f.edge_faces[e]) <= set(f.incident_faces(i))
 
 
 def test_units_are_converted_to_metres():
@@ -85,8 +90,11 @@ def test_subdivided_edges_are_merged_into_straight_feature_edges(name):
 
 
 def test_t_junction_cracks_are_welded():
-    with pytest.warns(MeshRepairWarning, match="welded T-junction cracks"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         part = load_part(FACTORY / "factory_round_hole_8mm_subdiv_3x.obj", "m")
+    messages = [str(w.message) for w in caught if issubclass(w.category, MeshRepairWarning)]
+    assert any("welded T-junction cracks by splitting 4 triangles" in m for m in messages), messages
     assert part.trimesh().is_watertight
     f = extract_features(part)
     horizontal = np.abs(f.face_normals[:, 2]) < 1e-3
