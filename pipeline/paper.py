@@ -176,3 +176,55 @@ def reproduce(mu: float = 0.25, L: float = 1.0, r: float = 1.0) -> dict:
         "paper_facets": PAPER_SECTION5_FACETS.tolist(),
     }
     return {"section2": section2, "section5": section5}
+
+
+def square_peg_meshes(side: float = 2.0, peg_length: float = 8.0, frame_height: float = 4.0,
+                      block_side: float = 6.0, block_height: float = 4.0, hole_depth: float = 3.0,
+                      clearance: float = 0.0):
+    """The paper's figure-4 square peg and its blind hole, as triangle meshes (model units).
+
+    Peg: cross-section ``side`` x ``side``, axis y (the paper's frame: contact points at y = -4),
+    its frame origin ``frame_height`` above its base, so the base is the plane y = -frame_height.
+    Block: ``block_side`` x ``block_side`` x ``block_height`` (height along y), top face y = 0, with a
+    blind hole of cross-section ``side + 2 clearance`` and depth ``hole_depth``, centred on the y axis.
+    Both in one frame: the assembled nominal pose has the peg's base at the hole's rim when the peg
+    frame sits at y = frame_height.
+
+    Returns
+    -------
+    (peg_vertices, peg_faces), (block_vertices, block_faces)
+        Vertices (n, 3), triangles (t, 3) with outward normals.
+    """
+    h = side / 2
+    peg_v = np.array([[x, y, z] for y in (-frame_height, peg_length - frame_height) for x in (-h, h) for z in (-h, h)])
+    # Vertex k = 4 * (y index) + 2 * (x index) + (z index).
+    quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
+    peg_f = _triangulate(quads)
+    H, g = block_side / 2, h + clearance
+    top, bottom, floor = 0.0, -block_height, -hole_depth
+    outer_top = [(-H, top, -H), (H, top, -H), (H, top, H), (-H, top, H)]
+    outer_bot = [(x, bottom, z) for x, _, z in outer_top]
+    rim = [(-g, top, -g), (g, top, -g), (g, top, g), (-g, top, g)]
+    hole_bot = [(x, floor, z) for x, _, z in rim]
+    blk_v = np.array(outer_top + outer_bot + rim + hole_bot, dtype=float)
+    OT, OB, R, HB = 0, 4, 8, 12
+    quads = [
+        (OB + 0, OB + 1, OB + 2, OB + 3),  # bottom (normal -y)
+        *[(OT + i, OT + (i + 1) % 4, OB + (i + 1) % 4, OB + i) for i in range(4)],  # outer sides
+        *[(OT + i, R + i, R + (i + 1) % 4, OT + (i + 1) % 4) for i in range(4)],  # top ring (normal +y)
+        *[(R + i, HB + i, HB + (i + 1) % 4, R + (i + 1) % 4) for i in range(4)],  # hole walls (inward)
+        (HB + 3, HB + 2, HB + 1, HB + 0),  # hole floor (normal +y)
+    ]
+    blk_f = _triangulate(quads)
+    return (peg_v, _outward(peg_v, peg_f)), (blk_v, _outward(blk_v, blk_f))
+
+
+def _triangulate(quads):
+    return np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))], dtype=np.int64)
+
+
+def _outward(V, F):
+    """Flip the whole mesh if its signed volume is negative (keeps the hand-written winding honest)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    volume = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6
+    return F if volume > 0 else F[:, ::-1].copy()

@@ -1,0 +1,278 @@
+"""Nominal insertion trajectories: the pose ``insertor2container`` as a function of s in [0, 1].
+
+Frames: ``insertor`` (the insertor part's mesh frame) and ``container`` (the container's mesh frame).
+A pose ``A2B`` maps coordinates in frame A to frame B: ``x_B = R x_A + p``. The trajectory is a
+straight line in translation and a geodesic (slerp) in rotation between a start and a goal pose.
+Its twist ``[v, w]`` (translation first) is the derivative with respect to s, in the container
+frame, with ``v`` the velocity of the insertor frame origin.
+
+:func:`nominal_trajectory` computes the trajectory from the parts' symmetry, as the paper's CAD
+planner does: each part's axis is its principal axis of inertia with the most distinct moment; the
+container's cavity is found by intersecting its axis line with its triangles; the insertor is
+centred on that line, starts clear of the opening and ends seated on the cavity floor (blind hole)
+or at a given depth (through hole).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError, MeshError
+from .parts import Part
+from .polyhedron import check_matrix, check_vector
+
+__all__ = ["Pose", "Trajectory", "Cavity", "part_axis", "find_cavity", "nominal_trajectory"]
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    """A rigid transform ``A2B``: ``x_B = rotation @ x_A + translation``.
+
+    Attributes
+    ----------
+    rotation : ndarray, shape (3, 3)
+        Proper rotation matrix.
+    translation : ndarray, shape (3,)
+        Metres.
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+
+    def __post_init__(self):
+        R = check_matrix(self.rotation, "rotation", rows=3, cols=3)
+        if not (np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0):
+            raise InputError("rotation must be a proper rotation matrix (orthonormal, determinant +1)")
+        object.__setattr__(self, "rotation", R)
+        object.__setattr__(self, "translation", check_vector(self.translation, "translation", size=3))
+
+    @classmethod
+    def identity(cls) -> "Pose":
+        return cls(np.eye(3), np.zeros(3))
+
+    def apply(self, points) -> np.ndarray:
+        """Transform points, shape (..., 3), from frame A to frame B."""
+        return np.asarray(points, dtype=float) @ self.rotation.T + self.translation
+
+    def matrix(self) -> np.ndarray:
+        """The 4 x 4 homogeneous matrix."""
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.rotation, self.translation
+        return T
+
+    def to_dict(self) -> dict:
+        return {"rotation": self.rotation.tolist(), "translation": self.translation.tolist()}
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Straight-line insertion ``insertor2container(s)``, s in [0, 1].
+
+    Attributes
+    ----------
+    start, goal : Pose
+        ``insertor2container`` at s = 0 and s = 1.
+    """
+
+    start: Pose
+    goal: Pose
+
+    def pose(self, s: float) -> Pose:
+        """``insertor2container`` at parameter s (clipped to [0, 1])."""
+        from scipy.spatial.transform import Rotation, Slerp
+
+        s = float(np.clip(s, 0.0, 1.0))
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([self.start.rotation, self.goal.rotation]))
+        R = slerp([s]).as_matrix()[0]
+        return Pose(R, (1 - s) * self.start.translation + s * self.goal.translation)
+
+    def twist(self, s: float = 0.0) -> np.ndarray:
+        """``[v, w]`` = d/ds of the pose, in the container frame (constant along the line).
+
+        Returns
+        -------
+        ndarray, shape (6,)
+            ``v`` in metres per unit s (velocity of the insertor frame origin), ``w`` in radians per
+            unit s.
+        """
+        from scipy.spatial.transform import Rotation
+
+        w = Rotation.from_matrix(self.goal.rotation @ self.start.rotation.T).as_rotvec()
+        return np.concatenate([self.goal.translation - self.start.translation, w])
+
+    @property
+    def length(self) -> float:
+        """Distance travelled by the insertor frame origin, metres."""
+        return float(np.linalg.norm(self.goal.translation - self.start.translation))
+
+    def to_dict(self) -> dict:
+        return {"start": self.start.to_dict(), "goal": self.goal.to_dict()}
+
+
+@dataclass(frozen=True)
+class Cavity:
+    """The container's cavity along its axis.
+
+    Attributes
+    ----------
+    axis : ndarray, shape (3,)
+        Unit vector in the container frame pointing out of the opening.
+    point : ndarray, shape (3,)
+        A point of the axis line (the container's centroid), container frame.
+    opening : float
+        Axis coordinate (``axis . x``) of the opening face.
+    floor : float or None
+        Axis coordinate of the cavity floor for a blind hole; None for a through hole.
+    far_side : float
+        Axis coordinate of the container's far end.
+    """
+
+    axis: np.ndarray
+    point: np.ndarray
+    opening: float
+    floor: float | None
+    far_side: float
+
+    @property
+    def through(self) -> bool:
+        return self.floor is None
+
+
+def part_axis(part: Part, tol: float = 1e-3) -> np.ndarray:
+    """The part's symmetry axis: its principal axis of inertia with the most distinct moment.
+
+    Raises
+    ------
+    MeshError
+        When the three principal moments are equal within ``tol`` (relative), so no axis stands out.
+    """
+    mesh = part.trimesh()
+    moments = np.asarray(mesh.principal_inertia_components, dtype=float)
+    vectors = np.asarray(mesh.principal_inertia_vectors, dtype=float)
+    gaps = [min(abs(moments[i] - moments[j]) for j in range(3) if j != i) for i in range(3)]
+    k = int(np.argmax(gaps))
+    if gaps[k] <= tol * max(abs(moments).max(), 1e-300):
+        raise MeshError(f"{part.source or part.name}: the principal moments of inertia are equal, so the part has "
+                        "no distinct axis; give the insertion axis in the configuration")
+    return vectors[k] / np.linalg.norm(vectors[k])
+
+
+def _line_hits(triangles: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Parameters t where the line ``origin + t direction`` crosses the triangles (Moller-Trumbore)."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    e1, e2 = b - a, c - a
+    pvec = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, pvec)
+    ok = np.abs(det) > 1e-18
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tvec = origin - a
+    u = np.einsum("ij,ij->i", tvec, pvec) * inv
+    qvec = np.cross(tvec, e1)
+    v = (qvec @ direction) * inv
+    t = np.einsum("ij,ij->i", e2, qvec) * inv
+    hit = ok & (u >= -1e-12) & (v >= -1e-12) & (u + v <= 1 + 1e-12)
+    return np.unique(np.round(t[hit], 12))
+
+
+def find_cavity(container: Part, axis=None) -> Cavity:
+    """Locate the cavity on the container's axis line (through its centroid).
+
+    Parameters
+    ----------
+    container : Part
+    axis : array-like, shape (3,), optional
+        Default: :func:`part_axis` of the container.
+
+    Raises
+    ------
+    MeshError
+        When the axis line passes through material at both ends (no opening along the axis).
+    """
+    mesh = container.trimesh()
+    a = part_axis(container) if axis is None else check_vector(axis, "axis", size=3)
+    a = a / np.linalg.norm(a)
+    centre = np.asarray(mesh.center_mass, dtype=float)
+    proj = mesh.vertices @ a
+    lo, hi = float(proj.min()), float(proj.max())
+    size = hi - lo
+    hits = _line_hits(mesh.triangles, centre - (centre @ a) * a, a)  # axis coordinates of crossings
+    eps = 1e-9 * max(size, 1.0)
+    if hits.size == 0:
+        return Cavity(a, centre, hi, None, lo)
+    top_open = hits.max() < hi - eps
+    bottom_open = hits.min() > lo + eps
+    if top_open:
+        return Cavity(a, centre, hi, float(hits.max()), lo)
+    if bottom_open:
+        return Cavity(-a, centre, -lo, float(-hits.min()), -hi)
+    raise MeshError(f"{container.source or container.name}: the container's axis line meets material at both ends, "
+                    "so no cavity opens along it; give the trajectory in the configuration")
+
+
+def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector u to unit vector v."""
+    from scipy.spatial.transform import Rotation
+
+    axis = np.cross(u, v)
+    s, c = np.linalg.norm(axis), float(np.clip(u @ v, -1.0, 1.0))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix()
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
+
+
+def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None = None,
+                       clearance_start: float | None = None, cavity: Cavity | None = None) -> Trajectory:
+    """The straight insertion along the container's cavity axis.
+
+    Parameters
+    ----------
+    insertor, container : Part
+        In their own mesh frames; if the two frames roughly agree (a CAD assembly), the insertor's
+        orientation about and along its axis is kept as close to the given one as possible.
+    depth : float, optional
+        Metres past the opening that the insertor's leading end reaches at s = 1. Default: the floor
+        of a blind hole, the far side of a through hole. A depth beyond a blind hole's floor is an
+        error.
+    clearance_start : float, optional
+        Metres between the leading end and the opening at s = 0; default 10% of the insertor's length.
+    cavity : Cavity, optional
+        Default: :func:`find_cavity`.
+
+    Returns
+    -------
+    Trajectory
+        ``insertor2container`` from clear of the opening to the goal, without rotation.
+    """
+    cav = find_cavity(container) if cavity is None else cavity
+    a_ins = part_axis(insertor)
+    ins_mesh = insertor.trimesh()
+    # Point the insertor's axis along the cavity axis with the smaller turn (frames of an assembly).
+    target = cav.axis if a_ins @ cav.axis >= 0 else -cav.axis
+    R = _rotation_between(a_ins, target)
+    verts = insertor.vertices @ R.T
+    centroid = np.asarray(ins_mesh.center_mass) @ R.T
+    # Leading end: the insertor's extreme point against the cavity axis (it enters first).
+    along = verts @ cav.axis
+    leading, trailing = float(along.min()), float(along.max())
+    length = trailing - leading
+    gap = 0.1 * length if clearance_start is None else float(clearance_start)
+    if gap < 0:
+        raise InputError(f"clearance_start must be nonnegative; got {clearance_start!r}")
+    if depth is None:
+        goal_level = cav.floor if cav.floor is not None else cav.far_side
+    else:
+        if depth <= 0:
+            raise InputError(f"depth must be positive; got {depth!r}")
+        goal_level = cav.opening - float(depth)
+        if cav.floor is not None and goal_level < cav.floor - 1e-12:
+            raise InputError(f"depth {depth} goes past the blind hole's floor ({cav.opening - cav.floor:.6g} deep)")
+    # Lateral: the insertor's centroid on the cavity axis line.
+    lateral = (cav.point - (cav.point @ cav.axis) * cav.axis) - (centroid - (centroid @ cav.axis) * cav.axis)
+    start_p = lateral + (cav.opening + gap - leading) * cav.axis
+    goal_p = lateral + (goal_level - leading) * cav.axis
+    return Trajectory(Pose(R, start_p), Pose(R, goal_p))
