@@ -2,6 +2,7 @@
 
 ``pipeline paper``     recompute the paper's worked examples (sections 2, 4 and 5).
 ``pipeline project``   project a polyhedron given as JSON (``{"N": ..., "d": ..., "A": ...}``).
+``pipeline trajectory`` the nominal trajectory of a configuration file.
 
 Errors of the project's own are printed as one line on stderr, without a traceback, with exit
 status 2.
@@ -99,6 +100,33 @@ def _cmd_project(args) -> int:
     return 0
 
 
+def _cmd_trajectory(args) -> int:
+    import warnings
+
+    from .config import build_parts, build_trajectory, load_config
+    from .parts import MeshRepairWarning
+
+    config = load_config(args.config)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MeshRepairWarning)
+        insertor, container = build_parts(config)
+    for w in caught:
+        print(f"pipeline: repaired: {w.message}", file=sys.stderr)
+    traj = build_trajectory(config, insertor, container)
+    samples = [{"s": s, "pose": traj.pose(s).to_dict()} for s in np.linspace(0.0, 1.0, args.samples)]
+    data = {"config": str(config.source), "name": config.name, "frame": "insertor2container",
+            "twist": traj.twist().tolist(), "length": traj.length, "trajectory": traj.to_dict(), "samples": samples}
+    if args.json:
+        print(json.dumps(data, indent=2))
+        return 0
+    print(f"{config.name}: insertor2container, straight line of {traj.length * 1e3:.3f} mm")
+    print(f"  twist [v; w] per unit s (container frame): {np.round(traj.twist(), 6).tolist()}")
+    for sample in samples:
+        t = np.round(np.array(sample["pose"]["translation"]) * 1e3, 4) + 0.0
+        print(f"  s = {sample['s']:.3f}: translation {t.tolist()} mm")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pipeline", description="Plan the forces of robotic insertions from CAD.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -113,6 +141,11 @@ def _parser() -> argparse.ArgumentParser:
     pj.add_argument("--method", default="auto", help="auto, ktuple, dd or block (default auto)")
     pj.add_argument("-o", "--output", help="write the result here (atomically) instead of printing it")
     pj.set_defaults(func=_cmd_project)
+    pt = sub.add_parser("trajectory", help="the nominal trajectory of a configuration (YAML)")
+    pt.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
+    pt.add_argument("--samples", type=int, default=5, help="poses to print along the trajectory (default 5)")
+    pt.add_argument("--json", action="store_true", help="print JSON instead of a summary")
+    pt.set_defaults(func=_cmd_trajectory)
     return p
 
 

@@ -1,0 +1,189 @@
+"""Configuration files (YAML): which parts, in which units, and how the nominal trajectory is made.
+
+Format (paths are relative to the configuration file)::
+
+    name: square peg-in-hole, paper figure 4     # optional
+    insertor:  {mesh: ../meshes/square_peg/square_peg.stl, unit: mm}
+    container: {mesh: ../meshes/square_peg/square_hole_block.stl, unit: mm}
+    trajectory:                                  # optional; default {mode: auto}
+      mode: auto            # auto: from the parts' symmetry (pipeline.trajectory.nominal_trajectory)
+      depth: 0.005          #   optional, metres past the opening (default: floor / far side)
+      clearance_start: 0.001  # optional, metres between leading end and opening at s = 0
+    # or
+    trajectory:
+      mode: poses           # insertor2container at s = 0 and s = 1
+      start: {translation: [0, 0, 0.06], rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}
+      goal:  {translation: [0, 0, 0.02]}           # rotation defaults to the identity
+
+Lengths in the ``trajectory`` section are metres. Every error is a
+:class:`~pipeline.errors.ConfigError` naming the file and the field (``trajectory.start.translation``).
+Unknown fields are errors too, so that a misspelt option is not silently ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, InputError, MeshError
+from .parts import UNITS, Part, load_part
+from .trajectory import Pose, Trajectory, nominal_trajectory
+
+__all__ = ["PartSpec", "TrajectorySpec", "Config", "load_config", "build_parts", "build_trajectory"]
+
+
+@dataclass(frozen=True)
+class PartSpec:
+    """A part entry: mesh file (absolute path) and its length unit."""
+
+    mesh: Path
+    unit: str
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """The trajectory entry.
+
+    Attributes
+    ----------
+    mode : {"auto", "poses"}
+    depth, clearance_start : float or None
+        For ``auto``, metres.
+    start, goal : Pose or None
+        For ``poses``.
+    """
+
+    mode: str = "auto"
+    depth: float | None = None
+    clearance_start: float | None = None
+    start: Pose | None = None
+    goal: Pose | None = None
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated configuration; ``source`` is the file it came from."""
+
+    source: Path
+    name: str
+    insertor: PartSpec
+    container: PartSpec
+    trajectory: TrajectorySpec
+
+
+def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{file}: {where} must be a mapping; got {type(data).__name__}")
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(f"{file}: unknown field {where + '.' if where else ''}{unknown[0]} "
+                          f"(allowed: {', '.join(sorted(allowed))})")
+    missing = sorted(required - set(data))
+    if missing:
+        raise ConfigError(f"{file}: missing field {where + '.' if where else ''}{missing[0]}")
+    return data
+
+
+def _number(value, where: str, file: Path, *, positive=False, nonnegative=False):
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise ConfigError(f"{file}: {where} must be a finite number; got {value!r}")
+    if positive and value <= 0:
+        raise ConfigError(f"{file}: {where} must be positive; got {value!r}")
+    if nonnegative and value < 0:
+        raise ConfigError(f"{file}: {where} must be nonnegative; got {value!r}")
+    return float(value)
+
+
+def _part(data, where: str, file: Path) -> PartSpec:
+    d = _fields(data, where, file, {"mesh", "unit"}, {"mesh", "unit"})
+    if not isinstance(d["mesh"], str) or not d["mesh"]:
+        raise ConfigError(f"{file}: {where}.mesh must be a file path; got {d['mesh']!r}")
+    if d["unit"] not in UNITS:
+        raise ConfigError(f"{file}: {where}.unit must be one of {', '.join(UNITS)}; got {d['unit']!r}")
+    mesh = (file.parent / d["mesh"]).resolve()
+    if not mesh.is_file():
+        raise ConfigError(f"{file}: {where}.mesh: no such file {mesh}")
+    return PartSpec(mesh, d["unit"])
+
+
+def _pose(data, where: str, file: Path) -> Pose:
+    d = _fields(data, where, file, {"translation", "rotation"}, {"translation"})
+    try:
+        t = np.array(d["translation"], dtype=float)
+        R = np.eye(3) if d.get("rotation") is None else np.array(d["rotation"], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{file}: {where} must hold numbers ({exc})") from exc
+    try:
+        return Pose(R, t)
+    except InputError as exc:
+        raise ConfigError(f"{file}: {where}: {exc}") from exc
+
+
+def _trajectory(data, file: Path) -> TrajectorySpec:
+    if data is None:
+        return TrajectorySpec()
+    d = _fields(data, "trajectory", file, {"mode", "depth", "clearance_start", "start", "goal"})
+    mode = d.get("mode", "auto")
+    if mode == "auto":
+        for key in ("start", "goal"):
+            if key in d:
+                raise ConfigError(f"{file}: trajectory.{key} is for mode 'poses', not 'auto'")
+        return TrajectorySpec("auto", _number(d.get("depth"), "trajectory.depth", file, positive=True),
+                              _number(d.get("clearance_start"), "trajectory.clearance_start", file, nonnegative=True))
+    if mode == "poses":
+        for key in ("depth", "clearance_start"):
+            if key in d:
+                raise ConfigError(f"{file}: trajectory.{key} is for mode 'auto', not 'poses'")
+        for key in ("start", "goal"):
+            if key not in d:
+                raise ConfigError(f"{file}: missing field trajectory.{key} (mode 'poses')")
+        return TrajectorySpec("poses", start=_pose(d["start"], "trajectory.start", file),
+                              goal=_pose(d["goal"], "trajectory.goal", file))
+    raise ConfigError(f"{file}: trajectory.mode must be 'auto' or 'poses'; got {mode!r}")
+
+
+def load_config(path) -> Config:
+    """Read and validate a configuration file.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and the field.
+    """
+    import yaml
+
+    file = Path(path).resolve()
+    try:
+        data = yaml.safe_load(file.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{path}: no such file") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    d = _fields(data, "", file, {"name", "insertor", "container", "trajectory"}, {"insertor", "container"})
+    name = d.get("name", file.stem)
+    if not isinstance(name, str):
+        raise ConfigError(f"{file}: name must be text; got {name!r}")
+    return Config(file, name, _part(d["insertor"], "insertor", file), _part(d["container"], "container", file),
+                  _trajectory(d.get("trajectory"), file))
+
+
+def build_parts(config: Config) -> tuple[Part, Part]:
+    """Load the configuration's insertor and container (mesh errors name the file)."""
+    ins = load_part(config.insertor.mesh, config.insertor.unit, name="insertor")
+    con = load_part(config.container.mesh, config.container.unit, name="container")
+    return ins, con
+
+
+def build_trajectory(config: Config, insertor: Part, container: Part) -> Trajectory:
+    """The configuration's nominal trajectory."""
+    spec = config.trajectory
+    if spec.mode == "poses":
+        return Trajectory(spec.start, spec.goal)
+    try:
+        return nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start)
+    except (InputError, MeshError) as exc:
+        raise ConfigError(f"{config.source}: trajectory: {exc}") from exc

@@ -1,0 +1,80 @@
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.config import build_parts, build_trajectory, load_config
+from pipeline.errors import ConfigError
+from pipeline.parts import MeshRepairWarning
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+MESH = (CONFIGS.parent / "meshes" / "square_peg" / "square_peg.stl").as_posix()
+BLOCK = (CONFIGS.parent / "meshes" / "square_peg" / "square_hole_block.stl").as_posix()
+
+
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_example_config_gives_a_trajectory_into_its_hole(path):
+    config = load_config(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(config)
+    traj = build_trajectory(config, ins, con)
+    # The insertor starts outside the container's bounding box and ends inside it.
+    lo, hi = con.vertices.min(axis=0), con.vertices.max(axis=0)
+    start, goal = traj.start.apply(ins.vertices), traj.goal.apply(ins.vertices)
+    inside = lambda pts: np.all((pts >= lo - 1e-12) & (pts <= hi + 1e-12), axis=1)  # noqa: E731
+    assert not inside(start).any()
+    assert inside(goal).any()
+    assert traj.length > 0
+
+
+def write(tmp_path, text):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text, message", [
+    ("insertor: {mesh: a.stl, unit: mm}\n", "missing field container"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ncolour: red\n", "unknown field colour"),
+    (f"insertor: {{mesh: {MESH}, unit: inch}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n", "insertor.unit must be one of m, mm"),
+    (f"insertor: {{mesh: nope.stl, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n", "insertor.mesh: no such file"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ntrajectory: {{mode: spiral}}\n",
+     "trajectory.mode must be 'auto' or 'poses'"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ntrajectory: {{depth: -1}}\n",
+     "trajectory.depth must be positive"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
+     "trajectory: {mode: poses, start: {translation: [0, 0]}, goal: {translation: [0, 0, 0]}}\n",
+     r"trajectory.start: translation must have length 3"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
+     "trajectory: {mode: poses, start: {translation: [0, 0, 1], rotation: [[2, 0, 0], [0, 1, 0], [0, 0, 1]]}, "
+     "goal: {translation: [0, 0, 0]}}\n", "trajectory.start: rotation must be a proper rotation"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ntrajectory: {{mode: poses}}\n",
+     "missing field trajectory.start"),
+    ("insertor: [unclosed\n", "not valid YAML"),
+])
+def test_config_errors_name_the_field(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(write(tmp_path, text))
+
+
+def test_depth_past_the_floor_names_the_trajectory(tmp_path):
+    config = load_config(write(tmp_path, f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
+                                         "trajectory: {depth: 0.01}\n"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(config)
+    with pytest.raises(ConfigError, match="trajectory: depth 0.01 goes past the blind hole's floor"):
+        build_trajectory(config, ins, con)
+
+
+def test_cli_trajectory(tmp_path):
+    run = lambda *a: subprocess.run([sys.executable, "-m", "pipeline.cli", *a], capture_output=True, text=True, timeout=120)  # noqa: E731
+    ok = run("trajectory", str(CONFIGS / "square_peg.yaml"), "--json")
+    assert ok.returncode == 0, ok.stderr
+    assert '"frame": "insertor2container"' in ok.stdout
+    bad = run("trajectory", str(write(tmp_path, "insertor: 3\n")))
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and "missing field container" in bad.stderr
