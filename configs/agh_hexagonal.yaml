@@ -5,3 +5,4 @@ container: {mesh: ../meshes/third_party/agh_scene_props/6gon_box_t5mm.stl, unit:
 trajectory:
   mode: auto
   depth: 0.05
+contact_horizon: 0.0006   # metres: the 0.433 mm corner clearance plus perturbations

@@ -5,3 +5,4 @@ container: {mesh: ../meshes/third_party/agh_scene_props/4gon_box_t5mm.stl, unit:
 trajectory:
   mode: auto
   depth: 0.05           # metres past the opening: the leading end reaches the far side (through)
+contact_horizon: 0.0005   # metres: the 0.354 mm radial clearance at the corners plus perturbations

@@ -7,3 +7,4 @@ trajectory:
   mode: poses           # the assembled pose is the identity; start with the base 5 mm above the top face (8.992 mm)
   start: {translation: [0, 0, 0.014]}
   goal: {translation: [0, 0, 0.0]}
+contact_horizon: 0.0001   # metres: the 0.057 mm radial clearance plus perturbations

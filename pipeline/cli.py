@@ -3,6 +3,7 @@
 ``pipeline paper``     recompute the paper's worked examples (sections 2, 4 and 5).
 ``pipeline project``   project a polyhedron given as JSON (``{"N": ..., "d": ..., "A": ...}``).
 ``pipeline trajectory`` the nominal trajectory of a configuration file.
+``pipeline critical-points`` its critical points.
 
 Errors of the project's own are printed as one line on stderr, without a traceback, with exit
 status 2.
@@ -127,6 +128,36 @@ def _cmd_trajectory(args) -> int:
     return 0
 
 
+def _cmd_critical_points(args) -> int:
+    import warnings
+
+    from .config import build_parts, build_trajectory, load_config
+    from .criticalpoints import critical_points
+    from .parts import MeshRepairWarning
+
+    config = load_config(args.config)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MeshRepairWarning)
+        insertor, container = build_parts(config)
+    for w in caught:
+        print(f"pipeline: repaired: {w.message}", file=sys.stderr)
+    traj = build_trajectory(config, insertor, container)
+    size = float(np.ptp(container.vertices, axis=0).max())
+    horizon = config.contact_horizon if config.contact_horizon is not None else 1e-6 * size
+    points = critical_points(insertor, container, traj, horizon)
+    if args.json:
+        print(json.dumps({"config": str(config.source), "frame": "insertor2container", "horizon": horizon,
+                          "critical_points": [p.to_dict() for p in points]}, indent=2))
+        return 0
+    print(f"{config.name}: {len(points)} critical points, contact horizon {horizon * 1e3:.4g} mm")
+    print(f"  {'s':>9}  {'translation (mm)':>28}  {'pairs':>5}  {'min gap (mm)':>12}  {'FCL (mm)':>9}  event")
+    for p in points:
+        t = np.round(p.pose.translation * 1e3, 4) + 0.0
+        gap = min(q.gap for q in p.pairs) * 1e3 if p.pairs else float("nan")
+        print(f"  {p.s:9.6f}  {str(t.tolist()):>28}  {len(p.pairs):5d}  {gap:12.5f}  {p.fcl_distance * 1e3:9.5f}  {p.event}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pipeline", description="Plan the forces of robotic insertions from CAD.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -146,6 +177,10 @@ def _parser() -> argparse.ArgumentParser:
     pt.add_argument("--samples", type=int, default=5, help="poses to print along the trajectory (default 5)")
     pt.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     pt.set_defaults(func=_cmd_trajectory)
+    pc = sub.add_parser("critical-points", help="critical points of a configuration's insertion")
+    pc.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
+    pc.add_argument("--json", action="store_true", help="print JSON (s, pose, event, feature pairs) instead of a table")
+    pc.set_defaults(func=_cmd_critical_points)
     return p
 
 

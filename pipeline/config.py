@@ -15,7 +15,10 @@ Format (paths are relative to the configuration file)::
       start: {translation: [0, 0, 0.06], rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}
       goal:  {translation: [0, 0, 0.02]}           # rotation defaults to the identity
 
-Lengths in the ``trajectory`` section are metres. Every error is a
+``contact_horizon`` (metres, optional): the distance within which feature pairs count as candidate
+contacts for critical points (the clearance plus the perturbation bounds); default 1e-6 of the
+container's size, i.e. contact, for zero-clearance nominal parts. Lengths in the ``trajectory``
+section are metres. Every error is a
 :class:`~pipeline.errors.ConfigError` naming the file and the field (``trajectory.start.translation``).
 Unknown fields are errors too, so that a misspelt option is not silently ignored.
 """
@@ -71,6 +74,7 @@ class Config:
     insertor: PartSpec
     container: PartSpec
     trajectory: TrajectorySpec
+    contact_horizon: float | None = None
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -163,12 +167,14 @@ def load_config(path) -> Config:
         raise ConfigError(f"{path}: no such file") from exc
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
-    d = _fields(data, "", file, {"name", "insertor", "container", "trajectory"}, {"insertor", "container"})
+    d = _fields(data, "", file, {"name", "insertor", "container", "trajectory", "contact_horizon"},
+                {"insertor", "container"})
     name = d.get("name", file.stem)
     if not isinstance(name, str):
         raise ConfigError(f"{file}: name must be text; got {name!r}")
     return Config(file, name, _part(d["insertor"], "insertor", file), _part(d["container"], "container", file),
-                  _trajectory(d.get("trajectory"), file))
+                  _trajectory(d.get("trajectory"), file),
+                  _number(d.get("contact_horizon"), "contact_horizon", file, positive=True))
 
 
 def build_parts(config: Config) -> tuple[Part, Part]:

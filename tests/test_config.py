@@ -78,3 +78,18 @@ def test_cli_trajectory(tmp_path):
     assert '"frame": "insertor2container"' in ok.stdout
     bad = run("trajectory", str(write(tmp_path, "insertor: 3\n")))
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and "missing field container" in bad.stderr
+
+
+def test_cli_critical_points():
+    import json
+
+    run = lambda *a: subprocess.run([sys.executable, "-m", "pipeline.cli", *a], capture_output=True, text=True, timeout=120)  # noqa: E731
+    out = run("critical-points", str(CONFIGS / "agh_square.yaml"), "--json")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["horizon"] == 0.0005 and data["frame"] == "insertor2container"
+    first = data["critical_points"][0]
+    assert {"s", "s_range", "pose", "event", "pairs", "fcl_distance"} <= set(first)
+    assert {"kind", "insertor", "container", "gap"} == set(first["pairs"][0])
+    table = run("critical-points", str(CONFIGS / "square_peg.yaml"))
+    assert table.returncode == 0 and "2 critical points" in table.stdout

@@ -1,0 +1,272 @@
+"""Critical points of a straight insertion: where the set of feature pairs within the contact horizon changes.
+
+Feature pairs are vertex-face (insertor vertex, container face), face-vertex (insertor face,
+container vertex) and edge-edge (insertor edge, container edge), over the features of
+:func:`pipeline.parts.extract_features`. A pair is *within the horizon* h at s when the distance
+between its features, with the insertor at ``trajectory.pose(s)``, is at most h (h: the clearance
+plus the perturbation bounds; a tiny h for zero-clearance nominal parts like the paper's).
+
+For a straight, rotation-free trajectory every pair's distance is a convex function of s (a point
+or segment moving along a line against a convex triangle or segment), so each pair is within the
+horizon on one interval of s. :func:`critical_points` finds the intervals exactly (to floating-point
+resolution: a vectorised golden-section search for the minimum, then bisection for both ends),
+after an axis-aligned bounding-box sweep that discards pairs that never come near, merges the
+triangle-level intervals of each polygon face, and reports the interval ends inside [0, 1] as
+critical points. Each critical point carries python-fcl's minimum distance between the two meshes
+at that pose; the tests check that it equals the smallest reported gap (to 1e-3 of the horizon: the
+features idealise a subdivided edge as one straight edge, which differs from rounded mesh
+coordinates by nanometres on the Factory parts).
+
+Limitations: rotation-free straight trajectories only (general paths by sampling are not there
+yet); on the Factory round hole a leave/enter pair of events in the middle of the bore (the ring
+between chamfer and cylinder against the wall facets) is not explained yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .distance import point_triangle_distance, segment_segment_distance
+from .errors import InputError
+from .parts import Features, Part, extract_features
+from .trajectory import Pose, Trajectory
+
+__all__ = ["FeaturePair", "CriticalPoint", "critical_points", "fcl_distance"]
+
+
+@dataclass(frozen=True)
+class FeaturePair:
+    """A candidate contact: ``kind`` is "vertex-face", "face-vertex" or "edge-edge"; ``insertor`` and
+    ``container`` index the features (vertex: mesh vertex index; face and edge: index in Features);
+    ``gap`` is their distance at the critical point, metres."""
+
+    kind: str
+    insertor: int
+    container: int
+    gap: float
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "insertor": self.insertor, "container": self.container, "gap": self.gap}
+
+
+@dataclass(frozen=True)
+class CriticalPoint:
+    """A parameter where the set of feature pairs within the horizon changes.
+
+    Attributes
+    ----------
+    s : float
+        Where the critical point is reported: the last event of its group, when all the group's
+        pairs are within the horizon.
+    s_range : (float, float)
+        First and last event of the group (equal for an isolated event).
+    pose : Pose
+        ``insertor2container`` at s.
+    event : str
+        Which pairs enter and leave the horizon there, by kind.
+    pairs : tuple of FeaturePair
+        Every pair within the horizon at s.
+    entering, leaving : tuple of FeaturePair
+    fcl_distance : float
+        Minimum distance between the meshes at s by python-fcl (0 when they touch or overlap).
+    """
+
+    s: float
+    s_range: tuple
+    pose: Pose
+    event: str
+    pairs: tuple
+    entering: tuple
+    leaving: tuple
+    fcl_distance: float
+
+    def to_dict(self) -> dict:
+        return {"s": self.s, "s_range": list(self.s_range), "pose": self.pose.to_dict(), "event": self.event,
+                "pairs": [p.to_dict() for p in self.pairs], "entering": [p.to_dict() for p in self.entering],
+                "leaving": [p.to_dict() for p in self.leaving], "fcl_distance": self.fcl_distance}
+
+
+def _bvh(vertices, faces):
+    import fcl
+
+    m = fcl.BVHModel()
+    m.beginModel(len(vertices), len(faces))
+    m.addSubModel(np.asarray(vertices, dtype=float), np.asarray(faces, dtype=np.int32))
+    m.endModel()
+    return m
+
+
+def fcl_distance(insertor: Part, container: Part, pose: Pose) -> float:
+    """Minimum distance between the insertor at ``pose`` (insertor2container) and the container (FCL)."""
+    import fcl
+
+    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform(pose.rotation, pose.translation))
+    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
+    return max(0.0, float(fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())))
+
+
+def _intervals(phi, n: int, h: float, iterations: int = 48):
+    """For n convex functions phi(s, idx) on [0, 1]: (s_in, s_out, ok) of {s : phi <= h}."""
+    idx = np.arange(n)
+    lo, hi = np.zeros(n), np.ones(n)
+    g = (np.sqrt(5) - 1) / 2
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = phi(x1, idx), phi(x2, idx)
+    for _ in range(iterations):
+        left = f1 <= f2
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x2n = np.where(left, x1, lo + g * (hi - lo))
+        x1n = np.where(left, hi - g * (hi - lo), x2)
+        f2 = np.where(left, f1, phi(x2n, idx))
+        f1 = np.where(left, phi(x1n, idx), f2)
+        x1, x2 = x1n, x2n
+    s_min = 0.5 * (lo + hi)
+    f_ends = np.stack([phi(np.zeros(n), idx), phi(np.ones(n), idx), phi(s_min, idx)])
+    best = np.argmin(f_ends, axis=0)
+    s_min = np.choose(best, [np.zeros(n), np.ones(n), s_min])
+    ok = f_ends.min(axis=0) <= h
+
+    def root(a, b, inside_at_a):
+        # phi crosses h once between a and b; inside_at_a tells on which side it is inside.
+        for _ in range(iterations):
+            m = 0.5 * (a + b)
+            inside = phi(m, idx) <= h
+            move_a = inside == inside_at_a
+            a, b = np.where(move_a, m, a), np.where(move_a, b, m)
+        return a if inside_at_a else b
+
+    s_in = np.where(f_ends[0] <= h, 0.0, root(np.zeros(n), s_min.copy(), False))
+    s_out = np.where(f_ends[1] <= h, 1.0, root(s_min.copy(), np.ones(n), True))
+    return s_in, s_out, ok
+
+
+def _sweep_overlap(lo_a, hi_a, lo_b, hi_b):
+    """Index pairs (i, j) where box i of a overlaps box j of b."""
+    ov = np.all((lo_a[:, None, :] <= hi_b[None, :, :]) & (lo_b[None, :, :] <= hi_a[:, None, :]), axis=2)
+    return np.nonzero(ov)
+
+
+def critical_points(insertor: Part, container: Part, trajectory: Trajectory, horizon: float, *,
+                    insertor_features: Features | None = None, container_features: Features | None = None,
+                    merge_distance: float | None = None) -> list:
+    """Critical points of a straight, rotation-free insertion (exact pair intervals; FCL check).
+
+    Parameters
+    ----------
+    insertor, container : Part
+    trajectory : Trajectory
+        Must not rotate (start and goal rotations equal).
+    horizon : float
+        Contact horizon, metres, positive.
+    merge_distance : float, optional
+        Events less than this far apart along the path (metres of travel) are one critical point,
+        reported at the last of them (when all their pairs have entered). Tessellated curved
+        surfaces make many facet pairs enter within micrometres of each other. Default: the horizon.
+
+    Returns
+    -------
+    list of CriticalPoint, by increasing s
+    """
+    if not np.allclose(trajectory.start.rotation, trajectory.goal.rotation, atol=1e-12):
+        raise InputError("critical_points handles straight rotation-free trajectories; this one rotates")
+    if not (np.isfinite(horizon) and horizon > 0):
+        raise InputError(f"horizon must be a positive number of metres; got {horizon!r}")
+    merge = float(horizon if merge_distance is None else merge_distance)
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
+    h = float(horizon)
+    P0 = trajectory.start.apply(insertor.vertices)  # insertor vertices at s = 0, container frame
+    D = trajectory.goal.translation - trajectory.start.translation
+    CV = container.vertices
+    travel = float(np.linalg.norm(D))
+    s_tol = 1e-9 if travel == 0 else max(1e-9, 1e-12 / travel)
+    tri_c = CV[container.faces]  # (tc, 3, 3)
+    tri_i = P0[insertor.faces]  # (ti, 3, 3) at s = 0
+    records = []  # (kind, insertor feature, container feature, s_in, s_out, phi closure data)
+
+    def add(kind, ins_key, con_key, phi, n):
+        if n == 0:
+            return
+        s_in, s_out, ok = _intervals(phi, n, h)
+        for k in np.flatnonzero(ok):
+            records.append((kind, int(ins_key[k]), int(con_key[k]), float(s_in[k]), float(s_out[k])))
+
+    # Vertex-face: insertor feature vertices sweeping against container triangles.
+    v = fi.feature_vertices
+    lo_v = np.minimum(P0[v], P0[v] + D) - h
+    hi_v = np.maximum(P0[v], P0[v] + D) + h
+    i, t = _sweep_overlap(lo_v, hi_v, tri_c.min(axis=1), tri_c.max(axis=1))
+    pv, tc = P0[v][i], tri_c[t]
+    add("vertex-face", v[i], fc.triangle_face[t],
+        lambda s, k: point_triangle_distance(pv[k] + s[:, None] * D, tc[k, 0], tc[k, 1], tc[k, 2]), i.size)
+    # Face-vertex: container feature vertices against insertor triangles (moving the vertex by -s D).
+    w = fc.feature_vertices
+    lo_w = np.minimum(CV[w], CV[w] - D) - h
+    hi_w = np.maximum(CV[w], CV[w] - D) + h
+    j, t2 = _sweep_overlap(lo_w, hi_w, tri_i.min(axis=1), tri_i.max(axis=1))
+    pw, ti = CV[w][j], tri_i[t2]
+    add("face-vertex", fi.triangle_face[t2], w[j],
+        lambda s, k: point_triangle_distance(pw[k] - s[:, None] * D, ti[k, 0], ti[k, 1], ti[k, 2]), j.size)
+    # Edge-edge: insertor feature edges sweeping against container feature edges.
+    ea, eb = P0[fi.edges[:, 0]], P0[fi.edges[:, 1]]
+    lo_e = np.minimum(np.minimum(ea, eb), np.minimum(ea, eb) + D) - h
+    hi_e = np.maximum(np.maximum(ea, eb), np.maximum(ea, eb) + D) + h
+    ca, cb = CV[fc.edges[:, 0]], CV[fc.edges[:, 1]]
+    e, f = _sweep_overlap(lo_e, hi_e, np.minimum(ca, cb), np.maximum(ca, cb))
+    a1, b1, a2, b2 = ea[e], eb[e], ca[f], cb[f]
+    add("edge-edge", e, f,
+        lambda s, k: segment_segment_distance(a1[k] + s[:, None] * D, b1[k] + s[:, None] * D, a2[k], b2[k]), e.size)
+
+    # Merge triangle-level intervals into feature-pair intervals (union of overlapping pieces).
+    records.sort(key=lambda r: (r[0], r[1], r[2], r[3]))
+    merged = []
+    for kind, a, b, s_in, s_out in records:
+        if merged and merged[-1][:3] == (kind, a, b) and s_in <= merged[-1][4] + s_tol:
+            merged[-1][4] = max(merged[-1][4], s_out)
+        else:
+            merged.append([kind, a, b, s_in, s_out])
+    events = sorted({round(s, 12) for m in merged for s in (m[3], m[4]) if s_tol < s < 1 - s_tol}
+                    | {1.0 for m in merged if m[3] >= 1 - s_tol})
+    # Group events closer than merge_distance of travel; report each group at its last event.
+    groups = []
+    for s in events:
+        if groups and (s - groups[-1][-1]) * travel <= max(merge, s_tol * travel):
+            groups[-1].append(s)
+        else:
+            groups.append([s])
+
+    def gap(kind, a, b, s):
+        if kind == "vertex-face":
+            tris = tri_c[fc.triangle_face == b]
+            return float(point_triangle_distance(P0[a] + s * D, tris[:, 0], tris[:, 1], tris[:, 2]).min())
+        if kind == "face-vertex":
+            tris = tri_i[fi.triangle_face == a] + s * D
+            return float(point_triangle_distance(CV[b], tris[:, 0], tris[:, 1], tris[:, 2]).min())
+        return float(segment_segment_distance(P0[fi.edges[a, 0]] + s * D, P0[fi.edges[a, 1]] + s * D,
+                                              CV[fc.edges[b, 0]], CV[fc.edges[b, 1]]))
+
+    out = []
+    for group in groups:
+        first, s = group[0] - s_tol, group[-1]
+        within = [m for m in merged if m[3] - s_tol <= s <= m[4] + s_tol]
+        pairs = tuple(FeaturePair(k, a, b, gap(k, a, b, s)) for k, a, b, _, _ in within)
+        entering = tuple(p for p, m in zip(pairs, within) if first <= m[3] <= s + s_tol)
+        left = [m for m in merged if first <= m[4] <= s + s_tol and m[4] < 1 - s_tol]
+        leaving = tuple(FeaturePair(k, a, b, gap(k, a, b, s)) for k, a, b, _, _ in left)
+        pose = trajectory.pose(s)
+        out.append(CriticalPoint(s, (group[0], group[-1]), pose, _describe(entering, leaving), pairs, entering, leaving,
+                                 fcl_distance(insertor, container, pose)))
+    return out
+
+
+def _describe(entering, leaving) -> str:
+    def count(pairs):
+        kinds = {}
+        for p in pairs:
+            kinds[p.kind] = kinds.get(p.kind, 0) + 1
+        return ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())) or "none"
+
+    return f"enter: {count(entering)}; leave: {count(leaving)}"

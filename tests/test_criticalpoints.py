@@ -1,0 +1,83 @@
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.config import build_parts, build_trajectory, load_config
+from pipeline.criticalpoints import critical_points
+from pipeline.errors import InputError
+from pipeline.parts import MeshRepairWarning
+from pipeline.trajectory import Pose, Trajectory
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def setup(name):
+    config = load_config(CONFIGS / name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(config)
+    return ins, con, build_trajectory(config, ins, con), config
+
+
+def check_fcl(points, horizon):
+    # python-fcl's mesh distance at each critical pose equals the smallest reported gap, up to the
+    # idealisation of subdivided edges as straight feature edges (nanometres on the Factory meshes).
+    for p in points:
+        gaps = [q.gap for q in p.pairs]
+        assert min(gaps) <= horizon * (1 + 1e-9)
+        assert p.fcl_distance == pytest.approx(min(gaps), abs=1e-3 * horizon + 1e-12)
+
+
+def test_square_peg_entry_and_seated():
+    ins, con, traj, _ = setup("square_peg.yaml")
+    h = 1e-9
+    points = critical_points(ins, con, traj, h)
+    assert len(points) == 2
+    # Entry: the base (0.8 mm above the rim at s = 0, 3.8 mm of travel) reaches the rim.
+    assert points[0].s == pytest.approx(0.8 / 3.8, abs=1e-6)
+    # Seated: the base reaches the floor at the end of the path (within the horizon's travel).
+    assert points[1].s == pytest.approx(1.0, abs=2 * h / traj.length)
+    base = set(np.flatnonzero(np.isclose(ins.vertices[:, 1], -0.004)))
+    entering_vertices = {p.insertor for p in points[0].entering if p.kind == "vertex-face"}
+    assert entering_vertices == base  # all four base corners arrive at the rim together
+    kinds = {p.kind for p in points[0].entering}
+    assert kinds == {"vertex-face", "face-vertex", "edge-edge"}
+    check_fcl(points, h)
+
+
+def test_agh_square_entry_and_exit_match_the_clearance():
+    ins, con, traj, config = setup("agh_square.yaml")
+    h = config.contact_horizon
+    points = critical_points(ins, con, traj, h)
+    c = (0.028991 - 0.028284) / 2  # lateral gap between the peg's corner and the hole's walls
+    vertical = np.sqrt(h**2 - c**2)  # height at which a corner comes within h of the rim
+    # The leading end starts 10 mm above the 25 mm top face; 60 mm of travel.
+    entry = (0.010 - vertical) / 0.060
+    exit_ = (0.060 - vertical) / 0.060  # the leading end reaching the bottom face's rim
+    assert points[0].s_range[0] == pytest.approx(entry, abs=2e-4)
+    assert points[-1].s_range[0] == pytest.approx(exit_, abs=2e-4)
+    check_fcl(points, h)
+
+
+def test_factory_round_peg_chamfer_reaches_the_rim():
+    ins, con, traj, config = setup("factory_round.yaml")
+    h = config.contact_horizon
+    points = critical_points(ins, con, traj, h)
+    # The chamfer-cylinder ring (0.5 mm above the base, radius 3.993 mm) comes within h of the
+    # rim (radius 4.05 mm) when it is sqrt(h^2 - 0.057^2) above it: base at 8.992 - 0.5 + that.
+    gap = 0.0040494 - 0.003993
+    expected_base = 0.008992 - 0.0005 + np.sqrt(h**2 - gap**2)
+    assert points[0].pose.translation[2] == pytest.approx(expected_base, abs=5e-6)
+    check_fcl(points, h)
+
+
+def test_bad_arguments():
+    ins, con, traj, _ = setup("square_peg.yaml")
+    with pytest.raises(InputError, match="horizon must be a positive"):
+        critical_points(ins, con, traj, 0.0)
+    turning = Trajectory(traj.start, Pose(np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
+                                          traj.goal.translation))
+    with pytest.raises(InputError, match="rotation-free"):
+        critical_points(ins, con, turning, 1e-9)
