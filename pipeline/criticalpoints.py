@@ -17,9 +17,8 @@ at that pose; the tests check that it equals the smallest reported gap (to 1e-3 
 features idealise a subdivided edge as one straight edge, which differs from rounded mesh
 coordinates by nanometres on the Factory parts).
 
-Limitations: rotation-free straight trajectories only (general paths by sampling are not there
-yet); on the Factory round hole a leave/enter pair of events in the middle of the bore (the ring
-between chamfer and cylinder against the wall facets) is not explained yet.
+Limitation: rotation-free straight trajectories only (general paths by sampling and bisection are not
+there yet).
 """
 
 from __future__ import annotations
@@ -224,7 +223,7 @@ def critical_points(insertor: Part, container: Part, trajectory: Trajectory, hor
     records.sort(key=lambda r: (r[0], r[1], r[2], r[3]))
     merged = []
     for kind, a, b, s_in, s_out in records:
-        if merged and merged[-1][:3] == (kind, a, b) and s_in <= merged[-1][4] + s_tol:
+        if merged and tuple(merged[-1][:3]) == (kind, a, b) and s_in <= merged[-1][4] + s_tol:
             merged[-1][4] = max(merged[-1][4], s_out)
         else:
             merged.append([kind, a, b, s_in, s_out])
