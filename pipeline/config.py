@@ -7,6 +7,7 @@ Format (paths are relative to the configuration file)::
     container: {mesh: ../meshes/square_peg/square_hole_block.stl, unit: mm}
     trajectory:                                  # optional; default {mode: auto}
       mode: auto            # auto: from the parts' symmetry (pipeline.trajectory.nominal_trajectory)
+      axis: [0, 0, 1]       #   optional, the cavity axis in the container frame (default: symmetry)
       depth: 0.005          #   optional, metres past the opening (default: floor / far side)
       clearance_start: 0.001  # optional, metres between leading end and opening at s = 0
     # or
@@ -32,7 +33,7 @@ import numpy as np
 
 from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
-from .trajectory import Pose, Trajectory, nominal_trajectory
+from .trajectory import Pose, Trajectory, find_cavity, nominal_trajectory
 
 __all__ = ["PartSpec", "TrajectorySpec", "Config", "load_config", "build_parts", "build_trajectory"]
 
@@ -52,6 +53,8 @@ class TrajectorySpec:
     Attributes
     ----------
     mode : {"auto", "poses"}
+    axis : (3,) tuple or None
+        For ``auto``: the cavity axis in the container frame (default: from the symmetry).
     depth, clearance_start : float or None
         For ``auto``, metres.
     start, goal : Pose or None
@@ -59,6 +62,7 @@ class TrajectorySpec:
     """
 
     mode: str = "auto"
+    axis: tuple | None = None
     depth: float | None = None
     clearance_start: float | None = None
     start: Pose | None = None
@@ -130,16 +134,25 @@ def _pose(data, where: str, file: Path) -> Pose:
 def _trajectory(data, file: Path) -> TrajectorySpec:
     if data is None:
         return TrajectorySpec()
-    d = _fields(data, "trajectory", file, {"mode", "depth", "clearance_start", "start", "goal"})
+    d = _fields(data, "trajectory", file, {"mode", "axis", "depth", "clearance_start", "start", "goal"})
     mode = d.get("mode", "auto")
     if mode == "auto":
         for key in ("start", "goal"):
             if key in d:
                 raise ConfigError(f"{file}: trajectory.{key} is for mode 'poses', not 'auto'")
-        return TrajectorySpec("auto", _number(d.get("depth"), "trajectory.depth", file, positive=True),
+        axis = d.get("axis")
+        if axis is not None:
+            try:
+                axis = np.array(axis, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(f"{file}: trajectory.axis must be three numbers; got {d['axis']!r}") from exc
+            if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) == 0:
+                raise ConfigError(f"{file}: trajectory.axis must be three finite numbers, not all zero; got {d['axis']!r}")
+            axis = tuple((axis / np.linalg.norm(axis)).tolist())
+        return TrajectorySpec("auto", axis, _number(d.get("depth"), "trajectory.depth", file, positive=True),
                               _number(d.get("clearance_start"), "trajectory.clearance_start", file, nonnegative=True))
     if mode == "poses":
-        for key in ("depth", "clearance_start"):
+        for key in ("axis", "depth", "clearance_start"):
             if key in d:
                 raise ConfigError(f"{file}: trajectory.{key} is for mode 'auto', not 'poses'")
         for key in ("start", "goal"):
@@ -190,6 +203,8 @@ def build_trajectory(config: Config, insertor: Part, container: Part) -> Traject
     if spec.mode == "poses":
         return Trajectory(spec.start, spec.goal)
     try:
-        return nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start)
+        cavity = find_cavity(container, spec.axis) if spec.axis is not None else None
+        return nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start,
+                                  cavity=cavity)
     except (InputError, MeshError) as exc:
         raise ConfigError(f"{config.source}: trajectory: {exc}") from exc

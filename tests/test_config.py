@@ -93,3 +93,20 @@ def test_cli_critical_points():
     assert {"kind", "insertor", "container", "gap"} == set(first["pairs"][0])
     table = run("critical-points", str(CONFIGS / "square_peg.yaml"))
     assert table.returncode == 0 and "2 critical points" in table.stdout
+
+
+def test_configured_axis_gives_the_same_trajectory_as_the_symmetry(tmp_path):
+    base = load_config(CONFIGS / "square_peg.yaml")
+    given = load_config(write(tmp_path, f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
+                                        "trajectory: {axis: [0, 2, 0], depth: 0.002}\n"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(base)
+    auto = build_trajectory(base, ins, con)
+    axis = build_trajectory(given, ins, con)
+    np.testing.assert_allclose(axis.start.translation, auto.start.translation, atol=1e-12)
+    assert axis.goal.apply(ins.vertices)[:, 1].min() == pytest.approx(-0.002)  # 2 mm deep, not seated
+    bad = write(tmp_path, f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
+                          "trajectory: {axis: [0, 0, 0]}\n")
+    with pytest.raises(ConfigError, match="trajectory.axis must be three finite numbers, not all zero"):
+        load_config(bad)
