@@ -132,7 +132,7 @@ def _cmd_critical_points(args) -> int:
     import warnings
 
     from .config import build_parts, build_trajectory, load_config
-    from .criticalpoints import critical_points
+    from .criticalpoints import critical_points, critical_points_sampled
     from .parts import MeshRepairWarning
 
     config = load_config(args.config)
@@ -144,12 +144,15 @@ def _cmd_critical_points(args) -> int:
     traj = build_trajectory(config, insertor, container)
     size = float(np.ptp(container.vertices, axis=0).max())
     horizon = config.contact_horizon if config.contact_horizon is not None else 1e-6 * size
-    points = critical_points(insertor, container, traj, horizon)
+    rotates = not np.allclose(traj.start.rotation, traj.goal.rotation, atol=1e-12)
+    method = "sampled" if rotates else "exact"
+    points = (critical_points_sampled if rotates else critical_points)(insertor, container, traj, horizon)
     if args.json:
         print(json.dumps({"config": str(config.source), "frame": "insertor2container", "horizon": horizon,
+                          "method": method,
                           "critical_points": [p.to_dict() for p in points]}, indent=2))
         return 0
-    print(f"{config.name}: {len(points)} critical points, contact horizon {horizon * 1e3:.4g} mm")
+    print(f"{config.name}: {len(points)} critical points ({method}), contact horizon {horizon * 1e3:.4g} mm")
     print(f"  {'s':>9}  {'translation (mm)':>28}  {'pairs':>5}  {'min gap (mm)':>12}  {'FCL (mm)':>9}  event")
     for p in points:
         t = np.round(p.pose.translation * 1e3, 4) + 0.0

@@ -32,7 +32,7 @@ from .errors import InputError
 from .parts import Features, Part, extract_features
 from .trajectory import Pose, Trajectory
 
-__all__ = ["FeaturePair", "CriticalPoint", "critical_points", "fcl_distance"]
+__all__ = ["FeaturePair", "CriticalPoint", "critical_points", "critical_points_sampled", "pairs_within", "fcl_distance"]
 
 
 @dataclass(frozen=True)
@@ -119,8 +119,8 @@ def _intervals(phi, n: int, h: float, iterations: int = 48):
         lo = np.where(left, lo, x1)
         x2n = np.where(left, x1, lo + g * (hi - lo))
         x1n = np.where(left, hi - g * (hi - lo), x2)
-        f2 = np.where(left, f1, phi(x2n, idx))
-        f1 = np.where(left, phi(x1n, idx), f2)
+        # Stepping left keeps x1 as the new x2; stepping right keeps x2 as the new x1.
+        f1, f2 = np.where(left, phi(x1n, idx), f2), np.where(left, f1, phi(x2n, idx))
         x1, x2 = x1n, x2n
     s_min = 0.5 * (lo + hi)
     f_ends = np.stack([phi(np.zeros(n), idx), phi(np.ones(n), idx), phi(s_min, idx)])
@@ -269,3 +269,94 @@ def _describe(entering, leaving) -> str:
         return ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())) or "none"
 
     return f"enter: {count(entering)}; leave: {count(leaving)}"
+
+
+def pairs_within(insertor: Part, container: Part, pose: Pose, horizon: float, fi: Features, fc: Features) -> dict:
+    """Feature pairs within ``horizon`` with the insertor at ``pose``: ``{(kind, ins, con): gap}``."""
+    P = pose.apply(insertor.vertices)
+    CV = container.vertices
+    tri_c, tri_i = CV[container.faces], P[insertor.faces]
+    h = float(horizon)
+    out = {}
+
+    def collect(kind, ins_key, con_key, d):
+        for a, b, g in zip(ins_key[d <= h], con_key[d <= h], d[d <= h]):
+            key = (kind, int(a), int(b))
+            out[key] = min(out.get(key, np.inf), float(g))
+
+    v = fi.feature_vertices
+    i, t = _sweep_overlap(P[v] - h, P[v] + h, tri_c.min(axis=1), tri_c.max(axis=1))
+    collect("vertex-face", v[i], fc.triangle_face[t], point_triangle_distance(P[v][i], *np.moveaxis(tri_c[t], 1, 0)))
+    w = fc.feature_vertices
+    j, t2 = _sweep_overlap(CV[w] - h, CV[w] + h, tri_i.min(axis=1), tri_i.max(axis=1))
+    collect("face-vertex", fi.triangle_face[t2], w[j], point_triangle_distance(CV[w][j], *np.moveaxis(tri_i[t2], 1, 0)))
+    ea, eb = P[fi.edges[:, 0]], P[fi.edges[:, 1]]
+    ca, cb = CV[fc.edges[:, 0]], CV[fc.edges[:, 1]]
+    e, f = _sweep_overlap(np.minimum(ea, eb) - h, np.maximum(ea, eb) + h, np.minimum(ca, cb), np.maximum(ca, cb))
+    collect("edge-edge", e, f, segment_segment_distance(ea[e], eb[e], ca[f], cb[f]))
+    return out
+
+
+def critical_points_sampled(insertor: Part, container: Part, trajectory: Trajectory, horizon: float, *,
+                            samples: int = 200, insertor_features: Features | None = None,
+                            container_features: Features | None = None, merge_distance: float | None = None,
+                            s_tol: float = 1e-7) -> list:
+    """Critical points of any trajectory (rotating ones included) by sampling and bisection.
+
+    The pair set is evaluated at ``samples`` evenly spaced s; between two samples whose sets differ,
+    the interval is bisected (recursively, where the midpoint's set differs from either end) down to
+    ``s_tol``. A pair that enters and leaves the horizon between two samples is missed: raise
+    ``samples`` for fine features. Events are grouped as in :func:`critical_points`.
+    """
+    if not (np.isfinite(horizon) and horizon > 0):
+        raise InputError(f"horizon must be a positive number of metres; got {horizon!r}")
+    if samples < 2:
+        raise InputError(f"samples must be at least 2; got {samples!r}")
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
+    cache = {}
+
+    def at(s):
+        if s not in cache:
+            cache[s] = pairs_within(insertor, container, trajectory.pose(s), horizon, fi, fc)
+        return cache[s]
+
+    events = []
+
+    def refine(a, b):
+        if b - a <= s_tol:
+            events.append(b)
+            return
+        m = 0.5 * (a + b)
+        if at(m).keys() != at(a).keys():
+            refine(a, m)
+        if at(m).keys() != at(b).keys():
+            refine(m, b)
+
+    grid = np.linspace(0.0, 1.0, samples)
+    for a, b in zip(grid[:-1], grid[1:]):
+        if at(a).keys() != at(b).keys():
+            refine(float(a), float(b))
+    # Travel for grouping: the largest displacement of an insertor vertex between the poses.
+    def travel(s0, s1):
+        return float(np.abs(trajectory.pose(s1).apply(insertor.vertices) - trajectory.pose(s0).apply(insertor.vertices)).max())
+
+    merge = float(horizon if merge_distance is None else merge_distance)
+    groups = []
+    for s in sorted(events):
+        if groups and travel(groups[-1][-1], s) <= merge:
+            groups[-1].append(s)
+        else:
+            groups.append([s])
+    out = []
+    for group in groups:
+        s0, s1 = group[0], group[-1]
+        before = at(max(0.0, s0 - s_tol))
+        now = at(s1)
+        pairs = tuple(FeaturePair(k, a, b, g) for (k, a, b), g in sorted(now.items()))
+        entering = tuple(p for p in pairs if (p.kind, p.insertor, p.container) not in before)
+        leaving = tuple(FeaturePair(k, a, b, g) for (k, a, b), g in sorted(before.items()) if (k, a, b) not in now)
+        pose = trajectory.pose(s1)
+        out.append(CriticalPoint(s1, (s0, s1), pose, _describe(entering, leaving), pairs, entering, leaving,
+                                 fcl_distance(insertor, container, pose)))
+    return out

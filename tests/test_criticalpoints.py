@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import build_parts, build_trajectory, load_config
-from pipeline.criticalpoints import critical_points
+from pipeline.criticalpoints import critical_points, critical_points_sampled
 from pipeline.errors import InputError
 from pipeline.parts import MeshRepairWarning
 from pipeline.trajectory import Pose, Trajectory
@@ -34,11 +34,13 @@ def test_square_peg_entry_and_seated():
     ins, con, traj, _ = setup("square_peg.yaml")
     h = 1e-9
     points = critical_points(ins, con, traj, h)
-    assert len(points) == 2
     # Entry: the base (0.8 mm above the rim at s = 0, 3.8 mm of travel) reaches the rim.
     assert points[0].s == pytest.approx(0.8 / 3.8, abs=1e-6)
     # Seated: the base reaches the floor at the end of the path (within the horizon's travel).
-    assert points[1].s == pytest.approx(1.0, abs=2 * h / traj.length)
+    assert points[-1].s == pytest.approx(1.0, abs=2 * h / traj.length)
+    # In between only the transient rim contacts leaving again, within 2 h of travel of the entry.
+    for p in points[1:-1]:
+        assert (p.s - points[0].s) * traj.length <= 2 * h * (1 + 1e-6) and not p.entering
     base = set(np.flatnonzero(np.isclose(ins.vertices[:, 1], -0.004)))
     entering_vertices = {p.insertor for p in points[0].entering if p.kind == "vertex-face"}
     assert entering_vertices == base  # all four base corners arrive at the rim together
@@ -70,6 +72,35 @@ def test_factory_round_peg_chamfer_reaches_the_rim():
     gap = 0.0040494 - 0.003993
     expected_base = 0.008992 - 0.0005 + np.sqrt(h**2 - gap**2)
     assert points[0].pose.translation[2] == pytest.approx(expected_base, abs=5e-6)
+    # Then the chamfer leaves the rim's horizon once the ring is as far below the rim: from there on
+    # only the cylinder faces the rim.
+    assert len(points) == 2 and not points[1].entering
+    assert points[1].pose.translation[2] == pytest.approx(0.008992 - 0.0005 - np.sqrt(h**2 - gap**2), abs=5e-6)
+    check_fcl(points, h)
+
+
+@pytest.mark.parametrize("name", ["square_peg.yaml", "agh_square.yaml", "agh_hexagonal.yaml"])
+def test_sampling_and_bisection_agree_with_the_exact_intervals(name):
+    ins, con, traj, config = setup(name)
+    h = config.contact_horizon or 1e-6 * float(np.ptp(con.vertices, axis=0).max())
+    exact = critical_points(ins, con, traj, h)
+    sampled = critical_points_sampled(ins, con, traj, h)
+    assert [round(p.s, 5) for p in exact] == [round(p.s, 5) for p in sampled]
+    key = lambda pairs: {(q.kind, q.insertor, q.container) for q in pairs}  # noqa: E731
+    for a, b in zip(exact, sampled):
+        assert key(a.entering) == key(b.entering) and key(a.leaving) == key(b.leaving)
+
+
+def test_a_rotating_trajectory_by_sampling():
+    ins, con, traj, _ = setup("agh_square.yaml")
+    from scipy.spatial.transform import Rotation
+
+    # A 0.5 degree twist on the way in moves the corners 0.12 mm, inside the 0.354 mm clearance.
+    turn = Rotation.from_rotvec([0.0, 0.0, np.radians(0.5)]).as_matrix()
+    rotating = Trajectory(traj.start, Pose(turn, traj.goal.translation))
+    h = 5e-4
+    points = critical_points_sampled(ins, con, rotating, h)
+    assert points and points[0].entering
     check_fcl(points, h)
 
 
