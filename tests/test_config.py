@@ -92,7 +92,7 @@ def test_cli_critical_points():
     assert {"s", "s_range", "pose", "event", "pairs", "fcl_distance"} <= set(first)
     assert {"kind", "insertor", "container", "gap"} == set(first["pairs"][0])
     table = run("critical-points", str(CONFIGS / "square_peg.yaml"))
-    assert table.returncode == 0 and "2 critical points" in table.stdout
+    assert table.returncode == 0 and "3 critical points (exact)" in table.stdout  # entry, transient rim contacts leaving, seated
 
 
 def test_configured_axis_gives_the_same_trajectory_as_the_symmetry(tmp_path):
