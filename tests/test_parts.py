@@ -132,3 +132,15 @@ def test_inverted_and_degenerate_meshes_are_repaired():
     with pytest.warns(MeshRepairWarning, match="removed 1 degenerate faces"):
         part = part_from_arrays(V, F_deg, source="degenerate")
     assert part.faces.shape[0] == 12
+
+
+@pytest.mark.parametrize("suffix", [".stl", ".obj", ".ply", ".off", ".glb"])
+def test_every_supported_format_loads_to_the_same_features(tmp_path, suffix):
+    import trimesh
+
+    source = load_quiet(AGH / "6gon_box_t5mm.stl", "mm")
+    path = tmp_path / f"box{suffix}"
+    trimesh.Trimesh(source.vertices * 1e3, source.faces, process=False).export(path)
+    part = load_quiet(path, "mm")
+    assert extract_features(part).counts == {"faces": 12, "edges": 30, "vertices": 20}
+    np.testing.assert_allclose(part.trimesh().volume, source.trimesh().volume, rtol=1e-6)
