@@ -17,8 +17,9 @@ at that pose; the tests check that it equals the smallest reported gap (to 1e-3 
 features idealise a subdivided edge as one straight edge, which differs from rounded mesh
 coordinates by nanometres on the Factory parts).
 
-Limitation: rotation-free straight trajectories only (general paths by sampling and bisection are not
-there yet).
+Trajectories that rotate go through :func:`critical_points_sampled`: the pair set (by
+:func:`pairs_within`) at evenly spaced s, recursive bisection where it changes. On straight
+trajectories both methods give the same critical points (tested), which cross-checks the exact one.
 """
 
 from __future__ import annotations
