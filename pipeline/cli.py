@@ -112,7 +112,7 @@ def _cmd_trajectory(args) -> int:
         warnings.simplefilter("always", MeshRepairWarning)
         insertor, container = build_parts(config)
     for w in caught:
-        print(f"pipeline: repaired: {w.message}", file=sys.stderr)
+        print(f"pipeline: mesh: {w.message}", file=sys.stderr)
     traj = build_trajectory(config, insertor, container)
     samples = [{"s": s, "pose": traj.pose(s).to_dict()} for s in np.linspace(0.0, 1.0, args.samples)]
     data = {"config": str(config.source), "name": config.name, "frame": "insertor2container",
@@ -139,14 +139,14 @@ def _cmd_critical_points(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MeshRepairWarning)
         insertor, container = build_parts(config)
+        traj = build_trajectory(config, insertor, container)
+        size = float(np.ptp(container.vertices, axis=0).max())
+        horizon = config.contact_horizon if config.contact_horizon is not None else 1e-6 * size
+        rotates = not np.allclose(traj.start.rotation, traj.goal.rotation, atol=1e-12)
+        method = "sampled" if rotates else "exact"
+        points = (critical_points_sampled if rotates else critical_points)(insertor, container, traj, horizon)
     for w in caught:
-        print(f"pipeline: repaired: {w.message}", file=sys.stderr)
-    traj = build_trajectory(config, insertor, container)
-    size = float(np.ptp(container.vertices, axis=0).max())
-    horizon = config.contact_horizon if config.contact_horizon is not None else 1e-6 * size
-    rotates = not np.allclose(traj.start.rotation, traj.goal.rotation, atol=1e-12)
-    method = "sampled" if rotates else "exact"
-    points = (critical_points_sampled if rotates else critical_points)(insertor, container, traj, horizon)
+        print(f"pipeline: mesh: {w.message}", file=sys.stderr)
     if args.json:
         print(json.dumps({"config": str(config.source), "frame": "insertor2container", "horizon": horizon,
                           "method": method,

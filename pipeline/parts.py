@@ -368,6 +368,7 @@ def extract_features(part: Part, angle_tol: float = 1e-3, planar_tol: float = 1e
     order = np.argsort(bf, kind="stable")
     splits = np.searchsorted(bf[order], np.arange(n_faces + 1))
     boundaries = tuple(bd[order][splits[i]:splits[i + 1]] for i in range(n_faces))
+    _warn_folds(part, mesh, tri_face, normals, offsets, planar_tol * size)
     fv = np.unique(edges)
     slot = np.full(mesh.vertices.shape[0], -1)
     slot[fv] = np.arange(fv.size)
@@ -392,6 +393,36 @@ def extract_features(part: Part, angle_tol: float = 1e-3, planar_tol: float = 1e
         vertex_face_ptr=vf_ptr,
         vertex_faces=vf,
     )
+
+
+def _warn_folds(part: Part, mesh, tri_face, normals, offsets, dist_tol: float) -> None:
+    """Warn about zero-thickness folds: two faces in one plane with opposite normals that overlap.
+
+    Such a fold (seen in the Factory round hole's source mesh) encloses no volume, so loading accepts
+    it, but its inward-facing face is not a surface a contact can touch. Not repaired yet.
+    """
+    n = normals.shape[0]
+    i, j = np.triu_indices(n, 1)
+    opposite = (np.einsum("ij,ij->i", normals[i], normals[j]) < -1 + 1e-6) & (np.abs(offsets[i] + offsets[j]) <= dist_tol)
+    folds = []
+    for a, b in zip(i[opposite], j[opposite]):
+        tris_a = mesh.triangles[tri_face == a]
+        centres_b = mesh.triangles_center[tri_face == b]
+        # A centroid of one face inside a triangle of the other (barycentric test in the common plane).
+        u, v = tris_a[:, 1] - tris_a[:, 0], tris_a[:, 2] - tris_a[:, 0]
+        w = centres_b[:, None, :] - tris_a[None, :, 0]
+        uu, vv, uv = np.einsum("ij,ij->i", u, u), np.einsum("ij,ij->i", v, v), np.einsum("ij,ij->i", u, v)
+        wu, wv = np.einsum("kij,ij->ki", w, u), np.einsum("kij,ij->ki", w, v)
+        den = uu * vv - uv**2
+        ok = den > 0
+        x = np.where(ok, (vv * wu - uv * wv) / np.where(ok, den, 1.0), -1.0)
+        y = np.where(ok, (uu * wv - uv * wu) / np.where(ok, den, 1.0), -1.0)
+        if np.any((x > 1e-9) & (y > 1e-9) & (x + y < 1 - 1e-9)):
+            folds.append((int(a), int(b)))
+    if folds:
+        label = part.source or part.name
+        warnings.warn(f"{label}: {len(folds)} zero-thickness fold(s): faces {folds[:3]} lie in one plane with "
+                      "opposite normals and overlap (not repaired)", MeshRepairWarning, stacklevel=3)
 
 
 def _compressed(keys: np.ndarray, values: np.ndarray, n: int):

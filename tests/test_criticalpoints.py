@@ -66,7 +66,8 @@ def test_agh_square_entry_and_exit_match_the_clearance():
 def test_factory_round_peg_chamfer_reaches_the_rim():
     ins, con, traj, config = setup("factory_round.yaml")
     h = config.contact_horizon
-    points = critical_points(ins, con, traj, h)
+    with pytest.warns(MeshRepairWarning, match="zero-thickness fold"):  # the hole mesh's known defect
+        points = critical_points(ins, con, traj, h)
     # The chamfer-cylinder ring (0.5 mm above the base, radius 3.993 mm) comes within h of the
     # rim (radius 4.05 mm) when it is sqrt(h^2 - 0.057^2) above it: base at 8.992 - 0.5 + that.
     gap = 0.0040494 - 0.003993

@@ -96,12 +96,19 @@ def test_t_junction_cracks_are_welded():
     messages = [str(w.message) for w in caught if issubclass(w.category, MeshRepairWarning)]
     assert any("welded T-junction cracks by splitting 4 triangles" in m for m in messages), messages
     assert part.trimesh().is_watertight
-    f = extract_features(part)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        f = extract_features(part)
     horizontal = np.abs(f.face_normals[:, 2]) < 1e-3
     assert horizontal.sum() == 144 + 4  # the hole's walls and the block's sides
     # Known defect of the source mesh: 26 downward triangles in the top face's plane (a fold),
-    # which stay one extra face until fold removal exists.
+    # which stay one extra face until fold removal exists; extract_features warns about it.
     assert f.counts["faces"] == 151
+    with pytest.warns(MeshRepairWarning, match="1 zero-thickness fold"):
+        extract_features(part)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MeshRepairWarning)  # no false alarm on a clean mesh
+        extract_features(load_quiet(AGH / "4gon_box_t5mm.stl", "mm"))
 
 
 def test_bad_meshes_get_clear_errors(tmp_path):
