@@ -23,6 +23,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/projection.py
+	$(BIN)/python benchmarks/criticalpoints.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
