@@ -8,27 +8,17 @@ and validate, to extract features, to compute the trajectory, and to find the cr
 from __future__ import annotations
 
 import argparse
-import math
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
+from _timing import best_time  # benchmarks/ is on sys.path when run as a script
 
 from pipeline.config import build_parts, build_trajectory, load_config
 from pipeline.criticalpoints import critical_points
 from pipeline.parts import MeshRepairWarning, extract_features
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
-
-
-def timed(fn, repeat):
-    best, out = math.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
 
 
 def main():
@@ -41,11 +31,11 @@ def main():
     print("|---|---|---|---|---|---|---|---|")
     for path in sorted(CONFIGS.glob("*.yaml")):
         config = load_config(path)
-        t_load, (ins, con) = timed(lambda: build_parts(config), args.repeat)
-        t_feat, (fi, fc) = timed(lambda: (extract_features(ins), extract_features(con)), args.repeat)
-        t_traj, traj = timed(lambda: build_trajectory(config, ins, con), args.repeat)
+        t_load, (ins, con) = best_time(lambda: build_parts(config), args.repeat)
+        t_feat, (fi, fc) = best_time(lambda: (extract_features(ins), extract_features(con)), args.repeat)
+        t_traj, traj = best_time(lambda: build_trajectory(config, ins, con), args.repeat)
         h = config.contact_horizon or 1e-6 * float(np.ptp(con.vertices, axis=0).max())
-        t_cp, points = timed(lambda: critical_points(ins, con, traj, h, insertor_features=fi, container_features=fc),
+        t_cp, points = best_time(lambda: critical_points(ins, con, traj, h, insertor_features=fi, container_features=fc),
                              args.repeat)
         total = t_load + t_feat + t_traj + t_cp
         print(f"| {path.stem} | {len(ins.faces)} / {len(con.faces)} | {t_load * 1e3:.0f} ms | {t_feat * 1e3:.0f} ms | "

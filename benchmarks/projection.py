@@ -18,13 +18,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from _timing import best_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 from pipeline.doubledescription import generators_from_halfspaces  # noqa: E402
 from pipeline.polyhedron import Polyhedron  # noqa: E402
 from pipeline.projection import ktuple_candidates, project  # noqa: E402
@@ -54,15 +54,6 @@ def plain_cdd(P, A):
     N, d = -arr[:, 1:], arr[:, 0]
     region = Polyhedron(N[keep & ~eq], d[keep & ~eq], -N[keep & eq], -d[keep & eq])
     return region.canonical(irredundant=False)
-
-
-def best_time(fn, repeat):
-    best, out = math.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return best, out
 
 
 def fmt_t(t):

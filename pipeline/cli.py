@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -101,19 +102,34 @@ def _cmd_project(args) -> int:
     return 0
 
 
-def _cmd_trajectory(args) -> int:
+@contextmanager
+def _mesh_warnings_to_stderr():
+    """Print every MeshRepairWarning raised inside the block as one line on stderr."""
     import warnings
 
-    from .config import build_parts, build_trajectory, load_config
     from .parts import MeshRepairWarning
 
-    config = load_config(args.config)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MeshRepairWarning)
+        try:
+            yield
+        finally:
+            for w in caught:
+                print(f"pipeline: mesh: {w.message}", file=sys.stderr)
+
+
+def _load_setup(path):
+    """The configuration, its two parts and its trajectory (mesh warnings go to stderr)."""
+    from .config import build_parts, build_trajectory, load_config
+
+    config = load_config(path)
+    with _mesh_warnings_to_stderr():
         insertor, container = build_parts(config)
-    for w in caught:
-        print(f"pipeline: mesh: {w.message}", file=sys.stderr)
-    traj = build_trajectory(config, insertor, container)
+    return config, insertor, container, build_trajectory(config, insertor, container)
+
+
+def _cmd_trajectory(args) -> int:
+    config, insertor, container, traj = _load_setup(args.config)
     samples = [{"s": s, "pose": traj.pose(s).to_dict()} for s in np.linspace(0.0, 1.0, args.samples)]
     data = {"config": str(config.source), "name": config.name, "frame": "insertor2container",
             "twist": traj.twist().tolist(), "length": traj.length, "trajectory": traj.to_dict(), "samples": samples}
@@ -129,24 +145,15 @@ def _cmd_trajectory(args) -> int:
 
 
 def _cmd_critical_points(args) -> int:
-    import warnings
-
-    from .config import build_parts, build_trajectory, load_config
     from .criticalpoints import critical_points, critical_points_sampled
-    from .parts import MeshRepairWarning
 
-    config = load_config(args.config)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", MeshRepairWarning)
-        insertor, container = build_parts(config)
-        traj = build_trajectory(config, insertor, container)
-        size = float(np.ptp(container.vertices, axis=0).max())
-        horizon = config.contact_horizon if config.contact_horizon is not None else 1e-6 * size
-        rotates = not np.allclose(traj.start.rotation, traj.goal.rotation, atol=1e-12)
-        method = "sampled" if rotates else "exact"
+    config, insertor, container, traj = _load_setup(args.config)
+    size = float(np.ptp(container.vertices, axis=0).max())
+    horizon = config.contact_horizon if config.contact_horizon is not None else 1e-6 * size
+    rotates = not np.allclose(traj.start.rotation, traj.goal.rotation, atol=1e-12)
+    method = "sampled" if rotates else "exact"
+    with _mesh_warnings_to_stderr():  # feature extraction warns about folds
         points = (critical_points_sampled if rotates else critical_points)(insertor, container, traj, horizon)
-    for w in caught:
-        print(f"pipeline: mesh: {w.message}", file=sys.stderr)
     if args.json:
         print(json.dumps({"config": str(config.source), "frame": "insertor2container", "horizon": horizon,
                           "method": method,

@@ -143,6 +143,23 @@ def _intervals(phi, n: int, h: float, iterations: int = 48):
     return s_in, s_out, ok
 
 
+def _check_horizon(horizon) -> float:
+    if not (np.isfinite(horizon) and horizon > 0):
+        raise InputError(f"horizon must be a positive number of metres; got {horizon!r}")
+    return float(horizon)
+
+
+def _group_events(events, gap, merge: float) -> list:
+    """Sort events and group those within ``merge`` of the previous one, as measured by ``gap(a, b)``."""
+    groups = []
+    for s in sorted(events):
+        if groups and gap(groups[-1][-1], s) <= merge:
+            groups[-1].append(s)
+        else:
+            groups.append([s])
+    return groups
+
+
 def _sweep_overlap(lo_a, hi_a, lo_b, hi_b):
     """Index pairs (i, j) where box i of a overlaps box j of b."""
     ov = np.all((lo_a[:, None, :] <= hi_b[None, :, :]) & (lo_b[None, :, :] <= hi_a[:, None, :]), axis=2)
@@ -172,12 +189,10 @@ def critical_points(insertor: Part, container: Part, trajectory: Trajectory, hor
     """
     if not np.allclose(trajectory.start.rotation, trajectory.goal.rotation, atol=1e-12):
         raise InputError("critical_points handles straight rotation-free trajectories; this one rotates")
-    if not (np.isfinite(horizon) and horizon > 0):
-        raise InputError(f"horizon must be a positive number of metres; got {horizon!r}")
-    merge = float(horizon if merge_distance is None else merge_distance)
+    h = _check_horizon(horizon)
+    merge = float(h if merge_distance is None else merge_distance)
     fi = insertor_features or extract_features(insertor)
     fc = container_features or extract_features(container)
-    h = float(horizon)
     P0 = trajectory.start.apply(insertor.vertices)  # insertor vertices at s = 0, container frame
     D = trajectory.goal.translation - trajectory.start.translation
     CV = container.vertices
@@ -231,12 +246,7 @@ def critical_points(insertor: Part, container: Part, trajectory: Trajectory, hor
     events = sorted({round(s, 12) for m in merged for s in (m[3], m[4]) if s_tol < s < 1 - s_tol}
                     | {1.0 for m in merged if m[3] >= 1 - s_tol})
     # Group events closer than merge_distance of travel; report each group at its last event.
-    groups = []
-    for s in events:
-        if groups and (s - groups[-1][-1]) * travel <= max(merge, s_tol * travel):
-            groups[-1].append(s)
-        else:
-            groups.append([s])
+    groups = _group_events(events, lambda a, b: (b - a) * travel, max(merge, s_tol * travel))
 
     def gap(kind, a, b, s):
         if kind == "vertex-face":
@@ -309,8 +319,7 @@ def critical_points_sampled(insertor: Part, container: Part, trajectory: Traject
     ``s_tol``. A pair that enters and leaves the horizon between two samples is missed: raise
     ``samples`` for fine features. Events are grouped as in :func:`critical_points`.
     """
-    if not (np.isfinite(horizon) and horizon > 0):
-        raise InputError(f"horizon must be a positive number of metres; got {horizon!r}")
+    _check_horizon(horizon)
     if samples < 2:
         raise InputError(f"samples must be at least 2; got {samples!r}")
     fi = insertor_features or extract_features(insertor)
@@ -343,12 +352,7 @@ def critical_points_sampled(insertor: Part, container: Part, trajectory: Traject
         return float(np.abs(trajectory.pose(s1).apply(insertor.vertices) - trajectory.pose(s0).apply(insertor.vertices)).max())
 
     merge = float(horizon if merge_distance is None else merge_distance)
-    groups = []
-    for s in sorted(events):
-        if groups and travel(groups[-1][-1], s) <= merge:
-            groups[-1].append(s)
-        else:
-            groups.append([s])
+    groups = _group_events(events, travel, merge)
     out = []
     for group in groups:
         s0, s1 = group[0], group[-1]
