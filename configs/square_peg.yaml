@@ -5,3 +5,7 @@ insertor: {mesh: ../meshes/square_peg/square_peg.stl, unit: mm}
 container: {mesh: ../meshes/square_peg/square_hole_block.stl, unit: mm}
 trajectory:
   mode: auto            # from the parts' symmetry: along the hole's axis, ending seated on the floor
+contacts:
+  clearance: 1.0e-6     # metres: the paper's "differential" clearance, small against the perturbation
+  translation: 1.0e-4   # metres, each component of dp
+  rotation: 0.02        # radians, each component of dw

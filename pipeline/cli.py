@@ -4,6 +4,7 @@
 ``pipeline project``   project a polyhedron given as JSON (``{"N": ..., "d": ..., "A": ...}``).
 ``pipeline trajectory`` the nominal trajectory of a configuration file.
 ``pipeline critical-points`` its critical points.
+``pipeline contacts``  the possible contact combinations at each critical point.
 
 Errors of the project's own are printed as one line on stderr, without a traceback, with exit
 status 2.
@@ -144,16 +145,23 @@ def _cmd_trajectory(args) -> int:
     return 0
 
 
-def _cmd_critical_points(args) -> int:
+def _critical_points(config, insertor, container, traj):
+    from .config import contact_horizon
     from .criticalpoints import critical_points, critical_points_sampled
+    from .parts import extract_features
 
-    config, insertor, container, traj = _load_setup(args.config)
-    size = float(np.ptp(container.vertices, axis=0).max())
-    horizon = config.contact_horizon if config.contact_horizon is not None else 1e-6 * size
+    horizon = contact_horizon(config, container)
     rotates = not np.allclose(traj.start.rotation, traj.goal.rotation, atol=1e-12)
-    method = "sampled" if rotates else "exact"
     with _mesh_warnings_to_stderr():  # feature extraction warns about folds
-        points = (critical_points_sampled if rotates else critical_points)(insertor, container, traj, horizon)
+        fi, fc = extract_features(insertor), extract_features(container)
+    find = critical_points_sampled if rotates else critical_points
+    points = find(insertor, container, traj, horizon, insertor_features=fi, container_features=fc)
+    return horizon, ("sampled" if rotates else "exact"), points, fi, fc
+
+
+def _cmd_critical_points(args) -> int:
+    config, insertor, container, traj = _load_setup(args.config)
+    horizon, method, points, _, _ = _critical_points(config, insertor, container, traj)
     if args.json:
         print(json.dumps({"config": str(config.source), "frame": "insertor2container", "horizon": horizon,
                           "method": method,
@@ -165,6 +173,39 @@ def _cmd_critical_points(args) -> int:
         t = np.round(p.pose.translation * 1e3, 4) + 0.0
         gap = min(q.gap for q in p.pairs) * 1e3 if p.pairs else float("nan")
         print(f"  {p.s:9.6f}  {str(t.tolist()):>28}  {len(p.pairs):5d}  {gap:12.5f}  {p.fcl_distance * 1e3:9.5f}  {p.event}")
+    return 0
+
+
+def _cmd_contacts(args) -> int:
+    from .config import build_perturbation
+    from .contacts import contact_states_along
+
+    config, insertor, container, traj = _load_setup(args.config)
+    horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
+    pert = build_perturbation(config, insertor, container)
+    spec = config.contacts
+    states = contact_states_along(insertor, container, traj, points, pert, clearance=spec.clearance,
+                                  max_size=args.max_size or spec.max_size, insertor_features=fi,
+                                  container_features=fc)
+    if args.json:
+        print(json.dumps({"config": str(config.source), "frames": {
+            "pose": "insertor2container", "dq": "container frame, about the insertor frame origin: [dp (m), dw (rad)]",
+            "contacts": "insertor frame (point m, normal container into insertor)"},
+            "clearance": spec.clearance, "horizon": horizon,
+            "critical_points": [{"event": p.event, **st.to_dict()} for p, st in zip(points, states)]}, indent=2))
+        return 0
+    b = pert.upper
+    print(f"{config.name}: {len(points)} critical points; clearance {spec.clearance * 1e3:.4g} mm, "
+          f"|dp| <= {np.round(b[:3] * 1e3, 6).tolist()} mm, |dw| <= {np.round(b[3:], 6).tolist()} rad")
+    for p, st in zip(points, states):
+        s = st.stats
+        print(f"  s = {p.s:.6f} ({p.event})")
+        print(f"    {s['candidates']} candidates ({len(st.excluded)} pairs excluded), {s['examined']} sets examined, "
+              f"{s['possible']} possible, {s['cut']} cut by max_size; {s['lps']} LPs in {s['seconds']:.2f} s")
+        if st.reason:
+            print(f"    {st.reason}")
+        for kind, n in s.get("by_type", {}).items():
+            print(f"    {n:5d} x {kind}")
     return 0
 
 
@@ -191,6 +232,11 @@ def _parser() -> argparse.ArgumentParser:
     pc.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
     pc.add_argument("--json", action="store_true", help="print JSON (s, pose, event, feature pairs) instead of a table")
     pc.set_defaults(func=_cmd_critical_points)
+    ps = sub.add_parser("contacts", help="possible contact combinations at each critical point")
+    ps.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
+    ps.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's, 6)")
+    ps.add_argument("--json", action="store_true", help="print JSON (combinations with contacts, witness, margin)")
+    ps.set_defaults(func=_cmd_contacts)
     return p
 
 

@@ -18,7 +18,18 @@ Format (paths are relative to the configuration file)::
 
 ``contact_horizon`` (metres, optional): the distance within which feature pairs count as candidate
 contacts for critical points (the clearance plus the perturbation bounds); default 1e-6 of the
-container's size, i.e. contact, for zero-clearance nominal parts. Lengths in the ``trajectory``
+container's size, i.e. contact, for zero-clearance nominal parts.
+
+``contacts`` (optional): the contact-state stage (:mod:`pipeline.contacts`)::
+
+    contacts:
+      clearance: 1.0e-6     # metres, lateral clearance added to the cavity (zero-clearance nominal
+                            #   parts; default 0: the meshes' own clearance)
+      translation: 1.0e-4   # metres, bound on each component of dp (a number or three numbers;
+                            #   default: the contact horizon)
+      rotation: 0.02        # radians, bound on each component of dw (a number or three numbers;
+                            #   default: the contact horizon / the insertor's radius)
+      max_size: 6           # largest combination enumerated (default 6) Lengths in the ``trajectory``
 section are metres. Every error is a
 :class:`~pipeline.errors.ConfigError` naming the file and the field (``trajectory.start.translation``).
 Unknown fields are errors too, so that a misspelt option is not silently ignored.
@@ -35,7 +46,8 @@ from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
 from .trajectory import Pose, Trajectory, find_cavity, nominal_trajectory
 
-__all__ = ["PartSpec", "TrajectorySpec", "Config", "load_config", "build_parts", "build_trajectory"]
+__all__ = ["PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
+           "contact_horizon", "build_perturbation"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +91,22 @@ class Config:
     container: PartSpec
     trajectory: TrajectorySpec
     contact_horizon: float | None = None
+    contacts: "ContactsSpec" = None
+
+    def __post_init__(self):
+        if self.contacts is None:
+            object.__setattr__(self, "contacts", ContactsSpec())
+
+
+@dataclass(frozen=True)
+class ContactsSpec:
+    """The ``contacts`` entry: clearance (metres), perturbation bounds (metres, radians; None
+    for the defaults) and the largest combination size."""
+
+    clearance: float = 0.0
+    translation: tuple | None = None
+    rotation: tuple | None = None
+    max_size: int = 6
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -163,6 +191,28 @@ def _trajectory(data, file: Path) -> TrajectorySpec:
     raise ConfigError(f"{file}: trajectory.mode must be 'auto' or 'poses'; got {mode!r}")
 
 
+def _triple(value, where: str, file: Path):
+    if value is None:
+        return None
+    values = value if isinstance(value, list) else [value]
+    if len(values) not in (1, 3):
+        raise ConfigError(f"{file}: {where} must be a number or three numbers; got {value!r}")
+    out = tuple(_number(v, where, file, nonnegative=True) for v in values)
+    return out * 3 if len(out) == 1 else out
+
+
+def _contacts(data, file: Path) -> ContactsSpec:
+    if data is None:
+        return ContactsSpec()
+    d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size"})
+    size = d.get("max_size", 6)
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+        raise ConfigError(f"{file}: contacts.max_size must be a positive integer; got {size!r}")
+    return ContactsSpec(_number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True),
+                        _triple(d.get("translation"), "contacts.translation", file),
+                        _triple(d.get("rotation"), "contacts.rotation", file), size)
+
+
 def load_config(path) -> Config:
     """Read and validate a configuration file.
 
@@ -180,14 +230,15 @@ def load_config(path) -> Config:
         raise ConfigError(f"{path}: no such file") from exc
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
-    d = _fields(data, "", file, {"name", "insertor", "container", "trajectory", "contact_horizon"},
+    d = _fields(data, "", file, {"name", "insertor", "container", "trajectory", "contact_horizon", "contacts"},
                 {"insertor", "container"})
     name = d.get("name", file.stem)
     if not isinstance(name, str):
         raise ConfigError(f"{file}: name must be text; got {name!r}")
     return Config(file, name, _part(d["insertor"], "insertor", file), _part(d["container"], "container", file),
                   _trajectory(d.get("trajectory"), file),
-                  _number(d.get("contact_horizon"), "contact_horizon", file, positive=True))
+                  _number(d.get("contact_horizon"), "contact_horizon", file, positive=True),
+                  _contacts(d.get("contacts"), file))
 
 
 def build_parts(config: Config) -> tuple[Part, Part]:
@@ -208,3 +259,24 @@ def build_trajectory(config: Config, insertor: Part, container: Part) -> Traject
                                   cavity=cavity)
     except (InputError, MeshError) as exc:
         raise ConfigError(f"{config.source}: trajectory: {exc}") from exc
+
+
+def contact_horizon(config: Config, container: Part) -> float:
+    """The configured contact horizon, or its default (1e-6 of the container's size), metres."""
+    if config.contact_horizon is not None:
+        return config.contact_horizon
+    return 1e-6 * float(np.ptp(container.vertices, axis=0).max())
+
+
+def build_perturbation(config: Config, insertor: Part, container: Part):
+    """The configured perturbation bounds (:class:`pipeline.contacts.Perturbation`), defaults
+    filled in: translation = the contact horizon, rotation = horizon / the insertor's radius
+    (largest distance of a vertex from the insertor frame origin)."""
+    from .contacts import Perturbation
+
+    h = contact_horizon(config, container)
+    spec = config.contacts
+    translation = spec.translation if spec.translation is not None else (h,) * 3
+    radius = float(np.linalg.norm(insertor.vertices, axis=1).max())
+    rotation = spec.rotation if spec.rotation is not None else (h / radius,) * 3
+    return Perturbation.box(translation, rotation)

@@ -1,4 +1,9 @@
-"""Linear programs through scipy's HiGHS interface, with the project's status handling.
+"""Linear programs through HiGHS, with the project's status handling.
+
+Two interfaces to the same solver: scipy's ``linprog(method="highs")`` (the default, used by the
+projection engine and as the referee in tests) and HiGHS's own Python package ``highspy``
+(``backend="highspy"``), which skips scipy's input processing and solves the small programs of
+the contact-state enumeration about five times faster (see benchmarks/contacts.py).
 
 All variables are free unless ``bounds`` says otherwise (scipy's default of ``x >= 0`` is not
 used anywhere in the project). Infeasible and unbounded programs are ordinary outcomes, reported
@@ -9,9 +14,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import os
+from contextlib import contextmanager
+
 import numpy as np
 
-from .errors import BackendError
+from .errors import BackendError, InputError
 
 __all__ = ["LPResult", "solve_lp"]
 
@@ -42,7 +50,7 @@ class LPResult:
         return self.status == "optimal"
 
 
-def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None) -> LPResult:
+def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend: str = "scipy") -> LPResult:
     """Minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and ``A_eq @ x == b_eq``.
 
     Parameters
@@ -54,11 +62,17 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None) -> LPRe
     b_eq : array-like, shape (p,), optional
     bounds : sequence of (low, high), optional
         Per-variable bounds; ``None`` (the default) makes every variable free.
+    backend : {"scipy", "highspy"}
+        Which interface to HiGHS. With ``highspy``, ``ineq_duals`` are the multipliers' magnitudes.
 
     Returns
     -------
     LPResult
     """
+    if backend == "highspy":
+        return _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds)
+    if backend != "scipy":
+        raise InputError(f"backend must be 'scipy' or 'highspy', got {backend!r}")
     from scipy.optimize import linprog
 
     c = np.asarray(c, dtype=float)
@@ -89,3 +103,96 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None) -> LPRe
     if res.status == 3:
         return LPResult("unbounded", None, -np.inf)
     raise BackendError(f"HiGHS failed (scipy status {res.status}): {res.message}")
+
+
+@contextmanager
+def _quiet_stdout():
+    """Silence file descriptor 1: highspy prints its banner when a solver object is created."""
+    import sys
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+_HIGHS = None
+
+
+def _highs():
+    global _HIGHS
+    if _HIGHS is None:
+        try:
+            import highspy
+        except ImportError as exc:  # a declared dependency; say how to get it
+            raise BackendError("backend='highspy' needs the highspy package (pip install highspy)") from exc
+        with _quiet_stdout():
+            h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        # Tighter than HiGHS's defaults (1e-7): callers scale their programs to order one and
+        # decide on margins down to 1e-8 of that scale.
+        h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+        h.setOptionValue("presolve", "off")  # the programs are tiny: presolve costs more than it saves
+        _HIGHS = (highspy, h)
+    return _HIGHS
+
+
+def _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds) -> LPResult:
+    highspy, h = _highs()
+    inf = highspy.kHighsInf
+    c = np.asarray(c, dtype=float)
+    n = c.shape[0]
+    blocks, lo, hi = [], [], []
+    if A_ub is not None and np.size(A_ub):
+        blocks.append(np.asarray(A_ub, dtype=float).reshape(-1, n))
+        hi.append(np.asarray(b_ub, dtype=float).ravel())
+        lo.append(np.full(hi[-1].shape, -inf))
+    if A_eq is not None and np.size(A_eq):
+        blocks.append(np.asarray(A_eq, dtype=float).reshape(-1, n))
+        hi.append(np.asarray(b_eq, dtype=float).ravel())
+        lo.append(hi[-1])
+    A = np.vstack(blocks) if blocks else np.zeros((0, n))
+    if bounds is None:
+        cl, cu = np.full(n, -inf), np.full(n, inf)
+    else:
+        b = np.array([(-inf if l is None else l, inf if u is None else u) for l, u in bounds], dtype=float)
+        cl, cu = b[:, 0], b[:, 1]
+    m = A.shape[0]
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = n, m
+    lp.col_cost_ = np.where(np.abs(c) < 1e-13, 0.0, c)
+    lp.col_lower_, lp.col_upper_ = cl, cu
+    lp.row_lower_ = np.concatenate(lo) if lo else np.zeros(0)
+    lp.row_upper_ = np.concatenate(hi) if hi else np.zeros(0)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+    lp.a_matrix_.start_ = np.arange(0, m * n + 1, n, dtype=np.int32)
+    lp.a_matrix_.index_ = np.tile(np.arange(n, dtype=np.int32), m)
+    lp.a_matrix_.value_ = A.ravel()
+    h.clearSolver()
+    h.passModel(lp)
+    h.run()
+    status = h.getModelStatus()
+    S = highspy.HighsModelStatus
+    if status == S.kOptimal:
+        sol = h.getSolution()
+        x = np.asarray(sol.col_value, dtype=float)
+        m_ub = blocks[0].shape[0] if (A_ub is not None and np.size(A_ub)) else 0
+        duals = np.abs(np.asarray(sol.row_dual, dtype=float)[:m_ub]) if sol.dual_valid else None
+        return LPResult("optimal", x, float(c @ x), duals)
+    if status == S.kInfeasible:
+        return LPResult("infeasible", None, np.inf)
+    if status in (S.kUnbounded, S.kUnboundedOrInfeasible):
+        # Decide which, as scipy does: the feasibility problem has a zero objective.
+        if status == S.kUnboundedOrInfeasible:
+            probe = _solve_highspy(np.zeros(n), A_ub, b_ub, A_eq, b_eq, bounds)
+            if probe.status == "infeasible":
+                return probe
+        return LPResult("unbounded", None, -np.inf)
+    # Fall back on scipy's interface, which retries with HiGHS's other solvers.
+    return solve_lp(c, A_ub, b_ub, A_eq, b_eq, bounds)

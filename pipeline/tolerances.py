@@ -38,6 +38,13 @@ class Tolerances:
     side : float
         Threshold of the theorem 2 side test in the k-tuple procedure (``n' . A v_i``, with ``n'``
         and ``v_i`` normalised).
+    margin : float
+        Contact states: a combination is possible when its LP margin exceeds this times the
+        perturbation's reach (the largest change of any candidate's gap over the bounds, metres);
+        below minus this it is closed off, and so are its supersets.
+    parallel : float
+        Two edges whose unit directions have a cross product shorter than this are parallel (a
+        line contact, not an edge-edge point contact).
     """
 
     rank: float = 1e-9
@@ -47,6 +54,8 @@ class Tolerances:
     redundancy: float = 1e-8
     interior: float = 1e-8
     side: float = 1e-9
+    margin: float = 1e-8
+    parallel: float = 1e-6
 
 
 DEFAULT = Tolerances()

@@ -1,0 +1,894 @@
+"""Contact states at a critical point: linearised C-surface patches and LP enumeration of the
+point-contact combinations that small configuration errors can produce (paper, section 6).
+
+Model
+-----
+Frames and perturbation. At a critical point the insertor has the nominal pose
+``insertor2container = (R, p)``. A perturbation is a twist ``dq = (dp, dw)``, shape (6,), both
+parts in the **container frame**: ``dp`` (metres) translates the insertor frame origin and ``dw``
+(radians, a rotation vector) rotates the insertor about that origin. The perturbed pose is
+``(expm([dw]x) R, p + dp)`` (:func:`perturbed_pose`), so to first order an insertor point ``x``
+(container frame) moves to ``x + dp + dw x (x - p)``. The perturbation is bounded by a box,
+``Perturbation.lower <= dq <= upper``.
+
+Candidates. Every feature pair of the critical point is a candidate point contact with a contact
+point ``x`` (on the insertor, container frame), a unit normal ``n`` pointing from the container
+into the insertor, and the first-order gap ``g(dq) = g0 + [n, (x - p) x n] . dq``
+(../shared/reference/NOTES.md). ``g0`` is the signed distance along ``n`` between the features'
+supporting planes or lines at the nominal pose, on the parts *with their clearance*: for
+zero-clearance nominal parts like the paper's, a lateral clearance widens the cavity first
+(:func:`enlarge_cavity`).
+
+- vertex-face: insertor vertex ``x``, container face normal ``n``;
+- face-vertex: container vertex ``x``, ``n`` = minus the insertor face normal;
+- edge-edge: the closest points of the two edge lines, ``n = +-(e x f) / |e x f|``, signed to
+  point out of the container.
+
+Patch validity, linearised in dq, with every row a signed distance in metres (positive inside):
+a vertex-face contact point must stay inside the face polygon (one row per boundary edge near
+the point; next to a reflex corner of the polygon the patch is the union of two half-planes,
+kept as two *pieces*), a face-vertex contact inside the insertor face, an edge-edge contact
+inside both segments (rows ``u |e|``, ``(1 - u) |e|``, ``v |f|``, ``(1 - v) |f|``). Applicability
+rows: a vertex-face contact needs its neighbours (other ends of its sharp edges) above the face
+(``n . (x_k - x) >= 0``), a face-vertex contact the container vertex's neighbours below the
+insertor face, an edge-edge contact each part's two faces on its own side of the contact plane
+(the faces' inward directions times the edge length). Edge pairs at a concave edge, parallel
+edges (line contacts, which their endpoints' contacts represent) and points outside their face
+by more than the perturbation's reach are excluded, with the reason recorded.
+
+Combinations. A set C of candidates is *possible* when one dq inside the box closes every contact
+in C (``g = 0``, its patch and applicability rows ``>= t``) while every other candidate stays open
+by ``t``: its gap is ``>= t`` or the point is outside its patch by ``t`` (a disjunction, since a
+vertex below the plane of a face it is not over does not penetrate it). The margin ``t`` (metres)
+is maximised by linear programs (HiGHS) in a small branch and bound over those disjunctions, and
+the maximiser is the combination's witness. C is possible when ``t* > tol.margin * reach``. When
+``t* < -tol.margin * reach`` no dq closes C without penetration, and no superset of C can close
+either (adding closed contacts only removes freedom), so the enumeration (apriori style: a set is
+examined only when all its subsets one smaller can close) never examines them.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .criticalpoints import CriticalPoint, FeaturePair
+from .errors import InputError
+from .lp import LPResult, solve_lp
+from .parts import Features, Part, extract_features
+from .polyhedron import check_vector
+from .tolerances import DEFAULT, Tolerances
+from .trajectory import Pose, Trajectory
+
+__all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates", "enlarge_cavity",
+           "linearise_contacts", "enumerate_combinations", "contact_states", "contact_states_along", "perturbed_pose",
+           "contact_graph"]
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@dataclass(frozen=True, eq=False)
+class Perturbation:
+    """Bounds on the perturbation twist ``dq = (dp, dw)`` (container frame, about the insertor
+    frame origin): ``lower <= dq <= upper``, shape (6,), metres then radians."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "lower", check_vector(self.lower, "perturbation lower", size=6))
+        object.__setattr__(self, "upper", check_vector(self.upper, "perturbation upper", size=6))
+
+    @classmethod
+    def box(cls, translation, rotation) -> "Perturbation":
+        """Symmetric bounds: ``|dp_i| <= translation`` (metres), ``|dw_i| <= rotation`` (radians);
+        each a number or three numbers, nonnegative."""
+        t = np.broadcast_to(np.asarray(translation, dtype=float), (3,))
+        r = np.broadcast_to(np.asarray(rotation, dtype=float), (3,))
+        if np.any(t < 0) or np.any(r < 0):
+            raise InputError(f"perturbation bounds must be nonnegative, got translation {t.tolist()}, rotation {r.tolist()}")
+        half = np.concatenate([t, r])
+        return cls(-half, half)
+
+    def problem(self) -> str | None:
+        """Why no contact state can be found inside these bounds, or None."""
+        bad = np.flatnonzero(self.lower > self.upper)
+        if bad.size:
+            k = int(bad[0])
+            return (f"conflicting bounds: dq[{k}] lower {self.lower[k]:.6g} > upper {self.upper[k]:.6g}")
+        if np.all(self.lower == self.upper):
+            return "zero perturbation: the bounds admit only one configuration"
+        return None
+
+    def to_dict(self) -> dict:
+        return {"lower": self.lower.tolist(), "upper": self.upper.tolist()}
+
+
+@dataclass(frozen=True, eq=False)
+class Contact:
+    """A candidate point contact, linearised at the nominal pose of its critical point.
+
+    Attributes
+    ----------
+    pair : FeaturePair
+        Kind and feature ids (``insertor``, ``container``) as in the critical point.
+    point, normal : ndarray, shape (3,)
+        Contact point (on the insertor) and unit normal (container into insertor), container frame.
+    point_insertor, normal_insertor : ndarray, shape (3,)
+        The same in the insertor frame (the frame of the wrench schedule).
+    sliding_direction : ndarray, shape (3,) or None
+        Unit direction of the nominal motion of the contact point in the contact's tangent plane,
+        insertor frame; None when the nominal motion is along the normal (or zero).
+    gap : float
+        ``g0``, metres.
+    gap_row : ndarray, shape (6,)
+        ``[n, (x - p) x n]``: ``g(dq) = gap + gap_row @ dq``.
+    pieces : tuple of (ndarray (k, 6), ndarray (k,))
+        Patch rows and offsets per convex piece: inside when ``offsets + rows @ dq >= 0``, metres.
+    applicability : (ndarray (a, 6), ndarray (a,))
+        Applicability rows and offsets, same form.
+    """
+
+    pair: FeaturePair
+    point: np.ndarray
+    normal: np.ndarray
+    point_insertor: np.ndarray
+    normal_insertor: np.ndarray
+    sliding_direction: np.ndarray | None
+    gap: float
+    gap_row: np.ndarray
+    pieces: tuple
+    applicability: tuple
+
+    @property
+    def kind(self) -> str:
+        return self.pair.kind
+
+    def to_dict(self) -> dict:
+        """Contact data in the insertor frame (metres)."""
+        return {"type": self.kind, "insertor_feature": self.pair.insertor, "container_feature": self.pair.container,
+                "point": self.point_insertor.tolist(), "normal": self.normal_insertor.tolist(),
+                "sliding_direction": None if self.sliding_direction is None else self.sliding_direction.tolist(),
+                "gap": self.gap}
+
+
+@dataclass(frozen=True)
+class Excluded:
+    """A feature pair that is not a point-contact candidate, and why."""
+
+    pair: FeaturePair
+    reason: str
+
+
+@dataclass(frozen=True, eq=False)
+class Combination:
+    """A possible combination of point contacts.
+
+    Attributes
+    ----------
+    contacts : tuple of int
+        Indices into ``ContactStates.candidates``, increasing.
+    witness : ndarray, shape (6,)
+        The margin-maximising perturbation ``dq`` (container frame, metres and radians).
+    margin : float
+        Metres: every other candidate is open (or off its patch) and every closed contact inside
+        its patch by at least this.
+    """
+
+    contacts: tuple
+    witness: np.ndarray
+    margin: float
+
+    @property
+    def size(self) -> int:
+        return len(self.contacts)
+
+
+@dataclass(frozen=True, eq=False)
+class ContactStates:
+    """Output of :func:`contact_states` for one critical point.
+
+    Attributes
+    ----------
+    s : float
+        The critical point's parameter.
+    pose : Pose
+        Its nominal ``insertor2container``.
+    perturbation : Perturbation
+    candidates : tuple of Contact
+    excluded : tuple of Excluded
+    combinations : tuple of Combination
+        Possible combinations, by size then candidate indices.
+    stats : dict
+        ``examined`` (sets tested by LP), ``possible``, ``closable`` (sets that close without
+        penetration, margin aside), ``cut`` (sets one larger than ``max_size`` that the
+        enumeration would have examined next), ``lps``, ``seconds``, ``by_type``.
+    reason : str or None
+        Why there are no combinations, when there are none.
+    """
+
+    s: float
+    pose: Pose
+    perturbation: Perturbation
+    candidates: tuple
+    excluded: tuple
+    combinations: tuple
+    stats: dict
+    reason: str | None = None
+    graph: object = field(default=None, repr=False)
+
+    def contacts_of(self, combination: Combination) -> list:
+        return [self.candidates[i] for i in combination.contacts]
+
+    def signature(self, combination: Combination) -> str:
+        """E.g. ``"2 edge-edge + 1 vertex-face"``."""
+        return _signature(c.kind for c in self.contacts_of(combination))
+
+    def to_dict(self) -> dict:
+        return {
+            "s": self.s, "pose": self.pose.to_dict(), "perturbation": self.perturbation.to_dict(),
+            "candidates": len(self.candidates),
+            "excluded": [{"pair": e.pair.to_dict(), "reason": e.reason} for e in self.excluded],
+            "combinations": [{"contacts": [self.candidates[i].to_dict() for i in c.contacts],
+                              "type": self.signature(c), "witness": c.witness.tolist(), "margin": c.margin}
+                             for c in self.combinations],
+            "stats": self.stats, "reason": self.reason,
+        }
+
+
+def _signature(kinds) -> str:
+    counts = {}
+    for k in kinds:
+        counts[k] = counts.get(k, 0) + 1
+    return " + ".join(f"{n} {k}" for k, n in sorted(counts.items()))
+
+
+def perturbed_pose(pose: Pose, dq) -> Pose:
+    """The finite pose of a perturbation: ``(expm([dw]x) R, p + dp)`` (exponential map)."""
+    from scipy.spatial.transform import Rotation
+
+    dq = check_vector(dq, "dq", size=6)
+    return Pose(Rotation.from_rotvec(dq[3:]).as_matrix() @ pose.rotation, pose.translation + dq[:3])
+
+
+def enlarge_cavity(container: Part, features: Features, axis, clearance: float) -> tuple[Part, Features]:
+    """Widen the container laterally by ``clearance`` (metres): every face plane moves into the
+    material by ``clearance`` times the length of its normal's component perpendicular to
+    ``axis`` (a hole wall by the full clearance, a face normal to the axis not at all).
+
+    Each vertex moves by the least-squares displacement that keeps its incident faces' planes
+    moved that way (exact where at most three independent planes meet, as on prismatic holes).
+    Topology and feature indices are unchanged, so the critical points of the nominal parts
+    still index the features of the widened container.
+
+    Parameters
+    ----------
+    container : Part
+    features : Features
+        ``extract_features(container)``.
+    axis : array-like, shape (3,)
+        Insertion axis, container frame.
+    clearance : float
+        Metres, nonnegative.
+
+    Returns
+    -------
+    (Part, Features)
+    """
+    c = float(clearance)
+    if not np.isfinite(c) or c < 0:
+        raise InputError(f"clearance must be a finite nonnegative number of metres, got {clearance!r}")
+    if c == 0:
+        return container, features
+    a = _unit(check_vector(axis, "axis", size=3))
+    n = features.face_normals
+    lateral = np.linalg.norm(n - np.outer(n @ a, a), axis=1)
+    target = -c * lateral
+    keys = np.unique(np.stack([container.faces.reshape(-1), np.repeat(features.triangle_face, 3)], axis=1), axis=0)
+    splits = np.flatnonzero(np.diff(keys[:, 0])) + 1
+    V = container.vertices.copy()
+    for group in np.split(keys, splits):
+        faces = group[:, 1]
+        if np.all(target[faces] == 0):
+            continue
+        delta = np.linalg.lstsq(n[faces], target[faces], rcond=None)[0]
+        V[group[0, 0]] += delta
+    # Offsets: area-weighted mean over each face's triangles of n . (triangle centroid).
+    centroids = V[container.faces].mean(axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(V[container.faces[:, 1]] - V[container.faces[:, 0]],
+                                         V[container.faces[:, 2]] - V[container.faces[:, 0]]), axis=1)
+    tf = features.triangle_face
+    num = np.bincount(tf, weights=area * np.einsum("ij,ij->i", n[tf], centroids), minlength=n.shape[0])
+    offsets = num / np.bincount(tf, weights=area, minlength=n.shape[0])
+    from dataclasses import replace
+
+    part = Part(name=container.name, source=container.source, vertices=V, faces=container.faces,
+                repairs=container.repairs)
+    return part, replace(features, vertices=V, face_offsets=offsets)
+
+
+def _interior_direction(normal, other_normal, edge_dir):
+    """Unit direction in a face, perpendicular to an edge, pointing away from the edge into the
+    face (convex edge: away from the other face's outward side)."""
+    t = _unit(np.cross(normal, edge_dir))
+    return np.where((np.einsum("...i,...i->...", t, other_normal) > 0)[..., None], -t, t)
+
+
+def _pieces(y, n, coords, loops, radius, p, moving: bool, tol: Tolerances):
+    """Local convex pieces of a polygon face's patch around point ``y``.
+
+    ``loops``: (B, 2) vertex-index pairs of the face boundary (interior on the left seen from
+    ``n``), ``coords``: the vertex coordinates (container frame). ``moving``: the polygon belongs to
+    the insertor (face-vertex), else the point does (vertex-face). Returns a list of (rows,
+    offsets) or None when no edge is within ``radius`` and the point is outside.
+    """
+    a, b = coords[loops[:, 0]], coords[loops[:, 1]]
+    d = b - a
+    length = np.linalg.norm(d, axis=1)
+    keep = length > 0
+    a, b, d, length, loops = a[keep], b[keep], d[keep], length[keep], loops[keep]
+    dirs = d / length[:, None]
+    m = np.cross(n, dirs)  # in-plane, pointing into the face
+    yp = y - np.dot(y - a[0], n) * n  # projection on the face plane
+    # Distance from the projected point to each boundary segment.
+    u = np.clip(np.einsum("ij,ij->i", yp - a, dirs), 0, length)
+    dist = np.linalg.norm(a + u[:, None] * dirs - yp, axis=1)
+    near = np.flatnonzero(dist <= radius)
+    value = np.einsum("ij,ij->i", m, y - a)
+    if moving:
+        grad = np.hstack([-m, np.cross(m, y - p)])
+    else:
+        grad = np.hstack([m, np.cross(y - p, m)])
+    if near.size == 0:
+        return None
+    # Reflex corners among the near edges: edge i ends where edge j starts and turns clockwise.
+    starts = {int(loops[j, 0]): j for j in near}
+    reflex = []
+    for i in near:
+        j = starts.get(int(loops[i, 1]))
+        if j is not None and j != i and np.dot(np.cross(dirs[i], dirs[j]), n) < -tol.parallel:
+            reflex.append((int(i), int(j)))
+    pieces = [set(int(k) for k in near)]
+    for i, j in reflex[:3]:  # more than three reflex corners within reach: keep the first three
+        pieces = [q - {j} for q in pieces] + [q - {i} for q in pieces]
+    out, seen = [], set()
+    for q in pieces:
+        key = tuple(sorted(q))
+        if key in seen:
+            continue
+        seen.add(key)
+        idx = np.array(key, dtype=int)
+        out.append((grad[idx], value[idx]))
+    return out
+
+
+def _reach(x, p, perturbation: Perturbation) -> float:
+    """Largest displacement of point x (container frame) over the perturbation box, metres (bound)."""
+    big = np.maximum(np.abs(perturbation.lower), np.abs(perturbation.upper))
+    return float(np.linalg.norm(big[:3]) + np.linalg.norm(big[3:]) * np.linalg.norm(x - p))
+
+
+def _complex_step(fun, n_batch: int, h: float = 1e-30):
+    """Values and Jacobians of ``fun(dq)`` (dq complex, shape (K, 6)) at dq = 0 by complex steps.
+
+    ``fun`` returns an array (K, r); returns (values (K, r), jac (K, r, 6)). Exact to round-off
+    for analytic functions.
+    """
+    zero = np.zeros((n_batch, 6), dtype=complex)
+    values = np.real(fun(zero))
+    jac = np.empty(values.shape + (6,))
+    for k in range(6):
+        dq = zero.copy()
+        dq[:, k] = 1j * h
+        jac[..., k] = np.imag(fun(dq)) / h
+    return values, jac
+
+
+def linearise_contacts(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
+                       perturbation: Perturbation, *, insertor_features: Features | None = None,
+                       container_features: Features | None = None, tol: Tolerances = DEFAULT) -> tuple:
+    """Linearised candidate contacts of a critical point.
+
+    Parameters
+    ----------
+    insertor, container : Part
+        The parts with their clearance (see :func:`enlarge_cavity`).
+    critical_point : CriticalPoint
+        Its ``pairs`` are the candidates; ``pose`` the nominal pose.
+    trajectory : Trajectory
+        For the sliding directions (nominal motion).
+    perturbation : Perturbation
+        For the local patch radius (the reach of the perturbation).
+    insertor_features, container_features : Features, optional
+        Must index like the ones the critical point was computed with.
+
+    Returns
+    -------
+    (tuple of Contact, tuple of Excluded)
+    """
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
+    pose = critical_point.pose
+    R, p = pose.rotation, pose.translation
+    PI = pose.apply(fi.vertices)  # insertor vertices, container frame
+    CV = fc.vertices
+    twist = trajectory.twist(critical_point.s)
+    slot_i = np.full(fi.vertices.shape[0], -1)
+    slot_i[fi.feature_vertices] = np.arange(fi.feature_vertices.size)
+    slot_c = np.full(CV.shape[0], -1)
+    slot_c[fc.feature_vertices] = np.arange(fc.feature_vertices.size)
+    contacts, excluded = [], []
+
+    def neighbours(features, slot, v):
+        out = []
+        for e in features.incident_edges(slot[v]):
+            a, b = features.edges[e]
+            out.append(b if a == v else a)
+        return np.array(out, dtype=int)
+
+    def sliding(x, n):
+        vel = twist[:3] + np.cross(twist[3:], x - p)
+        tangential = vel - np.dot(vel, n) * n
+        norm = np.linalg.norm(tangential)
+        if norm <= 1e-9 * max(np.linalg.norm(vel), 1e-300):
+            return None
+        return R.T @ (tangential / norm)
+
+    def make(pair, x, n, g0, pieces, app):
+        contacts.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, sliding(x, n), float(g0),
+                                np.concatenate([n, np.cross(x - p, n)]), tuple(pieces), app))
+
+    edge_edge = []
+    for pair in critical_point.pairs:
+        if pair.kind == "vertex-face":
+            v, F = pair.insertor, pair.container
+            x, n = PI[v], fc.face_normals[F]
+            g0 = float(n @ x - fc.face_offsets[F])
+            tris = CV[container.faces[fc.triangle_face == F]]
+            pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol)
+            if pieces is None:
+                excluded.append(Excluded(pair, "the vertex is off the face by more than the perturbation's reach"))
+                continue
+            e = PI[neighbours(fi, slot_i, v)] - x
+            app = (np.hstack([np.zeros_like(e), np.cross(e, n)]), e @ n)
+            make(pair, x, n, g0, pieces, app)
+        elif pair.kind == "face-vertex":
+            F, w = pair.insertor, pair.container
+            nf = R @ fi.face_normals[F]
+            n = -nf
+            a0 = PI[fi.face_boundaries[F][0, 0]]
+            x = CV[w]
+            g0 = float(nf @ (x - a0))
+            tris = PI[insertor.faces[fi.triangle_face == F]]
+            pieces = _patch(x, nf, PI, fi.face_boundaries[F], tris, _reach(x, p, perturbation), p, True, tol)
+            if pieces is None:
+                excluded.append(Excluded(pair, "the vertex is off the insertor face by more than the perturbation's reach"))
+                continue
+            e = CV[neighbours(fc, slot_c, w)] - x
+            app = (np.hstack([np.zeros_like(e), np.cross(e, n)]), -(e @ n))
+            make(pair, x, n, g0, pieces, app)
+        else:
+            E, G = pair.insertor, pair.container
+            if not (fi.edge_convex[E] and fc.edge_convex[G]):
+                excluded.append(Excluded(pair, "concave edge: no point contact with an edge of a reflex dihedral"))
+                continue
+            a1, b1 = PI[fi.edges[E]]
+            a2, b2 = CV[fc.edges[G]]
+            e, f = b1 - a1, b2 - a2
+            if np.linalg.norm(np.cross(_unit(e), _unit(f))) < tol.parallel:
+                excluded.append(Excluded(pair, "parallel edges: a line contact, represented by its endpoints' contacts"))
+                continue
+            edge_edge.append((pair, a1, e, a2, f))
+    if edge_edge:
+        _edge_edge(edge_edge, fi, fc, R, p, make, tol)
+    return tuple(contacts), tuple(excluded)
+
+
+def _patch(y, n, coords, loops, triangles, reach, p, moving, tol):
+    """Pieces of a polygon patch, or None when the point's projection is off the polygon by more
+    than the perturbation's reach."""
+    from .distance import point_triangle_distance
+
+    radius = 2.0 * reach + 1e-15
+    yp = y - np.dot(y - triangles[0, 0], n) * n
+    off = float(point_triangle_distance(yp, triangles[:, 0], triangles[:, 1], triangles[:, 2]).min())
+    if off > radius:
+        return None
+    pieces = _pieces(y, n, coords, loops, radius, p, moving, tol)
+    if pieces is None:  # well inside: no boundary within reach, the patch is always valid
+        return [(np.zeros((0, 6)), np.zeros(0))]
+    return pieces
+
+
+def _edge_edge(items, fi, fc, R, p, make, tol):
+    """Edge-edge candidates, vectorised: rows by complex-step differentiation of the exact
+    closest-point parameters and contact-plane normal under the first-order motion."""
+    pairs = [it[0] for it in items]
+    a1, e, a2, f = (np.array([it[k] for it in items]) for k in (1, 2, 3, 4))
+    E = np.array([pr.insertor for pr in pairs])
+    G = np.array([pr.container for pr in pairs])
+    le, lf = np.linalg.norm(e, axis=1), np.linalg.norm(f, axis=1)
+    ed, fd = e / le[:, None], f / lf[:, None]
+    # Inward directions of each part's two faces at its edge (insertor ones posed).
+    ni = fi.face_normals[fi.edge_faces[E]] @ R.T  # (K, 2, 3)
+    nc = fc.face_normals[fc.edge_faces[G]]
+    ti = np.stack([_interior_direction(ni[:, 0], ni[:, 1], ed), _interior_direction(ni[:, 1], ni[:, 0], ed)], axis=1)
+    sc = np.stack([_interior_direction(nc[:, 0], nc[:, 1], fd), _interior_direction(nc[:, 1], nc[:, 0], fd)], axis=1)
+    n0 = _unit(np.cross(e, f))
+    score = -np.einsum("ki,ki->k", n0, sc.sum(axis=1)) + np.einsum("ki,ki->k", n0, ti.sum(axis=1))
+    sign = np.where(score >= 0, 1.0, -1.0)
+
+    def dot(x, y):
+        return np.einsum("...i,...i->...", x, y)
+
+    def fun(dq):
+        dp, dw = dq[:, :3], dq[:, 3:]
+        A1 = a1 + dp + np.cross(dw, a1 - p)
+        Ee = e + np.cross(dw, e)
+        r = A1 - a2
+        AA, BB, CC, DD, EE = dot(Ee, Ee), dot(Ee, f), dot(f, f), dot(r, Ee), dot(r, f)
+        den = AA * CC - BB * BB
+        u = (BB * EE - CC * DD) / den
+        v = (AA * EE - BB * DD) / den
+        nv = np.cross(Ee, f)
+        nn = sign[:, None] * nv / np.sqrt(dot(nv, nv))[:, None]
+        T = ti + np.cross(dw[:, None, :], ti)
+        return np.concatenate([
+            np.stack([u * le, (1 - u) * le, v * lf, (1 - v) * lf], axis=1),
+            le[:, None] * np.einsum("ki,kji->kj", nn, T),
+            -lf[:, None] * np.einsum("ki,kji->kj", nn, sc),
+            u[:, None], v[:, None],
+        ], axis=1)
+
+    values, jac = _complex_step(fun, len(items))
+    u, v = values[:, 8], values[:, 9]
+    n = sign[:, None] * n0
+    xi = a1 + u[:, None] * e
+    xc = a2 + v[:, None] * f
+    g0 = np.einsum("ki,ki->k", n, xi - xc)
+    for k, pair in enumerate(pairs):
+        make(pair, xi[k], n[k], g0[k], [(jac[k, :4], values[k, :4])], (jac[k, 4:8], values[k, 4:8]))
+
+
+# ----------------------------------------------------------------------------------------------
+# Enumeration
+
+
+class _Problem:
+    """The candidates' rows stacked for the margin LPs."""
+
+    def __init__(self, contacts, perturbation: Perturbation, tol: Tolerances, backend: str):
+        self.contacts = contacts
+        self.K = len(contacts)
+        self.lower, self.upper = perturbation.lower, perturbation.upper
+        self.backend = backend
+        self.G = np.array([c.gap_row for c in contacts]).reshape(-1, 6)
+        self.g0 = np.array([c.gap for c in contacts], dtype=float)
+        center = 0.5 * (self.lower + self.upper)
+        half = 0.5 * (self.upper - self.lower)
+        self.center, self.half = center, half
+        # Largest change of any gap over the box: the scale of margins.
+        change = np.abs(self.G) @ half + np.abs(self.G @ center)
+        self.reach = float(change.max()) if self.K else 0.0
+        self.tol = tol.margin * max(self.reach, 1e-300)
+        self.scale = self.reach if self.reach > 0 else 1.0
+        self.cap = max(self.reach, float(np.abs(self.g0).max()) if self.K else 0.0) + self.tol
+        # Flattened patch rows of every (contact, piece), for the open-by-margin checks.
+        rows, offs, owner = [], [], []
+        self.piece_keys = []
+        for j, c in enumerate(contacts):
+            for q, (Vr, v0) in enumerate(c.pieces):
+                self.piece_keys.append((j, q))
+                rows.append(Vr)
+                offs.append(v0)
+                owner.append(np.full(v0.shape[0], len(self.piece_keys) - 1))
+        self.PV = np.vstack(rows) if rows else np.zeros((0, 6))
+        self.pv0 = np.concatenate(offs) if offs else np.zeros(0)
+        self.pown = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
+        self.piece_owner = np.array([j for j, _ in self.piece_keys], dtype=int)
+        self.n_pieces = len(self.piece_keys)
+        # Pieces that can never be within the margin cap: their gap stays above it over the box.
+        gmin = self.g0 - np.abs(self.G) @ half + self.G @ center
+        self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
+        # Pieces whose point cannot leave the patch inside the box: the only way to stay open is
+        # by the gap, so that constraint goes into every program without branching.
+        row_min = self.pv0 + self.PV @ center - np.abs(self.PV) @ half
+        leaves = np.zeros(self.n_pieces, dtype=bool)
+        np.logical_or.at(leaves, self.pown, row_min <= 0)
+        # Kept out of the programs for now: constraining them up front makes every superset that
+        # adds one a candidate (their rows are active at degenerate critical points), which
+        # costs more programs than the branching it saves (measured on the square peg).
+        self.forced = np.zeros(self.n_pieces, dtype=bool)
+        self.lps = 0
+
+    def openness(self, dq):
+        """Per piece, at dq: how far (metres) its point is from touching the patch, in the sense
+        of the disjunction: max(gap, distance outside the patch, min(depth under the plane,
+        ...)) with the "under" option counted when the point is outside the patch."""
+        g = self.g0 + self.G @ dq
+        out = g[self.piece_owner].copy()
+        if self.PV.shape[0]:
+            outside = -(self.pv0 + self.PV @ dq)
+            np.maximum.at(out, self.pown, outside)
+            under = np.where(outside >= 0, -g[self.piece_owner][self.pown], -np.inf)
+            np.maximum.at(out, self.pown, under)
+        return out
+
+    def forced_for(self, members):
+        """Forced pieces of non-members."""
+        member_set = set(members)
+        return [q for q in np.flatnonzero(self.forced) if self.piece_owner[q] not in member_set]
+
+    def solve(self, members, member_piece, choices):
+        """Max margin LP. ``choices``: {piece index: ("open" | "off" | "under", patch row)}.
+
+        Returns (LPResult, contacts): the non-members whose rows are in the program, and when it
+        is optimal only those with a nonzero multiplier (the others do not bound the margin).
+        """
+        rows, rhs, owners = [], [], []
+        for j in members:
+            Vr, v0 = self.contacts[j].pieces[member_piece[j]]
+            Ar, a0 = self.contacts[j].applicability
+            for M, m0 in ((Vr, v0), (Ar, a0)):
+                if M.shape[0]:
+                    rows.append(np.hstack([-M, np.ones((M.shape[0], 1))]))
+                    rhs.append(m0)
+                    owners += [-1] * M.shape[0]
+        for q in self.forced_for(members):
+            j = self.piece_owner[q]
+            rows.append(np.concatenate([-self.G[j], [1.0]])[None])
+            rhs.append([self.g0[j]])
+            owners.append(j)
+        for q, (how, r) in choices.items():
+            j = self.piece_owner[q]
+            if how == "open":  # gap >= t
+                rows.append(np.concatenate([-self.G[j], [1.0]])[None])
+                rhs.append([self.g0[j]])
+                owners.append(j)
+            elif how == "off":  # outside the patch by t across row r
+                rows.append(np.concatenate([self.PV[r], [1.0]])[None])
+                rhs.append([-self.pv0[r]])
+                owners.append(j)
+            else:  # "under": t below the patch's plane and outside it across row r (beside it)
+                rows.append(np.concatenate([self.G[j], [1.0]])[None])
+                rhs.append([-self.g0[j]])
+                rows.append(np.concatenate([self.PV[r], [0.0]])[None])
+                rhs.append([-self.pv0[r]])
+                owners += [j, j]
+        A_ub = np.vstack(rows) if rows else np.zeros((0, 7))
+        b_ub = np.concatenate([np.ravel(x) for x in rhs]) if rhs else np.zeros(0)
+        A_eq = np.hstack([self.G[list(members)], np.zeros((len(members), 1))])
+        b_eq = -self.g0[list(members)]
+        # Solve in scaled variables, dq = center + half * z and t = S tau, with rows divided by
+        # S (the reach): every quantity is then of order one, as HiGHS's absolute tolerances
+        # (1e-7) expect; in metres and radians margins of 1e-8 m would drown in them.
+        S = self.scale
+        scale = np.concatenate([self.half, [S]]) / S
+        shift = A_ub[:, :6] @ self.center
+        eq_shift = A_eq[:, :6] @ self.center
+        bounds = [(-1.0, 1.0) if h > 0 else (0.0, 0.0) for h in self.half] + [(-self.cap / S, self.cap / S)]
+        c = np.zeros(7)
+        c[6] = -1.0
+        self.lps += 1
+        res = solve_lp(c, A_ub * scale, (b_ub - shift) / S, A_eq * scale, (b_eq - eq_shift) / S, bounds,
+                       backend=self.backend)
+        owners = np.array(owners, dtype=int)
+        if not res.optimal:
+            return res, set(int(j) for j in owners[owners >= 0])
+        z = res.x
+        if res.ineq_duals is None:
+            active = owners[owners >= 0]
+        else:
+            active = owners[(owners >= 0) & (res.ineq_duals > 1e-12)]
+        return LPResult("optimal", np.concatenate([self.center + self.half * z[:6], [S * z[6]]]), -S * z[6]), \
+            set(int(j) for j in active)
+
+    def best_margin(self, members, node_limit: int = 400):
+        """Branch and bound over member pieces and the open-by-margin disjunctions.
+
+        Returns ``(t*, dq*, root, branched, limited)``: the best margin (``-inf`` when the members
+        cannot close inside the box) and its witness; ``root``, the margin before any branching;
+        ``branched``, the non-member contacts whose constraints took part (forced ones and those
+        branched on): a superset that adds none of them cannot have a larger margin;
+        ``limited``, whether the node limit stopped the search.
+        """
+        members = tuple(members)
+        member_set = set(members)
+        best_t, best_x = -np.inf, None
+        piece_sets = itertools.product(*(range(len(self.contacts[j].pieces)) for j in members))
+        stack = [(dict(zip(members, ps)), {}) for ps in piece_sets]
+        skip = np.array([j in member_set for j in self.piece_owner], dtype=bool) | self.always_open | self.forced
+        nodes, root, branched = 0, -np.inf, set()
+        while stack and nodes < node_limit:
+            member_piece, choices = stack.pop()
+            nodes += 1
+            res, active = self.solve(members, member_piece, choices)
+            branched |= active
+            if not res.optimal:
+                continue
+            t, dq = float(res.x[6]), res.x[:6]
+            if not choices:
+                root = max(root, t)
+            if t <= best_t + self.tol * 1e-3:
+                continue
+            openness = self.openness(dq)
+            violation = t - openness - self.tol * 1e-3
+            violation[skip] = -np.inf
+            if choices:
+                violation[list(choices)] = -np.inf
+            q = int(np.argmax(violation)) if violation.size else -1
+            if q < 0 or violation[q] <= 0:
+                best_t, best_x = t, dq
+                continue
+            # Branch on piece q: open by its gap, or off the patch by t across one of its rows,
+            # or t under the patch's plane and beside it (a point on the wall just below a rim
+            # is t away from the rim's top face although neither of the first two holds).
+            branched.add(int(self.piece_owner[q]))
+            j = self.piece_owner[q]
+            g = self.g0[j] + self.G[j] @ dq
+            options, values = [("open", -1)], [g]
+            for r in np.flatnonzero(self.pown == q):
+                inside = self.pv0[r] + self.PV[r] @ dq
+                options += [("off", int(r)), ("under", int(r))]
+                values += [-inside, min(-g, -inside + t)]
+            for k in np.argsort(values):  # most promising popped first
+                stack.append((member_piece, {**choices, q: options[k]}))
+        return best_t, best_x, root, branched, bool(stack)
+
+
+def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
+                           backend: str = "highspy") -> tuple:
+    """All possible combinations of the candidate contacts, up to ``max_size`` contacts.
+
+    The search grows sets one contact at a time. Turning a non-member into a member only adds
+    constraints to the programs of a set T unless that non-member's own constraints took part in
+    them, so when T is not possible a superset can only be possible if it adds one of the
+    non-members that T's branch and bound constrained (forced or branched on); the others are
+    not tried; and when T's margin is not positive even without any non-member constraint, no
+    superset of T is tried at all. Every possible set is reached along a chain of tested sets,
+    each adding one such contact, so the enumeration is complete up to ``max_size``.
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+    perturbation : Perturbation
+    max_size : int
+        Largest combination examined (default 6).
+    backend : {"highspy", "scipy"}
+        HiGHS interface for the LPs (:func:`pipeline.lp.solve_lp`).
+
+    Returns
+    -------
+    (tuple of Combination, dict of stats)
+    """
+    if int(max_size) != max_size or max_size < 1:
+        raise InputError(f"max_size must be a positive integer, got {max_size!r}")
+    start = time.perf_counter()
+    prob = _Problem(list(contacts), perturbation, tol, backend)
+    found = []
+    dead = []  # sets whose margin is not positive even without non-member constraints
+    level = {(j,) for j in range(prob.K)}
+    examined = closable = undecided = cut = 0
+    for size in range(1, int(max_size) + 2):
+        if size > max_size:
+            cut = len(level)
+            break
+        children = set()
+        for members in sorted(level):
+            if any(d <= set(members) for d in dead):
+                continue
+            examined += 1
+            t, dq, root, branched, limited = prob.best_margin(members)
+            undecided += int(limited)
+            if root <= prob.tol:  # no superset can do better than the members alone
+                dead.append(frozenset(members))
+                continue
+            closable += int(t >= -prob.tol)
+            if t > prob.tol:
+                found.append(Combination(members, dq, t))
+                allowed = range(prob.K)
+            elif limited:
+                allowed = range(prob.K)
+            else:
+                allowed = branched
+            children.update(tuple(sorted(members + (j,))) for j in allowed if j not in members)
+        level = children
+        if not level:
+            break
+    found.sort(key=lambda c: (c.size, c.contacts))
+    stats = {"candidates": prob.K, "examined": examined, "closable": closable, "possible": len(found),
+             "cut": cut, "undecided": undecided, "lps": prob.lps, "reach": prob.reach,
+             "seconds": time.perf_counter() - start}
+    return tuple(found), stats
+
+
+def contact_graph(combinations) -> "networkx.Graph":
+    """Combinations as nodes (index, with ``contacts``, ``size`` and ``margin``), an edge where two
+    differ by one contact."""
+    import networkx as nx
+
+    g = nx.Graph()
+    index = {}
+    for k, c in enumerate(combinations):
+        g.add_node(k, contacts=c.contacts, size=c.size, margin=c.margin)
+        index[frozenset(c.contacts)] = k
+    for k, c in enumerate(combinations):
+        s = frozenset(c.contacts)
+        for j in c.contacts:
+            other = index.get(s - {j})
+            if other is not None:
+                g.add_edge(k, other, contact=j)
+    return g
+
+
+def contact_states(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
+                   perturbation: Perturbation, *, max_size: int = 6, insertor_features: Features | None = None,
+                   container_features: Features | None = None, tol: Tolerances = DEFAULT,
+                   backend: str = "highspy") -> ContactStates:
+    """The possible contact combinations at one critical point, with their contact-state graph.
+
+    ``container`` (and ``container_features``) are the container with its clearance
+    (:func:`enlarge_cavity`); see the module docstring for the model.
+
+    Returns
+    -------
+    ContactStates
+        Empty ``combinations`` with a ``reason`` when there are no candidates or the bounds admit
+        no perturbation; never an exception from the LP solver for such input.
+    """
+    if not isinstance(perturbation, Perturbation):
+        raise InputError(f"perturbation must be a Perturbation, got {type(perturbation).__name__}")
+    base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation)
+    problem = perturbation.problem()
+    empty_stats = {"candidates": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
+                   "lps": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
+    if problem:
+        return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
+                             graph=contact_graph(()), **base)
+    contacts, excluded = linearise_contacts(insertor, container, critical_point, trajectory, perturbation,
+                                            insertor_features=insertor_features,
+                                            container_features=container_features, tol=tol)
+    if not contacts:
+        why = "no candidate contacts: no feature pair within the contact horizon" if not excluded else \
+            f"no candidate contacts: all {len(excluded)} feature pairs were excluded (see excluded)"
+        return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
+                             graph=contact_graph(()), **base)
+    combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend)
+    by_type = {}
+    for c in combos:
+        key = _signature(contacts[i].kind for i in c.contacts)
+        by_type[key] = by_type.get(key, 0) + 1
+    stats["by_type"] = dict(sorted(by_type.items()))
+    reason = None
+    if not combos:
+        reason = ("no combination closes inside the perturbation bounds with a positive margin "
+                  f"(largest gap change over the bounds {stats['reach']:.3g} m)")
+    return ContactStates(candidates=contacts, excluded=excluded, combinations=combos, stats=stats, reason=reason,
+                         graph=contact_graph(combos), **base)
+
+
+def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory, points, perturbation: Perturbation, *,
+                         clearance: float = 0.0, max_size: int = 6, insertor_features: Features | None = None,
+                         container_features: Features | None = None, tol: Tolerances = DEFAULT,
+                         backend: str = "highspy") -> list:
+    """:func:`contact_states` at every critical point of ``points``, on the container widened by
+    ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`).
+
+    Returns
+    -------
+    list of ContactStates, one per critical point
+    """
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
+    axis = trajectory.twist()[:3]
+    if clearance and np.linalg.norm(axis) == 0:
+        raise InputError("a clearance needs a trajectory that moves (its direction is the insertion axis)")
+    widened, fw = enlarge_cavity(container, fc, axis if np.linalg.norm(axis) else np.array([0.0, 0.0, 1.0]), clearance)
+    return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
+                           container_features=fw, tol=tol, backend=backend) for p in points]
