@@ -63,7 +63,7 @@ from .polyhedron import check_vector
 from .tolerances import DEFAULT, Tolerances
 from .trajectory import Pose, Trajectory
 
-__all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates", "enlarge_cavity",
+__all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates", "enlarge_cavity", "offset_faces",
            "linearise_contacts", "enumerate_combinations", "contact_states", "contact_states_along", "perturbed_pose",
            "contact_graph"]
 
@@ -288,29 +288,34 @@ def enlarge_cavity(container: Part, features: Features, axis, clearance: float) 
         return container, features
     a = _unit(check_vector(axis, "axis", size=3))
     n = features.face_normals
-    lateral = np.linalg.norm(n - np.outer(n @ a, a), axis=1)
-    target = -c * lateral
-    keys = np.unique(np.stack([container.faces.reshape(-1), np.repeat(features.triangle_face, 3)], axis=1), axis=0)
+    return offset_faces(container, features, c * np.linalg.norm(n - np.outer(n @ a, a), axis=1))
+
+
+def offset_faces(part: Part, features: Features, amounts) -> tuple[Part, Features]:
+    """Move every face plane of a part into its material by ``amounts`` (metres, shape (F,);
+    negative moves it out), vertices by least squares over their incident faces; topology and
+    feature indices unchanged. ``offset_faces(part, f, np.full(F, d))`` erodes the part by d."""
+    n = features.face_normals
+    target = -np.asarray(amounts, dtype=float)
+    keys = np.unique(np.stack([part.faces.reshape(-1), np.repeat(features.triangle_face, 3)], axis=1), axis=0)
     splits = np.flatnonzero(np.diff(keys[:, 0])) + 1
-    V = container.vertices.copy()
+    V = part.vertices.copy()
     for group in np.split(keys, splits):
         faces = group[:, 1]
         if np.all(target[faces] == 0):
             continue
-        delta = np.linalg.lstsq(n[faces], target[faces], rcond=None)[0]
-        V[group[0, 0]] += delta
+        V[group[0, 0]] += np.linalg.lstsq(n[faces], target[faces], rcond=None)[0]
     # Offsets: area-weighted mean over each face's triangles of n . (triangle centroid).
-    centroids = V[container.faces].mean(axis=1)
-    area = 0.5 * np.linalg.norm(np.cross(V[container.faces[:, 1]] - V[container.faces[:, 0]],
-                                         V[container.faces[:, 2]] - V[container.faces[:, 0]]), axis=1)
+    tri = V[part.faces]
+    centroids = tri.mean(axis=1)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     tf = features.triangle_face
     num = np.bincount(tf, weights=area * np.einsum("ij,ij->i", n[tf], centroids), minlength=n.shape[0])
     offsets = num / np.bincount(tf, weights=area, minlength=n.shape[0])
     from dataclasses import replace
 
-    part = Part(name=container.name, source=container.source, vertices=V, faces=container.faces,
-                repairs=container.repairs)
-    return part, replace(features, vertices=V, face_offsets=offsets)
+    moved = Part(name=part.name, source=part.source, vertices=V, faces=part.faces, repairs=part.repairs)
+    return moved, replace(features, vertices=V, face_offsets=offsets)
 
 
 def _interior_direction(normal, other_normal, edge_dir):
@@ -410,7 +415,9 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
 
     Returns
     -------
-    (tuple of Contact, tuple of Excluded)
+    (tuple of Contact, tuple of Excluded, tuple of Contact)
+        Candidates, excluded pairs, and guards: points along parallel edge pairs that take part
+        in the non-penetration constraints only.
     """
     fi = insertor_features or extract_features(insertor)
     fc = container_features or extract_features(container)
@@ -423,7 +430,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     slot_i[fi.feature_vertices] = np.arange(fi.feature_vertices.size)
     slot_c = np.full(CV.shape[0], -1)
     slot_c[fc.feature_vertices] = np.arange(fc.feature_vertices.size)
-    contacts, excluded = [], []
+    contacts, excluded, guards = [], [], []
 
     def neighbours(features, slot, v):
         out = []
@@ -482,12 +489,33 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             a2, b2 = CV[fc.edges[G]]
             e, f = b1 - a1, b2 - a2
             if np.linalg.norm(np.cross(_unit(e), _unit(f))) < tol.parallel:
-                excluded.append(Excluded(pair, "parallel edges: a line contact, represented by its endpoints' contacts"))
+                excluded.append(Excluded(pair, "parallel edges: a line contact, not a point-contact candidate; "
+                                               "guarded against penetration by points along the edge"))
+                # A slight rotation makes the edges cross, with the crossing anywhere along them
+                # (the linearisation is singular there), so the insertor edge could sink through
+                # the container edge's faces unseen: points along it stand guard, as vertex-face
+                # obstacles of both faces (never members of a combination).
+                for F in fc.edge_faces[G]:
+                    n = fc.face_normals[F]
+                    tris = CV[container.faces[fc.triangle_face == F]]
+                    for lam in np.linspace(0.0, 1.0, GUARD_POINTS):
+                        x = a1 + lam * e
+                        pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol)
+                        if pieces is not None:
+                            guards.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, None, float(n @ x - fc.face_offsets[F]),
+                                                  np.concatenate([n, np.cross(x - p, n)]), tuple(pieces),
+                                                  (np.zeros((0, 6)), np.zeros(0))))
                 continue
             edge_edge.append((pair, a1, e, a2, f))
     if edge_edge:
         _edge_edge(edge_edge, fi, fc, R, p, make, tol)
-    return tuple(contacts), tuple(excluded)
+    return tuple(contacts), tuple(excluded), tuple(guards)
+
+
+GUARD_POINTS = 65
+"""Points along each edge of a parallel edge pair that guard against it sinking through the
+container edge's faces (the depth between two points is below the edge's tilt times their
+spacing: 2e-3 rad x 1/64 of a 2 mm edge is 6e-8 m)."""
 
 
 def _patch(y, n, coords, loops, triangles, reach, p, moving, tol):
@@ -743,7 +771,7 @@ class _Problem:
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
-                           backend: str = "highspy") -> tuple:
+                           backend: str = "highspy", guards=()) -> tuple:
     """All possible combinations of the candidate contacts, up to ``max_size`` contacts.
 
     The search grows sets one contact at a time. Turning a non-member into a member only adds
@@ -762,6 +790,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         Largest combination examined (default 6).
     backend : {"highspy", "scipy"}
         HiGHS interface for the LPs (:func:`pipeline.lp.solve_lp`).
+    guards : sequence of Contact
+        Non-penetration obstacles that are never members (see :func:`linearise_contacts`).
 
     Returns
     -------
@@ -770,10 +800,11 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     if int(max_size) != max_size or max_size < 1:
         raise InputError(f"max_size must be a positive integer, got {max_size!r}")
     start = time.perf_counter()
-    prob = _Problem(list(contacts), perturbation, tol, backend)
+    K = len(contacts)
+    prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend)
     found = []
     dead = []  # sets whose margin is not positive even without non-member constraints
-    level = {(j,) for j in range(prob.K)}
+    level = {(j,) for j in range(K)}
     examined = closable = undecided = cut = 0
     for size in range(1, int(max_size) + 2):
         if size > max_size:
@@ -792,17 +823,17 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             closable += int(t >= -prob.tol)
             if t > prob.tol:
                 found.append(Combination(members, dq, t))
-                allowed = range(prob.K)
+                allowed = range(K)
             elif limited:
-                allowed = range(prob.K)
+                allowed = range(K)
             else:
                 allowed = branched
-            children.update(tuple(sorted(members + (j,))) for j in allowed if j not in members)
+            children.update(tuple(sorted(members + (j,))) for j in allowed if j < K and j not in members)
         level = children
         if not level:
             break
     found.sort(key=lambda c: (c.size, c.contacts))
-    stats = {"candidates": prob.K, "examined": examined, "closable": closable, "possible": len(found),
+    stats = {"candidates": K, "guards": len(guards), "examined": examined, "closable": closable, "possible": len(found),
              "cut": cut, "undecided": undecided, "lps": prob.lps, "reach": prob.reach,
              "seconds": time.perf_counter() - start}
     return tuple(found), stats
@@ -846,12 +877,12 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         raise InputError(f"perturbation must be a Perturbation, got {type(perturbation).__name__}")
     base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation)
     problem = perturbation.problem()
-    empty_stats = {"candidates": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
+    empty_stats = {"candidates": 0, "guards": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
                    "lps": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
                              graph=contact_graph(()), **base)
-    contacts, excluded = linearise_contacts(insertor, container, critical_point, trajectory, perturbation,
+    contacts, excluded, guards = linearise_contacts(insertor, container, critical_point, trajectory, perturbation,
                                             insertor_features=insertor_features,
                                             container_features=container_features, tol=tol)
     if not contacts:
@@ -859,7 +890,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
             f"no candidate contacts: all {len(excluded)} feature pairs were excluded (see excluded)"
         return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
                              graph=contact_graph(()), **base)
-    combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend)
+    combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
+                                           guards=guards)
     by_type = {}
     for c in combos:
         key = _signature(contacts[i].kind for i in c.contacts)

@@ -1,0 +1,86 @@
+"""Contact-state benchmark: LPs and time per critical point, and the two HiGHS interfaces.
+
+Run: ``python benchmarks/contacts.py [--configs square_peg agh_square ...] [--timeout S]``. For each
+configuration and critical point it prints the candidates, guard points, sets examined, possible
+combinations, LPs solved and seconds (highspy interface), then times one critical point's
+enumeration with both interfaces (highspy and scipy's linprog) side by side. A configuration whose
+enumeration takes longer than ``--timeout`` seconds per critical point is reported as such.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import time
+import warnings
+from pathlib import Path
+
+from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config
+from pipeline.contacts import contact_states, enlarge_cavity
+from pipeline.criticalpoints import critical_points
+from pipeline.parts import extract_features
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _setup(name):
+    warnings.simplefilter("ignore")
+    cfg = load_config(CONFIGS / f"{name}.yaml")
+    ins, con = build_parts(cfg)
+    fi, fc = extract_features(ins), extract_features(con)
+    traj = build_trajectory(cfg, ins, con)
+    cps = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
+    wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
+    return cfg, ins, wide, fi, fw, traj, cps, build_perturbation(cfg, ins, con)
+
+
+def _run(name, k, backend, queue):
+    cfg, ins, wide, fi, fw, traj, cps, pert = _setup(name)
+    t = time.perf_counter()
+    st = contact_states(ins, wide, cps[k], traj, pert, max_size=cfg.contacts.max_size, insertor_features=fi,
+                        container_features=fw, backend=backend)
+    queue.put((cps[k].s, st.stats, time.perf_counter() - t))
+
+
+def _timed(name, k, backend, timeout):
+    q = mp.Queue()
+    p = mp.Process(target=_run, args=(name, k, backend, q))
+    p.start()
+    p.join(timeout)
+    if p.is_alive():
+        p.terminate()
+        return None
+    return q.get()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--configs", nargs="*", default=["square_peg", "agh_square", "agh_hexagonal", "factory_round"])
+    ap.add_argument("--timeout", type=float, default=120.0)
+    args = ap.parse_args()
+    print("| configuration | s | candidates | guards | examined | possible | LPs | seconds | ms per LP |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name in args.configs:
+        n = len(_setup(name)[6])
+        total = 0.0
+        for k in range(n):
+            out = _timed(name, k, "highspy", args.timeout)
+            if out is None:
+                print(f"| {name} | point {k} | | | | | | > {args.timeout:.0f} (stopped) | |")
+                total = float("inf")
+                continue
+            s, st, sec = out
+            total += sec
+            print(f"| {name} | {s:.6f} | {st['candidates']} | {st['guards']} | {st['examined']} | {st['possible']} | "
+                  f"{st['lps']} | {sec:.2f} | {1e3 * st['seconds'] / max(st['lps'], 1):.2f} |")
+        print(f"| {name} | all | | | | | | {total:.2f} | |")
+    print()
+    print("| interface | square peg, first critical point: seconds | LPs |")
+    print("|---|---|---|")
+    for backend in ("highspy", "scipy"):
+        out = _timed("square_peg", 0, backend, args.timeout * 4)
+        print(f"| {backend} | {out[2]:.2f} | {out[1]['lps']} |" if out else f"| {backend} | stopped | |")
+
+
+if __name__ == "__main__":
+    main()
