@@ -624,15 +624,6 @@ class _Problem:
         # Pieces that can never be within the margin cap: their gap stays above it over the box.
         gmin = self.g0 - np.abs(self.G) @ half + self.G @ center
         self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
-        # Pieces whose point cannot leave the patch inside the box: the only way to stay open is
-        # by the gap, so that constraint goes into every program without branching.
-        row_min = self.pv0 + self.PV @ center - np.abs(self.PV) @ half
-        leaves = np.zeros(self.n_pieces, dtype=bool)
-        np.logical_or.at(leaves, self.pown, row_min <= 0)
-        # Kept out of the programs for now: constraining them up front makes every superset that
-        # adds one a candidate (their rows are active at degenerate critical points), which
-        # costs more programs than the branching it saves (measured on the square peg).
-        self.forced = np.zeros(self.n_pieces, dtype=bool)
         self.lps = 0
 
     def openness(self, dq):
@@ -647,11 +638,6 @@ class _Problem:
             under = np.where(outside >= 0, -g[self.piece_owner][self.pown], -np.inf)
             np.maximum.at(out, self.pown, under)
         return out
-
-    def forced_for(self, members):
-        """Forced pieces of non-members."""
-        member_set = set(members)
-        return [q for q in np.flatnonzero(self.forced) if self.piece_owner[q] not in member_set]
 
     def solve(self, members, member_piece, choices):
         """Max margin LP. ``choices``: {piece index: ("open" | "off" | "under", patch row)}.
@@ -668,11 +654,6 @@ class _Problem:
                     rows.append(np.hstack([-M, np.ones((M.shape[0], 1))]))
                     rhs.append(m0)
                     owners += [-1] * M.shape[0]
-        for q in self.forced_for(members):
-            j = self.piece_owner[q]
-            rows.append(np.concatenate([-self.G[j], [1.0]])[None])
-            rhs.append([self.g0[j]])
-            owners.append(j)
         for q, (how, r) in choices.items():
             j = self.piece_owner[q]
             if how == "open":  # gap >= t
@@ -722,8 +703,9 @@ class _Problem:
 
         Returns ``(t*, dq*, root, branched, limited)``: the best margin (``-inf`` when the members
         cannot close inside the box) and its witness; ``root``, the margin before any branching;
-        ``branched``, the non-member contacts whose constraints took part (forced ones and those
-        branched on): a superset that adds none of them cannot have a larger margin;
+        ``branched``, the non-member contacts whose constraints took part (branched on, with a
+        nonzero multiplier or in an infeasible program): a superset that adds none of them cannot
+        have a larger margin;
         ``limited``, whether the node limit stopped the search.
         """
         members = tuple(members)
@@ -731,7 +713,7 @@ class _Problem:
         best_t, best_x = -np.inf, None
         piece_sets = itertools.product(*(range(len(self.contacts[j].pieces)) for j in members))
         stack = [(dict(zip(members, ps)), {}) for ps in piece_sets]
-        skip = np.array([j in member_set for j in self.piece_owner], dtype=bool) | self.always_open | self.forced
+        skip = np.array([j in member_set for j in self.piece_owner], dtype=bool) | self.always_open
         nodes, root, branched = 0, -np.inf, set()
         while stack and nodes < node_limit:
             member_piece, choices = stack.pop()
@@ -777,7 +759,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     The search grows sets one contact at a time. Turning a non-member into a member only adds
     constraints to the programs of a set T unless that non-member's own constraints took part in
     them, so when T is not possible a superset can only be possible if it adds one of the
-    non-members that T's branch and bound constrained (forced or branched on); the others are
+    non-members that T's branch and bound branched on; the others are
     not tried; and when T's margin is not positive even without any non-member constraint, no
     superset of T is tried at all. Every possible set is reached along a chain of tested sets,
     each adding one such contact, so the enumeration is complete up to ``max_size``.
