@@ -49,6 +49,7 @@ examined only when all its subsets one smaller can close) never examines them.
 
 from __future__ import annotations
 
+import heapq
 import itertools
 import time
 from dataclasses import dataclass, field
@@ -208,7 +209,9 @@ class ContactStates:
     stats : dict
         ``examined`` (sets tested by LP), ``possible``, ``closable`` (sets that close without
         penetration, margin aside), ``cut`` (sets one larger than ``max_size`` that the
-        enumeration would have examined next), ``lps``, ``seconds``, ``by_type``.
+        enumeration would have examined next), ``undecided`` and ``undecided_sets`` (sets whose
+        branch and bound reached ``NODE_LIMIT`` nodes without finding a positive margin: they
+        may be possible; their supersets are still examined), ``lps``, ``seconds``, ``by_type``.
     reason : str or None
         Why there are no combinations, when there are none.
     """
@@ -498,7 +501,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                 for F in fc.edge_faces[G]:
                     n = fc.face_normals[F]
                     tris = CV[container.faces[fc.triangle_face == F]]
-                    for lam in np.linspace(0.0, 1.0, GUARD_POINTS):
+                    for lam in np.linspace(0.0, 1.0, GUARD_POINTS + 2)[1:-1]:  # the ends are vertices with their own candidates
                         x = a1 + lam * e
                         pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol)
                         if pieces is not None:
@@ -512,9 +515,9 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     return tuple(contacts), tuple(excluded), tuple(guards)
 
 
-GUARD_POINTS = 65
-"""Points along each edge of a parallel edge pair that guard against it sinking through the
-container edge's faces (the depth between two points is below the edge's tilt times their
+GUARD_POINTS = 15
+"""Interior points along each edge of a parallel edge pair that guard against it sinking through
+the container edge's faces (the depth between two points is below the edge's tilt times their
 spacing: 2e-3 rad x 1/64 of a 2 mm edge is 6e-8 m)."""
 
 
@@ -588,6 +591,10 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 # Enumeration
 
 
+NODE_LIMIT = 1000
+"""Branch-and-bound nodes per set; a set that reaches it is reported as undecided."""
+
+
 class _Problem:
     """The candidates' rows stacked for the margin LPs."""
 
@@ -639,12 +646,24 @@ class _Problem:
             np.maximum.at(out, self.pown, under)
         return out
 
-    def solve(self, members, member_piece, choices):
-        """Max margin LP. ``choices``: {piece index: ("open" | "off" | "under", patch row)}.
+    def incremental_solver(self):
+        """A highspy solver of this problem's own (the shared one in pipeline.lp is rebuilt by
+        every call there), created on first use."""
+        if getattr(self, "_solver", None) is None:
+            from .lp import _highs, _quiet_stdout
 
-        Returns (LPResult, contacts): the non-members whose rows are in the program, and when it
-        is optimal only those with a nonzero multiplier (the others do not bound the margin).
-        """
+            highspy, shared = _highs()
+            with _quiet_stdout():
+                h = highspy.Highs()
+            for option in ("output_flag", "primal_feasibility_tolerance", "dual_feasibility_tolerance", "presolve"):
+                h.setOptionValue(option, shared.getOptionValue(option)[1] if isinstance(shared.getOptionValue(option), tuple)
+                                 else shared.getOptionValue(option))
+            self._solver = (highspy, h)
+        return self._solver
+
+    def _rows(self, members, member_piece, choices):
+        """Rows ``A z <= b`` of the margin LP in dq-space (z = (dq, t)), their owners (-1 for
+        members' rows), and the equalities."""
         rows, rhs, owners = [], [], []
         for j in members:
             Vr, v0 = self.contacts[j].pieces[member_piece[j]]
@@ -654,51 +673,59 @@ class _Problem:
                     rows.append(np.hstack([-M, np.ones((M.shape[0], 1))]))
                     rhs.append(m0)
                     owners += [-1] * M.shape[0]
-        for q, (how, r) in choices.items():
-            j = self.piece_owner[q]
-            if how == "open":  # gap >= t
-                rows.append(np.concatenate([-self.G[j], [1.0]])[None])
-                rhs.append([self.g0[j]])
-                owners.append(j)
-            elif how == "off":  # outside the patch by t across row r
-                rows.append(np.concatenate([self.PV[r], [1.0]])[None])
-                rhs.append([-self.pv0[r]])
-                owners.append(j)
-            else:  # "under": t below the patch's plane and outside it across row r (beside it)
-                rows.append(np.concatenate([self.G[j], [1.0]])[None])
-                rhs.append([-self.g0[j]])
-                rows.append(np.concatenate([self.PV[r], [0.0]])[None])
-                rhs.append([-self.pv0[r]])
-                owners += [j, j]
+        for q, choice in choices:
+            r_, b_, o_ = self._choice_rows(q, choice)
+            rows.append(r_)
+            rhs.append(b_)
+            owners += o_
         A_ub = np.vstack(rows) if rows else np.zeros((0, 7))
         b_ub = np.concatenate([np.ravel(x) for x in rhs]) if rhs else np.zeros(0)
         A_eq = np.hstack([self.G[list(members)], np.zeros((len(members), 1))])
         b_eq = -self.g0[list(members)]
-        # Solve in scaled variables, dq = center + half * z and t = S tau, with rows divided by
-        # S (the reach): every quantity is then of order one, as HiGHS's absolute tolerances
-        # (1e-7) expect; in metres and radians margins of 1e-8 m would drown in them.
+        return A_ub, b_ub, np.array(owners, dtype=int), A_eq, b_eq
+
+    def _choice_rows(self, q, choice):
+        how, r = choice
+        j = int(self.piece_owner[q])
+        if how == "open":  # gap >= t
+            return np.concatenate([-self.G[j], [1.0]])[None], [self.g0[j]], [j]
+        if how == "off":  # outside the patch by t across row r
+            return np.concatenate([self.PV[r], [1.0]])[None], [-self.pv0[r]], [j]
+        # "under": t below the patch's plane and outside it across row r (beside it)
+        return (np.vstack([np.concatenate([self.G[j], [1.0]]), np.concatenate([self.PV[r], [0.0]])]),
+                [-self.g0[j], -self.pv0[r]], [j, j])
+
+    def _scaled(self, A, b):
+        """Rows in the scaled variables z = ((dq - center) / half, t / S), divided by S (the
+        reach): every quantity of order one, as HiGHS's absolute tolerances expect; in metres
+        and radians margins of 1e-8 m would drown in them."""
         S = self.scale
-        scale = np.concatenate([self.half, [S]]) / S
-        shift = A_ub[:, :6] @ self.center
-        eq_shift = A_eq[:, :6] @ self.center
-        bounds = [(-1.0, 1.0) if h > 0 else (0.0, 0.0) for h in self.half] + [(-self.cap / S, self.cap / S)]
+        return A * (np.concatenate([self.half, [S]]) / S), (np.asarray(b, dtype=float) - A[:, :6] @ self.center) / S
+
+    def _bounds(self):
+        return [(-1.0, 1.0) if h > 0 else (0.0, 0.0) for h in self.half] + [(-self.cap / self.scale, self.cap / self.scale)]
+
+    def _unscale(self, z):
+        return np.concatenate([self.center + self.half * z[:6], [self.scale * z[6]]])
+
+    def solve(self, members, member_piece, choices):
+        """Max margin LP from scratch. ``choices``: sequence of (piece, ("open" | "off" |
+        "under", patch row)). Returns (LPResult in dq-space, non-members whose rows bound it)."""
+        A_ub, b_ub, owners, A_eq, b_eq = self._rows(members, member_piece, list(choices))
         c = np.zeros(7)
         c[6] = -1.0
         self.lps += 1
-        res = solve_lp(c, A_ub * scale, (b_ub - shift) / S, A_eq * scale, (b_eq - eq_shift) / S, bounds,
-                       backend=self.backend)
-        owners = np.array(owners, dtype=int)
+        res = solve_lp(c, *self._scaled(A_ub, b_ub), *self._scaled(A_eq, b_eq), self._bounds(), backend=self.backend)
         if not res.optimal:
             return res, set(int(j) for j in owners[owners >= 0])
-        z = res.x
-        if res.ineq_duals is None:
-            active = owners[owners >= 0]
-        else:
-            active = owners[(owners >= 0) & (res.ineq_duals > 1e-12)]
-        return LPResult("optimal", np.concatenate([self.center + self.half * z[:6], [S * z[6]]]), -S * z[6]), \
-            set(int(j) for j in active)
+        keep = owners >= 0
+        if res.ineq_duals is not None:
+            keep &= res.ineq_duals > 1e-12
+        x = self._unscale(res.x)
+        return LPResult("optimal", x, -x[6]), set(int(j) for j in owners[keep])
 
-    def best_margin(self, members, node_limit: int = 400):
+
+    def best_margin(self, members, node_limit: int = NODE_LIMIT):
         """Branch and bound over member pieces and the open-by-margin disjunctions.
 
         Returns ``(t*, dq*, root, branched, limited)``: the best margin (``-inf`` when the members
@@ -712,13 +739,28 @@ class _Problem:
         member_set = set(members)
         best_t, best_x = -np.inf, None
         piece_sets = itertools.product(*(range(len(self.contacts[j].pieces)) for j in members))
-        stack = [(dict(zip(members, ps)), {}) for ps in piece_sets]
+        # Best first: nodes ordered by their parent's margin (an upper bound on theirs), so the
+        # first node whose solution keeps every disjunction is optimal and ends the search.
+        heap = [(-np.inf, k, dict(zip(members, ps)), {}) for k, ps in enumerate(piece_sets)]
+        counter = len(heap)
         skip = np.array([j in member_set for j in self.piece_owner], dtype=bool) | self.always_open
         nodes, root, branched = 0, -np.inf, set()
-        while stack and nodes < node_limit:
-            member_piece, choices = stack.pop()
+        models = {}
+        while heap and nodes < node_limit:
+            bound, _, member_piece, choices = heapq.heappop(heap)
+            if -bound <= best_t + self.tol * 1e-3:
+                heap = []
+                break
             nodes += 1
-            res, active = self.solve(members, member_piece, choices)
+            if self.backend == "highspy":
+                key = tuple(member_piece[j] for j in members)
+                if key not in models:
+                    models.clear()  # one model at a time: highspy holds one
+                    models[key] = _IncrementalLP(self, members, member_piece)
+                    models[key].members_hint, models[key].piece_hint = members, member_piece
+                res, active = models[key].solve(choices.items())
+            else:
+                res, active = self.solve(members, member_piece, choices.items())
             branched |= active
             if not res.optimal:
                 continue
@@ -747,9 +789,76 @@ class _Problem:
                 inside = self.pv0[r] + self.PV[r] @ dq
                 options += [("off", int(r)), ("under", int(r))]
                 values += [-inside, min(-g, -inside + t)]
-            for k in np.argsort(values):  # most promising popped first
-                stack.append((member_piece, {**choices, q: options[k]}))
-        return best_t, best_x, root, branched, bool(stack)
+            for k in np.argsort(values):  # ties pop last-in first: the most promising option
+                counter += 1
+                heapq.heappush(heap, (-t, -counter, member_piece, {**choices, q: options[k]}))
+        return best_t, best_x, root, branched, bool(heap)
+
+
+class _IncrementalLP:
+    """One set's margin LP in highspy, modified row by row between branch-and-bound nodes so
+    that HiGHS restarts from the previous basis (depth-first nodes differ by one or two rows)."""
+
+    def __init__(self, prob: "_Problem", members, member_piece):
+        self.highspy, self.h = prob.incremental_solver()
+        self.prob = prob
+        A_ub, b_ub, _, A_eq, b_eq = prob._rows(members, member_piece, [])
+        A1, b1 = prob._scaled(A_ub, b_ub)
+        A2, b2 = prob._scaled(A_eq, b_eq)
+        inf = self.highspy.kHighsInf
+        A = np.vstack([A1, A2])
+        lp = self.highspy.HighsLp()
+        m = A.shape[0]
+        lp.num_col_, lp.num_row_ = 7, m
+        cost = np.zeros(7)
+        cost[6] = -1.0
+        bounds = np.array(prob._bounds())
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, bounds[:, 0], bounds[:, 1]
+        lp.row_lower_ = np.concatenate([np.full(b1.shape, -inf), b2])
+        lp.row_upper_ = np.concatenate([b1, b2])
+        lp.a_matrix_.format_ = self.highspy.MatrixFormat.kRowwise
+        lp.a_matrix_.start_ = np.arange(0, 7 * m + 1, 7, dtype=np.int32)
+        lp.a_matrix_.index_ = np.tile(np.arange(7, dtype=np.int32), m)
+        lp.a_matrix_.value_ = A.ravel()
+        self.h.clearSolver()
+        self.h.passModel(lp)
+        self.base = m
+        self.applied = []  # [(key, owners)] of the choice rows in the model, in order
+
+    def solve(self, choices):
+        prob, h = self.prob, self.h
+        choices = list(choices)
+        k = 0
+        while k < min(len(choices), len(self.applied)) and self.applied[k][0] == choices[k]:
+            k += 1
+        keep_rows = self.base + sum(len(o) for _, o in self.applied[:k])
+        total = self.base + sum(len(o) for _, o in self.applied)
+        if total > keep_rows:
+            h.deleteRows(total - keep_rows, np.arange(keep_rows, total, dtype=np.int32))
+        del self.applied[k:]
+        inf = self.highspy.kHighsInf
+        for q, choice in choices[k:]:
+            A, b, owners = prob._choice_rows(q, choice)
+            A, b = prob._scaled(A, b)
+            n = A.shape[0]
+            h.addRows(n, np.full(n, -inf), b, 7 * n, np.arange(0, 7 * n, 7, dtype=np.int32),
+                      np.tile(np.arange(7, dtype=np.int32), n), A.ravel())
+            self.applied.append(((q, choice), owners))
+        prob.lps += 1
+        h.run()
+        status = h.getModelStatus()
+        owners = np.array([j for _, o in self.applied for j in o], dtype=int)
+        if status != self.highspy.HighsModelStatus.kOptimal:
+            if status in (self.highspy.HighsModelStatus.kInfeasible,):
+                return LPResult("infeasible", None, np.inf), set(int(j) for j in owners)
+            # Anything else: solve this node from scratch through the checked path.
+            return prob.solve(self.members_hint, self.piece_hint, choices)
+        sol = h.getSolution()
+        z = np.asarray(sol.col_value, dtype=float)
+        duals = np.abs(np.asarray(sol.row_dual, dtype=float)[self.base:])
+        active = owners[duals > 1e-12] if duals.size == owners.size else owners
+        x = prob._unscale(z)
+        return LPResult("optimal", x, -x[6]), set(int(j) for j in active)
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
@@ -787,7 +896,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     found = []
     dead = []  # sets whose margin is not positive even without non-member constraints
     level = {(j,) for j in range(K)}
-    examined = closable = undecided = cut = 0
+    examined = closable = cut = 0
+    undecided_sets = []
     for size in range(1, int(max_size) + 2):
         if size > max_size:
             cut = len(level)
@@ -798,7 +908,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                 continue
             examined += 1
             t, dq, root, branched, limited = prob.best_margin(members)
-            undecided += int(limited)
+            if limited and t <= prob.tol:
+                undecided_sets.append(members)
             if root <= prob.tol:  # no superset can do better than the members alone
                 dead.append(frozenset(members))
                 continue
@@ -816,7 +927,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             break
     found.sort(key=lambda c: (c.size, c.contacts))
     stats = {"candidates": K, "guards": len(guards), "examined": examined, "closable": closable, "possible": len(found),
-             "cut": cut, "undecided": undecided, "lps": prob.lps, "reach": prob.reach,
+             "cut": cut, "undecided": len(undecided_sets), "undecided_sets": [list(u) for u in undecided_sets],
+             "lps": prob.lps, "reach": prob.reach,
              "seconds": time.perf_counter() - start}
     return tuple(found), stats
 
@@ -860,6 +972,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation)
     problem = perturbation.problem()
     empty_stats = {"candidates": 0, "guards": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
+                   "undecided_sets": [],
                    "lps": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
