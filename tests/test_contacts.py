@@ -171,15 +171,11 @@ def _covered(combos, pool):
     return all(any(_same(c, d) for d in pool) for c in combos)
 
 
-@pytest.mark.parametrize("config, order", [
-    ("square_peg.yaml", 4),
-    pytest.param("agh_hexagonal.yaml", 6, marks=pytest.mark.xfail(strict=True, reason=(
-        "open (issue 4): the hexagonal peg's combinations are not closed under its symmetry (a "
-        "face-vertex state at one rim corner and not at its rotated twin, at every critical point); "
-        "not explained yet: pairs entering exactly at the horizon and margins near the tolerance "
-        "are the suspects"))),
-])
-def test_combinations_are_invariant_under_the_parts_symmetry(config, order):
+@pytest.mark.parametrize("config, order, kept", [("square_peg.yaml", 4, 8), ("agh_hexagonal.yaml", 6, 4)])
+def test_combinations_are_invariant_under_the_parts_symmetry(config, order, kept):
+    """Under the symmetries shared by the parts and the perturbation box: the box is aligned
+    with the container axes, so of the hexagon's 12 symmetries only the 4 that permute the
+    coordinate axes (identity, half turn, two mirrors) leave the problem unchanged."""
     cfg, ins, con, wide, fi, fw, traj, cps = _setup(config)
     axis_index = int(np.argmax(np.abs(traj.twist()[:3])))
     cp = cps[0]
@@ -193,7 +189,9 @@ def test_combinations_are_invariant_under_the_parts_symmetry(config, order):
     # combination must be found too, or be one of those.
     undecided = _combos(st, st.stats["undecided_sets"], origin)
     assert len(undecided) <= len(found) // 4
-    for T in _symmetries(axis_index, order):
+    group = [T for T in _symmetries(axis_index, order) if np.allclose(np.abs(T), np.round(np.abs(T)), atol=1e-12)]
+    assert len(group) == kept
+    for T in group:
         assert _covered(_transform(T, found), found + undecided)
     # Not vacuous: a rotation that is not a symmetry moves the set.
     from scipy.spatial.transform import Rotation
