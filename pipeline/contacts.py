@@ -613,6 +613,7 @@ class _Problem:
         self.reach = float(change.max()) if self.K else 0.0
         self.tol = tol.margin * max(self.reach, 1e-300)
         self.scale = self.reach if self.reach > 0 else 1.0
+        self.gap = tol.margin_gap
         self.cap = max(self.reach, float(np.abs(self.g0).max()) if self.K else 0.0) + self.tol
         # Flattened patch rows of every (contact, piece), for the open-by-margin checks.
         rows, offs, owner = [], [], []
@@ -645,6 +646,13 @@ class _Problem:
             under = np.where(outside >= 0, -g[self.piece_owner][self.pown], -np.inf)
             np.maximum.at(out, self.pown, under)
         return out
+
+    def enough(self, best_t):
+        """Bounds up to this cannot improve ``best_t`` enough to matter: within the relative gap
+        ``tol.margin_gap`` of a positive margin (or ``tol.margin * 1e-3`` absolute)."""
+        if best_t == -np.inf:
+            return -np.inf
+        return best_t + max(self.tol * 1e-3, self.gap * best_t)
 
     def incremental_solver(self):
         """A highspy solver of this problem's own (the shared one in pipeline.lp is rebuilt by
@@ -748,7 +756,7 @@ class _Problem:
         models = {}
         while heap and nodes < node_limit:
             bound, _, member_piece, choices = heapq.heappop(heap)
-            if -bound <= best_t + self.tol * 1e-3:
+            if -bound <= self.enough(best_t):
                 heap = []
                 break
             nodes += 1
@@ -767,7 +775,7 @@ class _Problem:
             t, dq = float(res.x[6]), res.x[:6]
             if not choices:
                 root = max(root, t)
-            if t <= best_t + self.tol * 1e-3:
+            if t <= self.enough(best_t):
                 continue
             openness = self.openness(dq)
             violation = t - openness - self.tol * 1e-3

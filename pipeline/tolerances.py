@@ -42,6 +42,10 @@ class Tolerances:
         Contact states: a combination is possible when its LP margin exceeds this times the
         perturbation's reach (the largest change of any candidate's gap over the bounds, metres);
         below minus this it is closed off, and so are its supersets.
+    margin_gap : float
+        Contact states: the branch and bound stops when no open node can raise the best margin
+        by more than this fraction of it (a reported margin is then at least ``1 - margin_gap``
+        of the maximum; possibility is decided exactly either way).
     parallel : float
         Two edges whose unit directions have a cross product shorter than this are parallel (a
         line contact, not an edge-edge point contact).
@@ -55,6 +59,7 @@ class Tolerances:
     interior: float = 1e-8
     side: float = 1e-9
     margin: float = 1e-8
+    margin_gap: float = 0.01
     parallel: float = 1e-6
 
 

@@ -230,7 +230,8 @@ def test_margins_agree_with_scipy_highs(square):
         tb, _, _, _, limited_b = b.best_margin(combo.contacts)
         if limited_a or limited_b:  # a lower bound only: not comparable
             continue
-        assert ta == pytest.approx(tb, rel=1e-6, abs=1e-3 * a.tol)
+        # Each is within the relative gap DEFAULT.margin_gap of the maximum, so of each other.
+        assert ta == pytest.approx(tb, rel=2 * DEFAULT.margin_gap, abs=1e-3 * a.tol)
         # The enumeration's witness is valid, so its margin is a lower bound. (It can fall short
         # of the maximum on near-degenerate sets, 6.7e-13 against 4e-12 m seen: open, issue 4.)
         assert combo.margin <= ta + a.tol
