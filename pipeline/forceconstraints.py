@@ -1,0 +1,164 @@
+"""Contact force constraints (paper, section 5): linear constraints on each contact's reaction force.
+
+Convention. ``f_i`` is the reaction force the container exerts on the insertor at contact i, so the
+applied wrench is ``F = A f`` with ``A`` the quasi-statics matrix of equation (4)
+(:func:`pipeline.statics.quasi_statics_matrix`): ``F + sum f_i = 0``. Normals point from the
+container into the insertor; sliding directions are the insertor's motion at the contact, in the
+tangent plane. Everything is in one frame (the insertor frame in the schedule), in newtons.
+
+For each contact, as rows ``G f <= h``:
+
+1. breaking contact: ``n . f >= f_min`` (a bias force ``f_min > 0`` keeps the contact pressed);
+2. excess force: ``n . f <= f_max``;
+3. jamming avoidance, sliding along ``m``: ``(-m cos t - n sin t) . f >= 0`` with ``tan t = mu``
+   (the paper writes ``sin t = mu``; the friction cone's half-angle has ``tan t = mu``: NOTES.md).
+   The reaction must lie on (or beyond) the friction cone's edge that opposes the motion, which is
+   what sliding, rather than sticking, requires. Without a sliding direction (motion along the
+   normal) there is no jamming row;
+4. optionally (``lateral_mu``), lateral slip bounds ``|l . f| <= tan(t') n . f``, ``l = n x m``:
+   two more faces of a friction pyramid, so the contact does not slip sideways.
+
+The same rows in the plane (2-D points, normals and sliding directions; wrench ``(Fx, Fy, M)``)
+come from :func:`planar_contact_force_constraints`, which reproduces the paper's section 2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .polyhedron import Polyhedron, check_vector
+
+__all__ = ["ForceParameters", "contact_force_constraints", "planar_contact_force_constraints",
+           "combination_force_constraints"]
+
+
+@dataclass(frozen=True)
+class ForceParameters:
+    """Parameters of the contact force constraints.
+
+    Attributes
+    ----------
+    mu : float
+        Coulomb friction coefficient (default 0.25, the paper's).
+    f_min : float
+        Bias normal force, newtons (default 1.0). ``None`` drops the breaking-contact row.
+    f_max : float
+        Largest normal force, newtons (default 50.0). ``None`` drops the excess-force row.
+    lateral_mu : float or None
+        Friction of the lateral slip rows; None (default) leaves them out.
+    """
+
+    mu: float = 0.25
+    f_min: float | None = 1.0
+    f_max: float | None = 50.0
+    lateral_mu: float | None = None
+
+    def __post_init__(self):
+        for name in ("mu", "lateral_mu"):
+            v = getattr(self, name)
+            if v is None and name == "lateral_mu":
+                continue
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"{name} must be a finite nonnegative number; got {v!r}")
+        for name in ("f_min", "f_max"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise InputError(f"{name} must be a finite number of newtons or None; got {v!r}")
+        if self.f_min is not None and self.f_max is not None and self.f_min > self.f_max:
+            raise InputError(f"f_min ({self.f_min}) must not exceed f_max ({self.f_max})")
+
+
+def _rows(n, m, lateral, params: ForceParameters):
+    t = math.atan(params.mu)
+    rows, rhs = [], []
+    if params.f_min is not None:
+        rows.append(-n)
+        rhs.append(-params.f_min)
+    if params.f_max is not None:
+        rows.append(n)
+        rhs.append(params.f_max)
+    if m is not None:
+        rows.append(m * math.cos(t) + n * math.sin(t))
+        rhs.append(0.0)
+        if lateral is not None and params.lateral_mu is not None:
+            tl = math.atan(params.lateral_mu)
+            rows += [lateral * math.cos(tl) - n * math.sin(tl), -lateral * math.cos(tl) - n * math.sin(tl)]
+            rhs += [0.0, 0.0]
+    dim = n.shape[0]
+    return (np.array(rows).reshape(-1, dim), np.array(rhs, dtype=float))
+
+
+def _directions(normal, sliding, dim):
+    n = check_vector(normal, "normal", size=dim)
+    if abs(np.linalg.norm(n) - 1) > 1e-9:
+        raise InputError(f"normal must be a unit vector; got norm {np.linalg.norm(n):.6g}")
+    if sliding is None:
+        return n, None
+    m = check_vector(sliding, "sliding", size=dim)
+    if abs(np.linalg.norm(m) - 1) > 1e-9 or abs(n @ m) > 1e-9:
+        raise InputError("sliding must be a unit vector orthogonal to the normal; "
+                         f"got norm {np.linalg.norm(m):.6g}, normal . sliding = {n @ m:.3g}")
+    return n, m
+
+
+def contact_force_constraints(normal, sliding, params: ForceParameters = ForceParameters()):
+    """Rows ``G f <= h`` on one contact's reaction force (3-D).
+
+    Parameters
+    ----------
+    normal : array-like, shape (3,)
+        Unit normal, container into insertor.
+    sliding : array-like, shape (3,), or None
+        Unit sliding direction, orthogonal to the normal; None: no jamming (or lateral) rows.
+    params : ForceParameters
+
+    Returns
+    -------
+    G : ndarray, shape (k, 3)
+    h : ndarray, shape (k,)
+    """
+    n, m = _directions(normal, sliding, 3)
+    return _rows(n, m, None if m is None else np.cross(n, m), params)
+
+
+def planar_contact_force_constraints(normal, sliding, params: ForceParameters = ForceParameters()):
+    """Rows ``G f <= h`` on one planar contact force ``(fx, fy)``; lateral rows do not exist in 2-D."""
+    n, m = _directions(normal, sliding, 2)
+    return _rows(n, m, None, params)
+
+
+def combination_force_constraints(normals, slidings, params: ForceParameters = ForceParameters()) -> Polyhedron:
+    """The separable polyhedron of a combination's contact forces, ``(f_1, ..., f_n)``.
+
+    Parameters
+    ----------
+    normals : array-like, shape (n, d)
+        d = 3 (or 2 for planar data).
+    slidings : sequence of array-like shape (d,) or None
+    params : ForceParameters
+
+    Returns
+    -------
+    Polyhedron
+        In R^(d n); each row involves one contact's force (so ``project(..., method="auto")``
+        takes the block method).
+    """
+    normals = np.asarray(normals, dtype=float)
+    if normals.ndim != 2 or normals.shape[1] not in (2, 3) or normals.shape[0] == 0:
+        raise InputError(f"normals must have shape (n, 2) or (n, 3) with n >= 1; got {normals.shape}")
+    if len(slidings) != normals.shape[0]:
+        raise InputError(f"slidings must have one entry per contact ({normals.shape[0]}); got {len(slidings)}")
+    d = normals.shape[1]
+    make = contact_force_constraints if d == 3 else planar_contact_force_constraints
+    blocks, rhs = [], []
+    for i, (n, m) in enumerate(zip(normals, slidings)):
+        G, h = make(n, m, params)
+        row = np.zeros((G.shape[0], d * normals.shape[0]))
+        row[:, d * i:d * i + d] = G
+        blocks.append(row)
+        rhs.append(h)
+    return Polyhedron(np.vstack(blocks), np.concatenate(rhs))
