@@ -5,6 +5,7 @@
 ``pipeline trajectory`` the nominal trajectory of a configuration file.
 ``pipeline critical-points`` its critical points.
 ``pipeline contacts``  the possible contact combinations at each critical point.
+``pipeline run``       the wrench schedule: OUTDIR/schedule.json (no CONFIG: the paper's square peg).
 
 Errors of the project's own are printed as one line on stderr, without a traceback, with exit
 status 2.
@@ -209,6 +210,54 @@ def _cmd_contacts(args) -> int:
     return 0
 
 
+def _default_config() -> Path:
+    from importlib.resources import files
+
+    return Path(str(files("pipeline") / "data" / "square_peg.yaml"))
+
+
+def _cmd_run(args) -> int:
+    from tqdm import tqdm
+
+    from .config import build_perturbation
+    from .contacts import contact_states_along
+    from .output import write_json
+    from .schedule import schedule_point, schedule_to_dict
+
+    path = args.config or _default_config()
+    config, insertor, container, traj = _load_setup(path)
+    horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
+    pert = build_perturbation(config, insertor, container)
+    spec = config.contacts
+    states = []
+    for p in tqdm(points, desc="contact states", unit="critical point", disable=args.quiet, file=sys.stderr):
+        states += contact_states_along(insertor, container, traj, [p], pert, clearance=spec.clearance,
+                                       max_size=args.max_size or spec.max_size, insertor_features=fi,
+                                       container_features=fc)
+    total = sum(len(st.combinations) for st in states)
+    scheduled = []
+    with tqdm(total=total, desc="wrench regions", unit="combination", disable=args.quiet, file=sys.stderr) as bar:
+        for p, st in zip(points, states):
+            scheduled.append(schedule_point(st, p.event, config.schedule, progress=bar.update))
+    out = Path(args.output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create the output directory ({exc.strerror})") from exc
+    data = schedule_to_dict(scheduled, config=str(config.source), options=config.schedule)
+    write_json(out / "schedule.json", data)
+    print(f"{config.name}: {len(points)} critical points -> {out / 'schedule.json'}")
+    for p in scheduled:
+        w = "none" if p.command_wrench is None else np.round(p.command_wrench, 4).tolist()
+        m = p.merge
+        state = "EMPTY (conflict: combinations " + str(m["conflict"]) + ")" if p.merge["region"].empty else \
+            f"{len(m['merged'])} merged, {len(m['transient'])} transient"
+        print(f"  s = {p.s:.6f}: {len(p.regions)} combinations, {state}; command wrench {w} "
+              f"[{p.guarantee.get('verdict')}]")
+    print("  report.html: not written yet (issue 5 is in progress)")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pipeline", description="Plan the forces of robotic insertions from CAD.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -237,6 +286,12 @@ def _parser() -> argparse.ArgumentParser:
     ps.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's, 6)")
     ps.add_argument("--json", action="store_true", help="print JSON (combinations with contacts, witness, margin)")
     ps.set_defaults(func=_cmd_contacts)
+    pr = sub.add_parser("run", help="the wrench schedule (default: the paper's square peg-in-hole)")
+    pr.add_argument("config", nargs="?", help="configuration file (default: the embedded square peg)")
+    pr.add_argument("-o", "--output", default="out", help="output directory (default ./out)")
+    pr.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's)")
+    pr.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    pr.set_defaults(func=_cmd_run)
     return p
 
 

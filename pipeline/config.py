@@ -29,7 +29,17 @@ container's size, i.e. contact, for zero-clearance nominal parts.
                             #   default: the contact horizon)
       rotation: 0.02        # radians, bound on each component of dw (a number or three numbers;
                             #   default: the contact horizon / the insertor's radius)
-      max_size: 6           # largest combination enumerated (default 6) Lengths in the ``trajectory``
+      max_size: 6           # largest combination enumerated (default 6)
+
+``forces`` and ``schedule`` (optional): the wrench schedule (:mod:`pipeline.schedule`)::
+
+    forces: {mu: 0.25, f_min: 1.0, f_max: 50.0, lateral_mu: null}   # newtons; the defaults
+    schedule:
+      reference: [0, 0, 0]        # torques about this point, insertor frame, metres
+      merge: full-dimensional     # or: all
+      torque_scale: 0.01          # metres, for the command wrench's metric
+      force_bound: 100.0          # N, bound on each commanded force component
+      torque_bound: 1.0           # N m Lengths in the ``trajectory``
 section are metres. Every error is a
 :class:`~pipeline.errors.ConfigError` naming the file and the field (``trajectory.start.translation``).
 Unknown fields are errors too, so that a misspelt option is not silently ignored.
@@ -92,10 +102,15 @@ class Config:
     trajectory: TrajectorySpec
     contact_horizon: float | None = None
     contacts: "ContactsSpec" = None
+    schedule: object = None
 
     def __post_init__(self):
         if self.contacts is None:
             object.__setattr__(self, "contacts", ContactsSpec())
+        if self.schedule is None:
+            from .schedule import ScheduleOptions
+
+            object.__setattr__(self, "schedule", ScheduleOptions())
 
 
 @dataclass(frozen=True)
@@ -213,6 +228,31 @@ def _contacts(data, file: Path) -> ContactsSpec:
                         _triple(d.get("rotation"), "contacts.rotation", file), size)
 
 
+def _schedule(forces, sched, file: Path):
+    from .forceconstraints import ForceParameters
+    from .schedule import ScheduleOptions
+
+    f = _fields(forces or {}, "forces", file, {"mu", "f_min", "f_max", "lateral_mu"})
+    g = _fields(sched or {}, "schedule", file, {"reference", "merge", "torque_scale", "force_bound", "torque_bound"})
+    try:
+        params = ForceParameters(**{k: (None if v is None else _number(v, f"forces.{k}", file)) for k, v in f.items()})
+    except InputError as exc:
+        raise ConfigError(f"{file}: forces: {exc}") from exc
+    kw = {k: _number(v, f"schedule.{k}", file, positive=True) for k, v in g.items() if k in
+          ("torque_scale", "force_bound", "torque_bound")}
+    if "reference" in g:
+        ref = g["reference"]
+        if not (isinstance(ref, list) and len(ref) == 3):
+            raise ConfigError(f"{file}: schedule.reference must be three numbers (metres); got {ref!r}")
+        kw["reference"] = tuple(_number(v, "schedule.reference", file) for v in ref)
+    if "merge" in g:
+        kw["merge"] = g["merge"]
+    try:
+        return ScheduleOptions(forces=params, **kw)
+    except InputError as exc:
+        raise ConfigError(f"{file}: schedule: {exc}") from exc
+
+
 def load_config(path) -> Config:
     """Read and validate a configuration file.
 
@@ -230,15 +270,15 @@ def load_config(path) -> Config:
         raise ConfigError(f"{path}: no such file") from exc
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
-    d = _fields(data, "", file, {"name", "insertor", "container", "trajectory", "contact_horizon", "contacts"},
-                {"insertor", "container"})
+    d = _fields(data, "", file, {"name", "insertor", "container", "trajectory", "contact_horizon", "contacts",
+                                 "forces", "schedule"}, {"insertor", "container"})
     name = d.get("name", file.stem)
     if not isinstance(name, str):
         raise ConfigError(f"{file}: name must be text; got {name!r}")
     return Config(file, name, _part(d["insertor"], "insertor", file), _part(d["container"], "container", file),
                   _trajectory(d.get("trajectory"), file),
                   _number(d.get("contact_horizon"), "contact_horizon", file, positive=True),
-                  _contacts(d.get("contacts"), file))
+                  _contacts(d.get("contacts"), file), _schedule(d.get("forces"), d.get("schedule"), file))
 
 
 def build_parts(config: Config) -> tuple[Part, Part]:

@@ -1,0 +1,310 @@
+"""The wrench schedule (paper, sections 4 to 6): per critical point, the wrenches the robot may
+command, a recommended command wrench and what it guarantees.
+
+Frames and units. Every wrench is ``[force (N), torque (N m)]`` in the **insertor frame**, torques
+about ``ScheduleOptions.reference`` (insertor frame, metres; default its origin). Contact points,
+normals and sliding directions come from :mod:`pipeline.contacts` in the same frame.
+
+Stages, each callable alone:
+
+1. :func:`combination_region`: a combination's contact force constraints
+   (:mod:`pipeline.forceconstraints`) projected through the quasi-statics matrix of equation (4)
+   (:func:`pipeline.projection.project`, ``method="auto"``, the block method for these separable
+   constraints).
+2. :func:`merge_regions`: the merge policy. ``"full-dimensional"`` (default) intersects the
+   regions of the combinations whose image is 6-dimensional and reports the others (one or two
+   contacts, or contacts on one line) as *transient*: they cannot hold a generic wrench in
+   equilibrium, so the robot passes through them rather than commanding against them. ``"all"``
+   intersects every region. An empty intersection is a result: a smallest conflicting set (a
+   deletion filter: removing any one of them leaves a nonempty intersection) and a maximal
+   consistent subset (greedy, in the combinations' order) are reported.
+3. :func:`command_wrench`: the Chebyshev centre of the merged region inside the wrench bound, with
+   torques scaled by ``torque_scale`` (metres): the metric ``|F|^2 + |M|^2 / l^2``. The most
+   robust wrench in that metric: the largest ball of wrenches around it stays in the region.
+4. :func:`guarantee`: section 4. For the recommended wrench and each merged combination, an LP
+   searches for contact forces that produce the wrench, lie in their friction cones (square
+   pyramids aligned with the sliding direction, see :func:`physical_constraints`) and press, yet
+   violate one of the constraints. Per combination: "guaranteed", "necessary only" (with the
+   forces as witness) or "unrealisable" (no such forces produce the wrench: the state cannot hold
+   in equilibrium). Overall: "necessary only" if any combination is, else "guaranteed" if any is,
+   else "unrealisable".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InfeasibleError, InputError, UnboundedError
+from .forceconstraints import ForceParameters, combination_force_constraints
+from .polyhedron import Polyhedron, check_vector
+from .projection import project
+from .statics import quasi_statics_matrix
+from .tolerances import DEFAULT, Tolerances
+
+__all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
+           "physical_constraints", "merge_regions", "command_wrench", "guarantee", "schedule_point",
+           "schedule_to_dict"]
+
+SCHEMA_VERSION = "1.0"
+
+
+@dataclass(frozen=True)
+class ScheduleOptions:
+    """Options of the wrench schedule.
+
+    Attributes
+    ----------
+    forces : ForceParameters
+    reference : (3,) tuple
+        Point the torques are taken about, insertor frame, metres (default the origin; set it to
+        the compliance centre to command wrenches there).
+    merge : {"full-dimensional", "all"}
+    torque_scale : float
+        Characteristic length l, metres, of the metric ``|F|^2 + |M|^2 / l^2`` (default 0.01).
+    force_bound, torque_bound : float
+        The commanded wrench stays within ``|F_i| <= force_bound`` (N) and ``|M_i| <=
+        torque_bound`` (N m); defaults 100 N and 1 N m.
+    """
+
+    forces: ForceParameters = ForceParameters()
+    reference: tuple = (0.0, 0.0, 0.0)
+    merge: str = "full-dimensional"
+    torque_scale: float = 0.01
+    force_bound: float = 100.0
+    torque_bound: float = 1.0
+
+    def __post_init__(self):
+        if self.merge not in ("full-dimensional", "all"):
+            raise InputError(f"merge must be 'full-dimensional' or 'all'; got {self.merge!r}")
+        for name in ("torque_scale", "force_bound", "torque_bound"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise InputError(f"{name} must be a positive number; got {v!r}")
+        object.__setattr__(self, "reference", tuple(check_vector(self.reference, "reference", size=3).tolist()))
+
+
+@dataclass(frozen=True, eq=False)
+class CombinationRegion:
+    """One combination's contact data (insertor frame) and its wrench region."""
+
+    index: int
+    points: np.ndarray
+    normals: np.ndarray
+    slidings: tuple
+    constraints: Polyhedron
+    A: np.ndarray
+    region: Polyhedron
+
+    @property
+    def dim(self) -> int:
+        """Dimension of the region's affine hull (6 minus its independent equalities)."""
+        return 6 - int(np.linalg.matrix_rank(self.region.eq_normals)) if self.region.eq_normals.shape[0] else 6
+
+
+def combination_region(points, normals, slidings, options: ScheduleOptions = ScheduleOptions(), index: int = 0,
+                       tol: Tolerances = DEFAULT) -> CombinationRegion:
+    """Project one combination's contact force constraints into wrench space.
+
+    Parameters
+    ----------
+    points, normals : array-like, shape (n, 3)
+        Contact points and normals (container into insertor), insertor frame.
+    slidings : sequence of (3,) or None
+        Sliding directions (None: no jamming rows for that contact).
+
+    Returns
+    -------
+    CombinationRegion
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    P = combination_force_constraints(normals, list(slidings), options.forces)
+    A = quasi_statics_matrix(points, np.asarray(options.reference))
+    region = project(P, A, method="auto", tol=tol).region
+    return CombinationRegion(index, points, np.asarray(normals, dtype=float), tuple(slidings), P, A, region)
+
+
+def physical_constraints(normals, slidings, mu: float) -> Polyhedron:
+    """What every real contact force obeys: pressing (``n . f >= 0``) and inside the friction
+    cone, as the square pyramid ``|m . f| <= mu n . f``, ``|(n x m) . f| <= mu n . f`` aligned with
+    the sliding direction m (it contains the cone and shares its edge that opposes the motion,
+    where a sliding contact's force lies; any tangent direction when there is no sliding)."""
+    normals = np.asarray(normals, dtype=float)
+    n_c = normals.shape[0]
+    rows = []
+    for i, n in enumerate(normals):
+        m = slidings[i]
+        if m is None:
+            m = np.cross(n, [1.0, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1.0, 0])
+        a = np.asarray(m, dtype=float) / np.linalg.norm(m)
+        b = np.cross(n, a)
+        for r in (-n, a - mu * n, -a - mu * n, b - mu * n, -b - mu * n):
+            row = np.zeros(3 * n_c)
+            row[3 * i:3 * i + 3] = r
+            rows.append(row)
+    return Polyhedron(np.array(rows), np.zeros(len(rows)))
+
+
+def _intersection(regions, dim=6) -> Polyhedron:
+    out = Polyhedron.whole_space(dim)
+    for r in regions:
+        out = out.intersect(r)
+    return out
+
+
+def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = DEFAULT) -> dict:
+    """Merge a critical point's combination regions.
+
+    Parameters
+    ----------
+    regions : sequence of CombinationRegion
+    policy : {"full-dimensional", "all"}
+
+    Returns
+    -------
+    dict
+        ``region`` (Polyhedron, canonical, ``empty`` when the merged ones conflict), ``merged`` and
+        ``transient`` (combination indices), and when empty ``conflict`` (a smallest conflicting
+        set: dropping any one of them leaves a nonempty intersection) and ``consistent`` (a
+        maximal consistent subset, greedy).
+    """
+    if policy not in ("full-dimensional", "all"):
+        raise InputError(f"merge policy must be 'full-dimensional' or 'all'; got {policy!r}")
+    merged = [r for r in regions if policy == "all" or r.dim == 6]
+    transient = [r.index for r in regions if r not in merged]
+    total = _intersection([r.region for r in merged])
+    out = {"merged": [r.index for r in merged], "transient": transient, "conflict": None, "consistent": None}
+    if not total.is_empty(tol):
+        out["region"] = total.canonical(tol)
+        return out
+    # Deletion filter: drop each region in turn when the rest still conflict.
+    conflict = list(merged)
+    for r in list(conflict):
+        rest = [q for q in conflict if q is not r]
+        if rest and _intersection([q.region for q in rest]).is_empty(tol):
+            conflict = rest
+    consistent = []
+    for r in merged:
+        if not _intersection([q.region for q in consistent + [r]]).is_empty(tol):
+            consistent.append(r)
+    out.update(region=Polyhedron.empty_set(6), conflict=[r.index for r in conflict],
+               consistent=[r.index for r in consistent])
+    return out
+
+
+def _bound(options: ScheduleOptions) -> Polyhedron:
+    b = np.r_[[options.force_bound] * 3, [options.torque_bound] * 3]
+    return Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.concatenate([b, b]))
+
+
+def command_wrench(region: Polyhedron, options: ScheduleOptions = ScheduleOptions(), tol: Tolerances = DEFAULT):
+    """The recommended command wrench: Chebyshev centre of ``region`` inside the wrench bound,
+    metric ``diag(1, 1, 1, 1/l^2, 1/l^2, 1/l^2)``. Returns (wrench (6,) or None, radius)."""
+    if region.empty:
+        return None, 0.0
+    l2 = options.torque_scale ** 2
+    try:
+        return region.intersect(_bound(options)).chebyshev_center(np.r_[1, 1, 1, 1 / l2, 1 / l2, 1 / l2], tol)
+    except (InfeasibleError, UnboundedError):
+        return None, 0.0
+
+
+def guarantee(wrench, regions, options: ScheduleOptions = ScheduleOptions(), tol: Tolerances = DEFAULT) -> dict:
+    """Section 4 for one command wrench over the merged combinations.
+
+    Returns
+    -------
+    dict
+        ``verdict`` ("guaranteed", "necessary only", or "none" without a wrench) and per
+        combination ``{"index", "verdict", "witness"}`` (the violating contact forces, flattened
+        ``(f_1, ..., f_n)`` in newtons, and which constraint row they violate).
+    """
+    from .guarantee import check_guarantee
+
+    if wrench is None:
+        return {"verdict": "none", "combinations": []}
+    per = []
+    for r in regions:
+        phys = physical_constraints(r.normals, r.slidings, options.forces.mu)
+        rep = check_guarantee(r.constraints, r.A, wrench, physical=phys, tol=tol)
+        witness = None
+        if rep.witnesses:
+            row, pre = next(iter(rep.witnesses.items()))
+            witness = {"row": int(row), "forces": np.asarray(pre.forces).tolist()}
+        per.append({"index": r.index, "verdict": rep.verdict, "witness": witness})
+    verdicts = [p["verdict"] for p in per]
+    if "necessary only" in verdicts:
+        verdict = "necessary only"
+    elif "guaranteed" in verdicts:
+        verdict = "guaranteed"  # no admissible forces violate anything; unrealisable states cannot hold
+    else:
+        verdict = "unrealisable"
+    return {"verdict": verdict, "combinations": per}
+
+
+@dataclass(frozen=True, eq=False)
+class ScheduledPoint:
+    """The schedule at one critical point."""
+
+    s: float
+    pose: object
+    event: str
+    states: object
+    regions: tuple
+    merge: dict
+    command_wrench: np.ndarray | None
+    radius: float
+    guarantee: dict = field(default_factory=dict)
+
+
+def schedule_point(states, event: str = "", options: ScheduleOptions = ScheduleOptions(), progress=None,
+                   tol: Tolerances = DEFAULT) -> ScheduledPoint:
+    """Regions, merge, command wrench and guarantee for one critical point's contact states
+    (:class:`pipeline.contacts.ContactStates`). ``progress``: called once per combination."""
+    regions = []
+    for k, combo in enumerate(states.combinations):
+        cs = states.contacts_of(combo)
+        regions.append(combination_region([c.point_insertor for c in cs], [c.normal_insertor for c in cs],
+                                          [c.sliding_direction for c in cs], options, index=k, tol=tol))
+        if progress is not None:
+            progress()
+    merge = merge_regions(regions, options.merge, tol)
+    wrench, radius = command_wrench(merge["region"], options, tol) if regions else (None, 0.0)
+    merged = [r for r in regions if r.index in set(merge["merged"])]
+    return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
+                          guarantee(wrench, merged, options, tol))
+
+
+def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = ScheduleOptions()) -> dict:
+    """The documented, versioned JSON form (see docs/schedule.md)."""
+    out = {
+        "schema": "pipeline.schedule", "version": SCHEMA_VERSION, "config": config,
+        "conventions": {"wrench": "[Fx, Fy, Fz, Mx, My, Mz] in newtons and newton metres",
+                        "frame": "insertor frame; torques about 'reference'", "reference": list(options.reference),
+                        "pose": "insertor2container: x_container = R x_insertor + p (metres)",
+                        "region": "normals . w <= offsets and eq_normals . w == eq_offsets"},
+        "options": {"mu": options.forces.mu, "f_min": options.forces.f_min, "f_max": options.forces.f_max,
+                    "lateral_mu": options.forces.lateral_mu, "merge": options.merge,
+                    "torque_scale": options.torque_scale, "force_bound": options.force_bound,
+                    "torque_bound": options.torque_bound},
+        "critical_points": [],
+    }
+    for p in points:
+        combos = []
+        for r, combo in zip(p.regions, p.states.combinations):
+            cs = p.states.contacts_of(combo)
+            combos.append({"index": r.index, "type": p.states.signature(combo),
+                           "contacts": [c.to_dict() for c in cs], "witness": combo.witness.tolist(),
+                           "margin": combo.margin, "dim": r.dim, "region": r.region.to_dict()})
+        m = p.merge
+        out["critical_points"].append({
+            "s": p.s, "pose": p.pose.to_dict(), "event": p.event, "combinations": combos,
+            "merged": m["merged"], "transient": m["transient"], "conflict": m["conflict"],
+            "consistent": m["consistent"], "region": m["region"].to_dict(),
+            "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),
+            "robustness": p.radius, "guarantee": p.guarantee,
+            "contact_stats": {k: v for k, v in p.states.stats.items() if k != "undecided_sets"},
+            "reason": p.states.reason,
+        })
+    return out

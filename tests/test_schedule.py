@@ -1,0 +1,141 @@
+"""The wrench schedule: regions against the dd referee, merging, command wrench, guarantee, CLI."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.errors import InputError
+from pipeline.forceconstraints import ForceParameters
+from pipeline.paper import SQUARE_PEG_POINTS, square_peg_three_point
+from pipeline.polyhedron import Polyhedron
+from pipeline.projection import project
+from pipeline.schedule import (CombinationRegion, ScheduleOptions, combination_region, command_wrench, guarantee,
+                               merge_regions, physical_constraints)
+from pipeline.testing import assert_same_region
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+SECTION5 = dict(normals=[[0, 0, -1.0], [-1.0, 0, 0], [1.0, 0, 0]], slidings=[[0, -1.0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+
+
+def _section5(mu=0.25, f_min=0.0, f_max=1.0):
+    opts = ScheduleOptions(forces=ForceParameters(mu, f_min, f_max))
+    return combination_region(SQUARE_PEG_POINTS, SECTION5["normals"], SECTION5["slidings"], opts), opts
+
+
+def test_combination_region_matches_the_double_description_referee():
+    r, _ = _section5(0.3, 0.1, 2.0)
+    P, A = square_peg_three_point(0.3, 0.1, 2.0, "text")
+    assert_same_region(r.region, project(P, A, method="dd").region)
+    assert r.dim == 6
+
+
+def test_reference_point_moves_the_torques():
+    r0, opts = _section5()
+    shifted = ScheduleOptions(forces=opts.forces, reference=(0.0, -4.0, 0.0))
+    r1 = combination_region(SQUARE_PEG_POINTS, SECTION5["normals"], SECTION5["slidings"], shifted)
+    # A wrench about the origin, w0 = (F, M0), is (F, M0 - c x F) about c.
+    w0, _ = command_wrench(r0.region, opts)
+    c = np.array([0.0, -4.0, 0.0])
+    w1 = np.concatenate([w0[:3], w0[3:] - np.cross(c, w0[:3])])
+    assert r1.region.contains(w1) and r0.region.contains(w0)
+
+
+def _box_region(index, lo, hi):
+    return CombinationRegion(index, np.zeros((3, 3)), np.eye(3), (None,) * 3, Polyhedron.whole_space(9), np.zeros((6, 9)),
+                             Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.concatenate([hi, -np.asarray(lo)])))
+
+
+def test_merge_intersects_full_dimensional_regions_and_reports_conflicts():
+    a = _box_region(0, -np.ones(6), np.ones(6))
+    b = _box_region(1, np.zeros(6), 2 * np.ones(6))
+    c = _box_region(2, np.full(6, 3.0), np.full(6, 4.0))  # disjoint from a and b
+    flat = CombinationRegion(3, np.zeros((1, 3)), np.eye(3)[:1], (None,), Polyhedron.whole_space(3), np.zeros((6, 3)),
+                             Polyhedron(np.zeros((0, 6)), np.zeros(0), np.eye(6)[:1], np.array([5.0])))
+    m = merge_regions([a, b, flat])
+    assert m["merged"] == [0, 1] and m["transient"] == [3] and not m["region"].empty
+    assert m["region"].contains(np.full(6, 0.5)) and not m["region"].contains(np.full(6, 1.5))
+    m = merge_regions([a, b, c, flat])
+    assert m["region"].empty
+    assert sorted(m["conflict"]) in ([0, 2], [1, 2])  # a smallest conflicting set
+    assert m["consistent"] == [0, 1]
+    m_all = merge_regions([a, b, flat], policy="all")
+    assert m_all["region"].empty and m_all["transient"] == []
+    with pytest.raises(InputError, match="merge policy"):
+        merge_regions([a], policy="some")
+
+
+def test_command_wrench_is_inside_the_region_and_bound():
+    r, opts = _section5(0.25, 0.5, 5.0)
+    w, radius = command_wrench(r.region, opts)
+    assert r.region.contains(w) and radius > 0
+    assert np.all(np.abs(w[:3]) <= opts.force_bound + 1e-9) and np.all(np.abs(w[3:]) <= opts.torque_bound + 1e-9)
+    # The ball of that radius (metric |F|^2 + |M|^2 / l^2) stays inside: check along random directions.
+    rng = np.random.default_rng(1)
+    scale = np.r_[1, 1, 1, opts.torque_scale, opts.torque_scale, opts.torque_scale]
+    for _ in range(50):
+        u = rng.normal(size=6)
+        u /= np.linalg.norm(u)
+        assert r.region.contains(w + 0.99 * radius * u * scale)
+
+
+def test_guarantee_for_three_contacts_is_necessary_only_with_a_checkable_witness():
+    r, opts = _section5(0.25, 0.5, 5.0)
+    # A wrench that sliding contact forces produce: each on its cone edge opposing the motion.
+    mu = opts.forces.mu
+    f0 = np.concatenate([fn * (np.array(n) - mu * np.array(m)) for fn, n, m in
+                         zip((1.0, 2.0, 1.5), SECTION5["normals"], SECTION5["slidings"])])
+    w = r.A @ f0
+    assert r.region.contains(w)
+    g = guarantee(w, [r], opts)
+    assert g["verdict"] == "necessary only"  # 9 force components, 6 wrench components (theorem 4)
+    wit = g["combinations"][0]["witness"]
+    f = np.array(wit["forces"])
+    assert not np.allclose(f, f0)
+    assert np.allclose(r.A @ f, w, atol=1e-7)  # produces the wrench
+    assert r.constraints.normals[wit["row"]] @ f > r.constraints.offsets[wit["row"]]  # violates the row
+    phys = physical_constraints(r.normals, r.slidings, opts.forces.mu)
+    assert np.all(phys.normals @ f <= phys.offsets + 1e-7)  # presses and stays in the friction pyramids
+
+
+def test_a_wrench_outside_every_cone_is_unrealisable():
+    r, opts = _section5(0.25, 0.5, 5.0)
+    g = guarantee(np.array([0, 50.0, 0, 0, 0, 0]), [r], opts)  # pulling the peg out: no pressing forces do that
+    assert g["verdict"] == "unrealisable" and g["combinations"][0]["witness"] is None
+    assert guarantee(None, [r], opts)["verdict"] == "none"
+
+
+def test_schedule_options_validation():
+    with pytest.raises(InputError, match="torque_scale"):
+        ScheduleOptions(torque_scale=0)
+    with pytest.raises(InputError, match="merge"):
+        ScheduleOptions(merge="union")
+
+
+def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
+    from pipeline.cli import main
+
+    cfg = tmp_path / "c.yaml"
+    text = (CONFIGS / "square_peg.yaml").read_text().replace("../meshes", str(CONFIGS.parent / "meshes"))
+    text = text.replace("translation: 1.0e-4", "translation: 1.0e-5").replace("rotation: 0.02", "rotation: 0.002")
+    cfg.write_text(text.replace("clearance: 1.0e-6", "clearance: 1.0e-7"))
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
+    data = json.loads((out / "schedule.json").read_text())
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.0"
+    cp = data["critical_points"][0]
+    assert {"s", "pose", "event", "combinations", "region", "command_wrench", "guarantee"} <= set(cp)
+    assert {"normals", "offsets", "eq_normals", "eq_offsets", "empty"} <= set(cp["region"])
+    assert {"contacts", "witness", "margin", "region"} <= set(cp["combinations"][0])
+    merged = [c for c in cp["combinations"] if c["index"] in cp["merged"]]
+    assert all(c["dim"] == 6 for c in merged)
+    assert all(c["dim"] < 6 for c in cp["combinations"] if c["index"] in cp["transient"])
+    if cp["command_wrench"] is not None:  # inside every merged region
+        for c in merged:
+            P = Polyhedron.from_dict(c["region"])
+            assert P.contains(np.array(cp["command_wrench"]))
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["run", str(cfg), "-o", str(blocker / "sub"), "--max-size", "1", "-q"]) == 2
+    assert "cannot create the output directory" in capsys.readouterr().err
