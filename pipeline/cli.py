@@ -5,7 +5,8 @@
 ``pipeline trajectory`` the nominal trajectory of a configuration file.
 ``pipeline critical-points`` its critical points.
 ``pipeline contacts``  the possible contact combinations at each critical point.
-``pipeline run``       the wrench schedule: OUTDIR/schedule.json (no CONFIG: the paper's square peg).
+``pipeline run``       the wrench schedule: OUTDIR/schedule.json and OUTDIR/report.html (no CONFIG: the
+                       paper's square peg).
 
 Errors of the project's own are printed as one line on stderr, without a traceback, with exit
 status 2.
@@ -246,7 +247,13 @@ def _cmd_run(args) -> int:
         raise InputError(f"{out}: cannot create the output directory ({exc.strerror})") from exc
     data = schedule_to_dict(scheduled, config=str(config.source), options=config.schedule)
     write_json(out / "schedule.json", data)
-    print(f"{config.name}: {len(points)} critical points -> {out / 'schedule.json'}")
+    from .contacts import enlarge_cavity
+    from .output import write_atomic
+    from .report import render_report
+
+    widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
+    write_atomic(out / "report.html", render_report(data, insertor, widened, name=config.name))
+    print(f"{config.name}: {len(points)} critical points -> {out / 'schedule.json'}, {out / 'report.html'}")
     for p in scheduled:
         w = "none" if p.command_wrench is None else np.round(p.command_wrench, 4).tolist()
         m = p.merge
@@ -254,7 +261,6 @@ def _cmd_run(args) -> int:
             f"{len(m['merged'])} merged, {len(m['transient'])} transient"
         print(f"  s = {p.s:.6f}: {len(p.regions)} combinations, {state}; command wrench {w} "
               f"[{p.guarantee.get('verdict')}]")
-    print("  report.html: not written yet (issue 5 is in progress)")
     return 0
 
 

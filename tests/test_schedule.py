@@ -139,3 +139,48 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     blocker.write_text("x")
     assert main(["run", str(cfg), "-o", str(blocker / "sub"), "--max-size", "1", "-q"]) == 2
     assert "cannot create the output directory" in capsys.readouterr().err
+
+
+def _chromium():
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+
+
+def test_report_renders_in_headless_chromium(tmp_path):
+    """report.html is one self-contained file; Chromium renders it and its DOM has, per critical
+    point, the parts picture, the slice plots and the combinations table."""
+    import subprocess
+
+    from pipeline.cli import main
+
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("no Chromium: install Debian's chromium package (apt-get install chromium) to run this test; "
+                    ".ci/run installs it")
+    cfg = tmp_path / "c.yaml"
+    text = (CONFIGS / "square_peg.yaml").read_text().replace("../meshes", str(CONFIGS.parent / "meshes"))
+    text = text.replace("translation: 1.0e-4", "translation: 1.0e-5").replace("rotation: 0.02", "rotation: 0.002")
+    cfg.write_text(text.replace("clearance: 1.0e-6", "clearance: 1.0e-7"))
+    out = tmp_path / "out"
+    assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
+    page = out / "report.html"
+    source = page.read_text()
+    assert "<script src" not in source and "<link" not in source and "<img src=\"http" not in source
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run([browser, *flags, "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    data = json.loads((out / "schedule.json").read_text())
+    n = len(data["critical_points"])
+    assert dom.stdout.count("<section id=\"cp") == n
+    assert dom.stdout.count("class=\"figure parts\"") == n
+    assert dom.stdout.count("<table class=\"combinations\"") == n
+    assert dom.stdout.count("<svg") >= n
+    rows = sum(len(cp["combinations"]) for cp in data["critical_points"])
+    assert dom.stdout.count("<tr>") == rows + n  # a header row per table
+    shot = tmp_path / "shot.png"
+    res = subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1400,2000", page.as_uri()],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and shot.stat().st_size > 10_000

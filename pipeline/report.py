@@ -1,0 +1,194 @@
+"""report.html: one self-contained page per run, from the schedule (pipeline.schedule).
+
+Per critical point: a picture of the insertor (at the critical point's pose) and the container
+near the contacts, with the contact points and normals of every combination, and friction cones
+drawn as short line fans; plots of the wrench region in 2-D slices through the command wrench
+(Fx-Fz, Fx-My, Fz-My, Mx-Mz); and a table of the combinations. Plots are inline SVG
+(matplotlib, Agg back end), so the file needs nothing else to be read.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+
+import numpy as np
+
+from .polyhedron import Polyhedron
+
+__all__ = ["render_report", "region_slice"]
+
+SLICES = [(0, 2), (0, 4), (2, 4), (3, 5)]
+LABELS = ["Fx (N)", "Fy (N)", "Fz (N)", "Mx (N m)", "My (N m)", "Mz (N m)"]
+
+
+def region_slice(region: Polyhedron, center, i: int, j: int, half_width) -> np.ndarray | None:
+    """The polygon ``{(a, b): region contains center + a e_i + b e_j}`` within ``|a|, |b| <=
+    half_width`` (vertices in order, shape (k, 2)), or None when it has no interior there."""
+    from scipy.spatial import HalfspaceIntersection
+
+    if region.empty or region.eq_normals.shape[0]:
+        return None
+    N, d = region.normals, region.offsets - region.normals @ center
+    G = np.column_stack([N[:, i], N[:, j]])
+    hw = np.broadcast_to(np.asarray(half_width, dtype=float), (2,))
+    G = np.vstack([G, np.eye(2), -np.eye(2)])
+    d = np.concatenate([d, hw, hw])
+    if np.any(d <= 1e-12):  # the centre is not strictly inside this slice
+        return None
+    try:
+        hs = HalfspaceIntersection(np.column_stack([G, -d]), np.zeros(2))
+    except Exception:  # qhull on a degenerate slice
+        return None
+    pts = hs.intersections
+    c = pts.mean(axis=0)
+    return pts[np.argsort(np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0]))]
+
+
+def _svg(fig) -> str:
+    import matplotlib.pyplot as plt
+
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", bbox_inches="tight")
+    plt.close(fig)
+    text = buf.getvalue()
+    return text[text.index("<svg"):]
+
+
+def _parts_figure(point: dict, insertor, container) -> str:
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    R = np.array(point["pose"]["rotation"])
+    p = np.array(point["pose"]["translation"])
+    fig = plt.figure(figsize=(4.5, 4.5))
+    ax = fig.add_subplot(projection="3d")
+    tri_i = (insertor.vertices @ R.T + p)[insertor.faces]
+    tri_c = container.vertices[container.faces]
+    ax.add_collection3d(Poly3DCollection(tri_c * 1e3, alpha=0.12, facecolor="tab:gray", edgecolor="0.6", linewidth=0.2))
+    ax.add_collection3d(Poly3DCollection(tri_i * 1e3, alpha=0.25, facecolor="tab:blue", edgecolor="tab:blue", linewidth=0.2))
+    pts, nrm = [], []
+    for combo in point["combinations"]:
+        for c in combo["contacts"]:
+            pts.append(R @ np.array(c["point"]) + p)
+            nrm.append(R @ np.array(c["normal"]))
+    lo = np.minimum(tri_i.reshape(-1, 3).min(axis=0), tri_c.reshape(-1, 3).min(axis=0))
+    hi = np.maximum(tri_i.reshape(-1, 3).max(axis=0), tri_c.reshape(-1, 3).max(axis=0))
+    if pts:
+        pts, nrm = np.unique(np.round(np.array(pts), 12), axis=0, return_index=True)[0], None
+        pts_all = np.array([R @ np.array(c["point"]) + p for combo in point["combinations"] for c in combo["contacts"]])
+        nrm_all = np.array([R @ np.array(c["normal"]) for combo in point["combinations"] for c in combo["contacts"]])
+        size = float(np.max(hi - lo)) * 1e3
+        L = 0.12 * size
+        ax.scatter(*(pts_all * 1e3).T, color="tab:red", s=8)
+        ax.quiver(*(pts_all * 1e3).T, *(nrm_all * L).T, color="tab:red", linewidth=0.8)
+        mu = point.get("_mu", 0.25)
+        for x, n in zip(pts_all[:40], nrm_all[:40]):  # friction cone: a fan of edges
+            a = np.cross(n, [1, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1, 0])
+            a /= np.linalg.norm(a)
+            b = np.cross(n, a)
+            for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+                e = n + mu * (np.cos(phi) * a + np.sin(phi) * b)
+                seg = np.array([x, x + 0.6 * L * e / np.linalg.norm(e) * 1e-3]) * 1e3
+                ax.plot(*seg.T, color="tab:orange", linewidth=0.4)
+        c0 = pts_all.mean(axis=0) * 1e3
+        ax.set_xlim(c0[0] - size / 2, c0[0] + size / 2)
+        ax.set_ylim(c0[1] - size / 2, c0[1] + size / 2)
+        ax.set_zlim(c0[2] - size / 2, c0[2] + size / 2)
+    else:
+        ax.set_xlim(lo[0] * 1e3, hi[0] * 1e3)
+        ax.set_ylim(lo[1] * 1e3, hi[1] * 1e3)
+        ax.set_zlim(lo[2] * 1e3, hi[2] * 1e3)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_title("contacts (red: normals, orange: friction cones)", fontsize=8)
+    return _svg(fig)
+
+
+def _slices_figure(region: Polyhedron, center, options: dict, title: str) -> str:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(SLICES), figsize=(3.0 * len(SLICES), 3.0))
+    scale = [options["force_bound"]] * 3 + [options["torque_bound"]] * 3
+    for ax, (i, j) in zip(axes, SLICES):
+        poly = region_slice(region, center, i, j, [scale[i], scale[j]])
+        if poly is not None:
+            ax.fill(center[i] + poly[:, 0], center[j] + poly[:, 1], color="tab:green", alpha=0.35, label="region")
+        else:
+            ax.text(0.5, 0.5, "no interior in this slice", ha="center", va="center", transform=ax.transAxes, fontsize=7)
+        ax.plot([center[i]], [center[j]], marker="*", color="tab:red", markersize=10, label="command wrench")
+        ax.set_xlabel(LABELS[i])
+        ax.set_ylabel(LABELS[j])
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=6, loc="upper left")
+    fig.suptitle(title, fontsize=9)
+    return _svg(fig)
+
+
+def render_report(schedule: dict, insertor, container, *, name: str = "") -> str:
+    """The report as one HTML string (inline SVG figures, no external files).
+
+    Parameters
+    ----------
+    schedule : dict
+        :func:`pipeline.schedule.schedule_to_dict` output.
+    insertor, container : Part
+        For the pictures (the container with its clearance, if any).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    esc = html.escape
+    opts = schedule["options"]
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Wrench schedule: {esc(name)}</title>",
+             "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
+             "font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}th{background:#eee}"
+             ".verdict{font-weight:bold}section{border-top:2px solid #888;margin-top:2em}</style></head><body>",
+             f"<h1>Wrench schedule: {esc(name)}</h1>",
+             f"<p>Schema {esc(schedule['schema'])} {esc(schedule['version'])}. Wrenches "
+             f"{esc(schedule['conventions']['wrench'])}, {esc(schedule['conventions']['frame'])} "
+             f"{schedule['conventions']['reference']}. Friction mu = {opts['mu']}, f_min = {opts['f_min']} N, "
+             f"f_max = {opts['f_max']} N; merge policy: {esc(opts['merge'])}.</p>"]
+    for k, cp in enumerate(schedule["critical_points"]):
+        cp = dict(cp, _mu=opts["mu"])
+        wrench = cp["command_wrench"]
+        verdict = cp["guarantee"].get("verdict", "none")
+        parts.append(f"<section id='cp{k}'><h2>Critical point {k}: s = {cp['s']:.6f}</h2>")
+        parts.append(f"<p>{esc(cp['event'])}. {len(cp['combinations'])} combinations: {len(cp['merged'])} merged, "
+                     f"{len(cp['transient'])} transient.</p>")
+        if cp["region"]["empty"]:
+            parts.append(f"<p class='verdict'>The merged region is empty: combinations {cp['conflict']} conflict "
+                         f"(a smallest conflicting set); {cp['consistent']} are consistent.</p>")
+        else:
+            parts.append(f"<p class='verdict'>Command wrench {np.round(wrench, 4).tolist() if wrench else None}: "
+                         f"{esc(verdict)} (robustness {cp['robustness']:.4g}).</p>")
+        parts.append("<div class='figure parts'>" + _parts_figure(cp, insertor, container) + "</div>")
+        region = Polyhedron.from_dict(cp["region"]) if not cp["region"]["empty"] else None
+        center, title = wrench, "merged region, slices through the command wrench"
+        if region is None and cp["consistent"]:  # show the consistent subset instead
+            regs = [Polyhedron.from_dict(c["region"]) for c in cp["combinations"] if c["index"] in cp["consistent"]]
+            region = regs[0]
+            for r in regs[1:]:
+                region = region.intersect(r)
+            try:
+                from .schedule import ScheduleOptions, command_wrench
+
+                center, _ = command_wrench(region.canonical(), ScheduleOptions(
+                    force_bound=opts["force_bound"], torque_bound=opts["torque_bound"], torque_scale=opts["torque_scale"]))
+            except Exception:
+                center = None
+            title = "largest consistent subset, slices through its centre"
+        if region is not None and center is not None:
+            parts.append("<div class='figure slices'>" + _slices_figure(region, np.asarray(center), opts, title) + "</div>")
+        parts.append("<table class='combinations'><tr><th>#</th><th>type</th><th>merged</th><th>dim</th>"
+                     "<th>margin (m)</th><th>witness dq</th><th>facets</th><th>guarantee</th></tr>")
+        verdicts = {g["index"]: g["verdict"] for g in cp["guarantee"].get("combinations", [])}
+        for c in cp["combinations"]:
+            merged = "yes" if c["index"] in cp["merged"] else "transient"
+            parts.append(f"<tr><td>{c['index']}</td><td>{esc(c['type'])}</td><td>{merged}</td><td>{c['dim']}</td>"
+                         f"<td>{c['margin']:.3g}</td><td>{np.round(c['witness'], 7).tolist()}</td>"
+                         f"<td>{len(c['region']['normals'])}</td><td>{esc(verdicts.get(c['index'], ''))}</td></tr>")
+        parts.append("</table></section>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
