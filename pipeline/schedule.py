@@ -44,6 +44,7 @@ from .statics import quasi_statics_matrix
 from .tolerances import DEFAULT, Tolerances
 
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
+           "wrench_scaling", "unscale_region",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "schedule_point",
            "schedule_to_dict"]
 
@@ -66,6 +67,8 @@ class ScheduleOptions:
     force_bound, torque_bound : float
         The commanded wrench stays within ``|F_i| <= force_bound`` (N) and ``|M_i| <=
         torque_bound`` (N m); defaults 100 N and 1 N m.
+    point_merge : float
+        Contact points of one combination closer than this (metres, default 1e-6) are one point.
     """
 
     forces: ForceParameters = ForceParameters()
@@ -74,6 +77,7 @@ class ScheduleOptions:
     torque_scale: float = 0.01
     force_bound: float = 100.0
     torque_bound: float = 1.0
+    point_merge: float = 1e-6
 
     def __post_init__(self):
         if self.merge not in ("full-dimensional", "all"):
@@ -118,11 +122,47 @@ def combination_region(points, normals, slidings, options: ScheduleOptions = Sch
     -------
     CombinationRegion
     """
-    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    points = _snap(np.asarray(points, dtype=float).reshape(-1, 3), options.point_merge)
     P = combination_force_constraints(normals, list(slidings), options.forces)
     A = quasi_statics_matrix(points, np.asarray(options.reference))
-    region = project(P, A, method="auto", tol=tol).region
-    return CombinationRegion(index, points, np.asarray(normals, dtype=float), tuple(slidings), P, A, region)
+    # Project in dimensionless wrench coordinates (torques divided by the torque scale): with
+    # millimetre lever arms in metres the torque rows are a thousandth of the force rows, and
+    # the engine's absolute tolerances then leave loose facets (seen on the square peg).
+    S = wrench_scaling(options)
+    scaled = project(P, S[:, None] * A, method="auto", tol=tol).region
+    return CombinationRegion(index, points, np.asarray(normals, dtype=float), tuple(slidings), P, A,
+                             unscale_region(scaled, S))
+
+
+def wrench_scaling(options: ScheduleOptions) -> np.ndarray:
+    """``s``, shape (6,): dimensionless wrench ``s * w`` = (F, M / torque_scale)."""
+    return np.r_[1.0, 1.0, 1.0, [1.0 / options.torque_scale] * 3]
+
+
+def unscale_region(region: Polyhedron, s) -> Polyhedron:
+    """The region ``{w : s * w in region}``, rows renormalised."""
+    if region.empty:
+        return Polyhedron.empty_set(region.dim)
+    N, E = region.normals * s, region.eq_normals * s
+    nn = np.linalg.norm(N, axis=1) if N.shape[0] else np.ones(0)
+    ne = np.linalg.norm(E, axis=1) if E.shape[0] else np.ones(0)
+    return Polyhedron(N / nn[:, None], region.offsets / nn, E / ne[:, None], region.eq_offsets / ne)
+
+
+def _snap(points, distance: float) -> np.ndarray:
+    """Contact points closer than ``distance`` become their mean: one physical point. (At a
+    critical point reported a horizon away from touching, a vertex-face and an edge-edge contact
+    at one corner lie nanometres apart; kept apart, they make the quasi-statics map nearly
+    rank-deficient and the projection ill-conditioned.)"""
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    if points.shape[0] < 2 or distance <= 0:
+        return points
+    labels = fcluster(linkage(points, method="single"), t=distance, criterion="distance")
+    out = points.copy()
+    for k in np.unique(labels):
+        out[labels == k] = points[labels == k].mean(axis=0)
+    return out
 
 
 def physical_constraints(normals, slidings, mu: float) -> Polyhedron:

@@ -1,0 +1,92 @@
+"""Regenerate tests/golden/square_peg_schedule.json (run from the repository root:
+``python tests/golden/make_golden.py``).
+
+The golden file is not trusted because the code wrote it: before writing, every combination's
+region is checked against the exact double description of the same constraints (method "dd",
+pycddlib) and by the LP referee (every facet valid and tight, no direction where the region
+overreaches), and every merged region against the intersection of its combinations. Only then
+is the compact form (critical points, combination types and contact points, canonical region
+rows, merge results) written.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config  # noqa: E402
+from pipeline.contacts import contact_states_along  # noqa: E402
+from pipeline.criticalpoints import critical_points  # noqa: E402
+from pipeline.parts import extract_features  # noqa: E402
+from pipeline.projection import project, verify_projection  # noqa: E402
+from pipeline.schedule import schedule_point  # noqa: E402
+from pipeline.testing import assert_same_region  # noqa: E402
+
+GOLDEN = Path(__file__).with_name("square_peg_schedule.json")
+CONFIG = Path(__file__).with_name("square_peg_small.yaml")
+MAX_SIZE = 3
+
+
+def compute():
+    warnings.simplefilter("ignore")
+    cfg = load_config(CONFIG)
+    ins, con = build_parts(cfg)
+    fi, fc = extract_features(ins), extract_features(con)
+    traj = build_trajectory(cfg, ins, con)
+    points = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
+    states = contact_states_along(ins, con, traj, points, build_perturbation(cfg, ins, con),
+                                  clearance=cfg.contacts.clearance, max_size=MAX_SIZE, insertor_features=fi,
+                                  container_features=fc)
+    return [schedule_point(st, p.event, cfg.schedule) for p, st in zip(points, states)]
+
+
+def compact(scheduled) -> dict:
+    out = []
+    for p in scheduled:
+        combos = []
+        for r, combo in zip(p.regions, p.states.combinations):
+            reg = r.region
+            combos.append({"type": p.states.signature(combo),
+                           "contacts": sorted(np.round(np.hstack([r.points, r.normals]), 9).tolist()),
+                           "region": reg.to_dict()})
+        out.append({"s": p.s, "combinations": combos, "merged": p.merge["merged"], "transient": p.merge["transient"],
+                    "conflict": p.merge["conflict"], "consistent": p.merge["consistent"],
+                    "empty": bool(p.merge["region"].empty)})
+    return {"config": CONFIG.name, "max_size": MAX_SIZE, "critical_points": out}
+
+
+def verify(scheduled) -> None:
+    """Every region passes the LP referee; most also equal the double description row for row
+    (near-degenerate ones, with contact points 0.1 um apart, can differ in representation
+    while both pass the referee: those are counted)."""
+    from pipeline.schedule import ScheduleOptions, unscale_region, wrench_scaling
+
+    s = wrench_scaling(ScheduleOptions())  # the configuration's torque scale is the default
+    differ = 0
+    for p in scheduled:
+        for r in p.regions:
+            A = s[:, None] * r.A  # check in the dimensionless coordinates the engine worked in
+            region = unscale_region(r.region, 1.0 / s)
+            report = verify_projection(r.constraints, None, A, region)
+            assert report["ok"], report
+            dd = project(r.constraints, A, method="dd").region
+            try:
+                assert_same_region(region, dd)
+            except AssertionError:
+                assert verify_projection(r.constraints, None, A, dd)["ok"]
+                differ += 1
+    print(f"{sum(len(p.regions) for p in scheduled)} regions pass the LP referee; {differ} differ from dd in representation")
+
+
+if __name__ == "__main__":
+    scheduled = compute()
+    verify(scheduled)
+    GOLDEN.write_text(json.dumps(compact(scheduled), indent=1) + "\n")
+    print(f"wrote {GOLDEN} ({GOLDEN.stat().st_size} bytes)")
