@@ -25,6 +25,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/projection.py
 	$(BIN)/python benchmarks/criticalpoints.py
 	$(BIN)/python benchmarks/contacts.py
+	$(BIN)/python benchmarks/schedule.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis

@@ -1,0 +1,79 @@
+"""End-to-end benchmark of the wrench schedule: time per stage for a configuration.
+
+Run: ``python benchmarks/schedule.py [CONFIG ...]`` (default: configs/square_peg.yaml and
+configs/agh_square.yaml). Prints one table row per configuration: parts and features, critical
+points, contact states, combination regions, merge + command wrench + guarantee, report.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from pathlib import Path
+
+from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config
+from pipeline.contacts import contact_states_along, enlarge_cavity
+from pipeline.criticalpoints import critical_points
+from pipeline.parts import extract_features
+from pipeline.report import render_report
+from pipeline.schedule import command_wrench, guarantee, merge_regions, schedule_to_dict, ScheduledPoint
+from pipeline.schedule import combination_region
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(path):
+    warnings.simplefilter("ignore")
+    t = {}
+    t0 = time.perf_counter()
+    cfg = load_config(path)
+    ins, con = build_parts(cfg)
+    fi, fc = extract_features(ins), extract_features(con)
+    traj = build_trajectory(cfg, ins, con)
+    t["parts"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    points = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
+    t["critical points"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    states = contact_states_along(ins, con, traj, points, build_perturbation(cfg, ins, con),
+                                  clearance=cfg.contacts.clearance, max_size=cfg.contacts.max_size,
+                                  insertor_features=fi, container_features=fc)
+    t["contact states"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    regions = []
+    for st in states:
+        regions.append([combination_region([c.point_insertor for c in st.contacts_of(k)],
+                                           [c.normal_insertor for c in st.contacts_of(k)],
+                                           [c.sliding_direction for c in st.contacts_of(k)], cfg.schedule, index=i)
+                        for i, k in enumerate(st.combinations)])
+    t["regions"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    scheduled = []
+    for p, st, regs in zip(points, states, regions):
+        m = merge_regions(regs, cfg.schedule.merge)
+        w, radius = command_wrench(m["region"], cfg.schedule) if regs else (None, 0.0)
+        merged = [r for r in regs if r.index in set(m["merged"])]
+        scheduled.append(ScheduledPoint(st.s, st.pose, p.event, st, tuple(regs), m, w, radius,
+                                        guarantee(w, merged, cfg.schedule)))
+    t["merge + wrench + guarantee"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    data = schedule_to_dict(scheduled, config=str(path), options=cfg.schedule)
+    wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
+    render_report(data, ins, wide, name=cfg.name)
+    t["report"] = time.perf_counter() - t0
+    return t, sum(len(r) for r in regions)
+
+
+def main():
+    paths = sys.argv[1:] or [ROOT / "configs" / "square_peg.yaml", ROOT / "configs" / "agh_square.yaml"]
+    cols = ["parts", "critical points", "contact states", "regions", "merge + wrench + guarantee", "report"]
+    print("| configuration | combinations | " + " | ".join(cols) + " | total |")
+    print("|---|---|" + "---|" * len(cols) + "---|")
+    for path in paths:
+        t, n = run(Path(path))
+        print(f"| {Path(path).stem} | {n} | " + " | ".join(f"{t[c]:.2f} s" for c in cols) + f" | {sum(t.values()):.2f} s |")
+
+
+if __name__ == "__main__":
+    main()
