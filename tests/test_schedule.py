@@ -16,6 +16,7 @@ from pipeline.schedule import (CombinationRegion, ScheduleOptions, combination_r
 from pipeline.testing import assert_same_region
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+SMALL_CONFIG = Path(__file__).resolve().parent / "golden" / "square_peg_small.yaml"  # the square peg at a tenth of the bounds
 SECTION5 = dict(normals=[[0, 0, -1.0], [-1.0, 0, 0], [1.0, 0, 0]], slidings=[[0, -1.0, 0], [0, -1.0, 0], [0, 0, -1.0]])
 
 
@@ -116,10 +117,7 @@ def test_schedule_options_validation():
 def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     from pipeline.cli import main
 
-    cfg = tmp_path / "c.yaml"
-    text = (CONFIGS / "square_peg.yaml").read_text().replace("../meshes", str(CONFIGS.parent / "meshes"))
-    text = text.replace("translation: 1.0e-4", "translation: 1.0e-5").replace("rotation: 0.02", "rotation: 0.002")
-    cfg.write_text(text.replace("clearance: 1.0e-6", "clearance: 1.0e-7"))
+    cfg = SMALL_CONFIG
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
@@ -158,10 +156,7 @@ def test_report_renders_in_headless_chromium(tmp_path):
     if browser is None:
         pytest.skip("no Chromium: install Debian's chromium package (apt-get install chromium) to run this test; "
                     ".ci/run installs it")
-    cfg = tmp_path / "c.yaml"
-    text = (CONFIGS / "square_peg.yaml").read_text().replace("../meshes", str(CONFIGS.parent / "meshes"))
-    text = text.replace("translation: 1.0e-4", "translation: 1.0e-5").replace("rotation: 0.02", "rotation: 0.002")
-    cfg.write_text(text.replace("clearance: 1.0e-6", "clearance: 1.0e-7"))
+    cfg = SMALL_CONFIG
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     page = out / "report.html"
