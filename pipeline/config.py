@@ -39,7 +39,9 @@ container's size, i.e. contact, for zero-clearance nominal parts.
       merge: full-dimensional     # or: all
       torque_scale: 0.01          # metres, for the command wrench's metric
       force_bound: 100.0          # N, bound on each commanded force component
-      torque_bound: 1.0           # N m Lengths in the ``trajectory``
+      torque_bound: 1.0           # N m
+      nominal_wrench: null        # [Fx, Fy, Fz, Mx, My, Mz]: command the closest wrench to this ...
+      nominal_margin: 0.0         # ... that stays this far inside (metric |F|^2 + |M|^2 / l^2) Lengths in the ``trajectory``
 section are metres. Every error is a
 :class:`~pipeline.errors.ConfigError` naming the file and the field (``trajectory.start.translation``).
 Unknown fields are errors too, so that a misspelt option is not silently ignored.
@@ -233,7 +235,8 @@ def _schedule(forces, sched, file: Path):
     from .schedule import ScheduleOptions
 
     f = _fields(forces or {}, "forces", file, {"mu", "f_min", "f_max", "lateral_mu"})
-    g = _fields(sched or {}, "schedule", file, {"reference", "merge", "torque_scale", "force_bound", "torque_bound"})
+    g = _fields(sched or {}, "schedule", file, {"reference", "merge", "torque_scale", "force_bound", "torque_bound",
+                                                "nominal_wrench", "nominal_margin"})
     try:
         params = ForceParameters(**{k: (None if v is None else _number(v, f"forces.{k}", file)) for k, v in f.items()})
     except InputError as exc:
@@ -247,6 +250,13 @@ def _schedule(forces, sched, file: Path):
         kw["reference"] = tuple(_number(v, "schedule.reference", file) for v in ref)
     if "merge" in g:
         kw["merge"] = g["merge"]
+    if g.get("nominal_wrench") is not None:
+        w = g["nominal_wrench"]
+        if not (isinstance(w, list) and len(w) == 6):
+            raise ConfigError(f"{file}: schedule.nominal_wrench must be six numbers [F (N), M (N m)]; got {w!r}")
+        kw["nominal_wrench"] = tuple(_number(v, "schedule.nominal_wrench", file) for v in w)
+    if "nominal_margin" in g:
+        kw["nominal_margin"] = _number(g["nominal_margin"], "schedule.nominal_margin", file, nonnegative=True)
     try:
         return ScheduleOptions(forces=params, **kw)
     except InputError as exc:

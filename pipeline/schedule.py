@@ -21,6 +21,7 @@ Stages, each callable alone:
 3. :func:`command_wrench`: the Chebyshev centre of the merged region inside the wrench bound, with
    torques scaled by ``torque_scale`` (metres): the metric ``|F|^2 + |M|^2 / l^2``. The most
    robust wrench in that metric: the largest ball of wrenches around it stays in the region.
+   With ``nominal_wrench`` set: the wrench closest to it that keeps ``nominal_margin`` inside.
 4. :func:`guarantee`: section 4. For the recommended wrench and each merged combination, an LP
    searches for contact forces that produce the wrench, lie in their friction cones (square
    pyramids aligned with the sliding direction, see :func:`physical_constraints`) and press, yet
@@ -69,6 +70,11 @@ class ScheduleOptions:
         torque_bound`` (N m); defaults 100 N and 1 N m.
     point_merge : float
         Contact points of one combination closer than this (metres, default 1e-6) are one point.
+    nominal_wrench : (6,) tuple or None
+        When given, the command wrench is the one closest to it (L1 distance in the scaled
+        coordinates ``(F, M / l)``) among the wrenches at least ``nominal_margin`` (same metric,
+        Euclidean) inside the region, instead of the Chebyshev centre.
+    nominal_margin : float
     """
 
     forces: ForceParameters = ForceParameters()
@@ -78,8 +84,16 @@ class ScheduleOptions:
     force_bound: float = 100.0
     torque_bound: float = 1.0
     point_merge: float = 1e-6
+    nominal_wrench: tuple | None = None
+    nominal_margin: float = 0.0
 
     def __post_init__(self):
+        if self.nominal_wrench is not None:
+            object.__setattr__(self, "nominal_wrench",
+                               tuple(check_vector(self.nominal_wrench, "nominal_wrench", size=6).tolist()))
+        if not (isinstance(self.nominal_margin, (int, float)) and np.isfinite(self.nominal_margin)
+                and self.nominal_margin >= 0):
+            raise InputError(f"nominal_margin must be a nonnegative number; got {self.nominal_margin!r}")
         if self.merge not in ("full-dimensional", "all"):
             raise InputError(f"merge must be 'full-dimensional' or 'all'; got {self.merge!r}")
         for name in ("torque_scale", "force_bound", "torque_bound"):
@@ -243,11 +257,32 @@ def command_wrench(region: Polyhedron, options: ScheduleOptions = ScheduleOption
     metric ``diag(1, 1, 1, 1/l^2, 1/l^2, 1/l^2)``. Returns (wrench (6,) or None, radius)."""
     if region.empty:
         return None, 0.0
+    if options.nominal_wrench is not None:
+        return _closest_to_nominal(region.intersect(_bound(options)), options, tol)
     l2 = options.torque_scale ** 2
     try:
         return region.intersect(_bound(options)).chebyshev_center(np.r_[1, 1, 1, 1 / l2, 1 / l2, 1 / l2], tol)
     except (InfeasibleError, UnboundedError):
         return None, 0.0
+
+
+def _closest_to_nominal(region: Polyhedron, options: ScheduleOptions, tol: Tolerances):
+    """min |u - u0|_1 over u = s w with every row shrunk by the margin (a ball of that radius in
+    u fits inside): one LP in (u, e), e >= |u - u0|."""
+    from .lp import solve_lp
+
+    s = wrench_scaling(options)
+    u0 = s * np.asarray(options.nominal_wrench)
+    N, E = region.normals / s, region.eq_normals / s
+    d = region.offsets - options.nominal_margin * np.linalg.norm(N, axis=1)
+    I = np.eye(6)
+    A_ub = np.vstack([np.hstack([N, np.zeros((N.shape[0], 6))]), np.hstack([I, -I]), np.hstack([-I, -I])])
+    b_ub = np.concatenate([d, u0, -u0])
+    A_eq = np.hstack([E, np.zeros((E.shape[0], 6))]) if E.shape[0] else None
+    res = solve_lp(np.r_[np.zeros(6), np.ones(6)], A_ub, b_ub, A_eq, region.eq_offsets if E.shape[0] else None)
+    if not res.optimal:
+        return None, 0.0
+    return res.x[:6] / s, float(options.nominal_margin)
 
 
 def guarantee(wrench, regions, options: ScheduleOptions = ScheduleOptions(), tol: Tolerances = DEFAULT) -> dict:

@@ -179,3 +179,16 @@ def test_report_renders_in_headless_chromium(tmp_path):
     res = subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1400,2000", page.as_uri()],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and shot.stat().st_size > 10_000
+
+
+def test_closest_to_a_nominal_wrench_keeps_the_margin():
+    box = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.ones(12))  # |F_i| <= 1, |M_i| <= 1
+    far = ScheduleOptions(nominal_wrench=(5.0, 0, 0, 0, 0, 0), nominal_margin=0.2, torque_scale=1.0)
+    w, r = command_wrench(box, far)
+    assert w == pytest.approx([0.8, 0, 0, 0, 0, 0], abs=1e-9) and r == 0.2
+    near = ScheduleOptions(nominal_wrench=(0.1, -0.2, 0, 0, 0.3, 0), nominal_margin=0.2, torque_scale=1.0)
+    assert command_wrench(box, near)[0] == pytest.approx([0.1, -0.2, 0, 0, 0.3, 0], abs=1e-9)
+    too_big = ScheduleOptions(nominal_wrench=(0, 0, 0, 0, 0, 0), nominal_margin=1.5, torque_scale=1.0)
+    assert command_wrench(box, too_big) == (None, 0.0)
+    with pytest.raises(InputError, match="nominal_margin"):
+        ScheduleOptions(nominal_margin=-1.0)
