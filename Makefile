@@ -16,7 +16,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/pipeline paper
+	$(BIN)/pipeline run -o out
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
