@@ -17,8 +17,7 @@ from pipeline.contacts import contact_states_along, enlarge_cavity
 from pipeline.criticalpoints import critical_points
 from pipeline.parts import extract_features
 from pipeline.report import render_report
-from pipeline.schedule import command_wrench, guarantee, merge_regions, schedule_to_dict, ScheduledPoint
-from pipeline.schedule import combination_region
+from pipeline.schedule import combination_regions, schedule_regions, schedule_to_dict
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -41,21 +40,10 @@ def run(path):
                                   insertor_features=fi, container_features=fc)
     t["contact states"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    regions = []
-    for st in states:
-        regions.append([combination_region([c.point_insertor for c in st.contacts_of(k)],
-                                           [c.normal_insertor for c in st.contacts_of(k)],
-                                           [c.sliding_direction for c in st.contacts_of(k)], cfg.schedule, index=i)
-                        for i, k in enumerate(st.combinations)])
+    regions = [combination_regions(st, cfg.schedule) for st in states]
     t["regions"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    scheduled = []
-    for p, st, regs in zip(points, states, regions):
-        m = merge_regions(regs, cfg.schedule.merge)
-        w, radius = command_wrench(m["region"], cfg.schedule) if regs else (None, 0.0)
-        merged = [r for r in regs if r.index in set(m["merged"])]
-        scheduled.append(ScheduledPoint(st.s, st.pose, p.event, st, tuple(regs), m, w, radius,
-                                        guarantee(w, merged, cfg.schedule)))
+    scheduled = [schedule_regions(st, regs, p.event, cfg.schedule) for p, st, regs in zip(points, states, regions)]
     t["merge + wrench + guarantee"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     data = schedule_to_dict(scheduled, config=str(path), options=cfg.schedule)

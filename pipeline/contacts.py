@@ -655,18 +655,12 @@ class _Problem:
         return best_t + max(self.tol * 1e-3, self.gap * best_t)
 
     def incremental_solver(self):
-        """A highspy solver of this problem's own (the shared one in pipeline.lp is rebuilt by
-        every call there), created on first use."""
+        """A highspy solver of this problem's own (the shared one in pipeline.lp gets a new model
+        on every call there), created on first use."""
         if getattr(self, "_solver", None) is None:
-            from .lp import _highs, _quiet_stdout
+            from .lp import new_highs
 
-            highspy, shared = _highs()
-            with _quiet_stdout():
-                h = highspy.Highs()
-            for option in ("output_flag", "primal_feasibility_tolerance", "dual_feasibility_tolerance", "presolve"):
-                h.setOptionValue(option, shared.getOptionValue(option)[1] if isinstance(shared.getOptionValue(option), tuple)
-                                 else shared.getOptionValue(option))
-            self._solver = (highspy, h)
+            self._solver = new_highs()
         return self._solver
 
     def _rows(self, members, member_piece, choices):
@@ -753,7 +747,7 @@ class _Problem:
         counter = len(heap)
         skip = np.array([j in member_set for j in self.piece_owner], dtype=bool) | self.always_open
         nodes, root, branched = 0, -np.inf, set()
-        models = {}
+        model_key, model = None, None  # one incremental model at a time, per member-piece choice
         while heap and nodes < node_limit:
             bound, _, member_piece, choices = heapq.heappop(heap)
             if -bound <= self.enough(best_t):
@@ -762,11 +756,9 @@ class _Problem:
             nodes += 1
             if self.backend == "highspy":
                 key = tuple(member_piece[j] for j in members)
-                if key not in models:
-                    models.clear()  # one model at a time: highspy holds one
-                    models[key] = _IncrementalLP(self, members, member_piece)
-                    models[key].members_hint, models[key].piece_hint = members, member_piece
-                res, active = models[key].solve(choices.items())
+                if key != model_key:
+                    model_key, model = key, _IncrementalLP(self, members, member_piece)
+                res, active = model.solve(choices.items())
             else:
                 res, active = self.solve(members, member_piece, choices.items())
             branched |= active
@@ -809,7 +801,7 @@ class _IncrementalLP:
 
     def __init__(self, prob: "_Problem", members, member_piece):
         self.highspy, self.h = prob.incremental_solver()
-        self.prob = prob
+        self.prob, self.members, self.member_piece = prob, members, member_piece
         A_ub, b_ub, _, A_eq, b_eq = prob._rows(members, member_piece, [])
         A1, b1 = prob._scaled(A_ub, b_ub)
         A2, b2 = prob._scaled(A_eq, b_eq)
@@ -860,7 +852,7 @@ class _IncrementalLP:
             if status in (self.highspy.HighsModelStatus.kInfeasible,):
                 return LPResult("infeasible", None, np.inf), set(int(j) for j in owners)
             # Anything else: solve this node from scratch through the checked path.
-            return prob.solve(self.members_hint, self.piece_hint, choices)
+            return prob.solve(self.members, self.member_piece, choices)
         sol = h.getSolution()
         z = np.asarray(sol.col_value, dtype=float)
         duals = np.abs(np.asarray(sol.row_dual, dtype=float)[self.base:])

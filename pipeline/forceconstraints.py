@@ -58,10 +58,8 @@ class ForceParameters:
     lateral_mu: float | None = None
 
     def __post_init__(self):
-        for name in ("mu", "lateral_mu"):
+        for name in ("mu",) if self.lateral_mu is None else ("mu", "lateral_mu"):
             v = getattr(self, name)
-            if v is None and name == "lateral_mu":
-                continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InputError(f"{name} must be a finite nonnegative number; got {v!r}")
         for name in ("f_min", "f_max"):

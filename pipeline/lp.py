@@ -124,22 +124,28 @@ def _quiet_stdout():
 _HIGHS = None
 
 
+def new_highs():
+    """``(highspy, solver)``: a silent HiGHS solver with the project's options."""
+    try:
+        import highspy
+    except ImportError as exc:  # a declared dependency; say how to get it
+        raise BackendError("backend='highspy' needs the highspy package (pip install highspy)") from exc
+    with _quiet_stdout():
+        h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    # Tighter than HiGHS's defaults (1e-7): callers scale their programs to order one and
+    # decide on margins down to 1e-8 of that scale.
+    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+    h.setOptionValue("presolve", "off")  # the programs are tiny: presolve costs more than it saves
+    return highspy, h
+
+
 def _highs():
+    """The solver shared by :func:`solve_lp` calls (each passes a new model)."""
     global _HIGHS
     if _HIGHS is None:
-        try:
-            import highspy
-        except ImportError as exc:  # a declared dependency; say how to get it
-            raise BackendError("backend='highspy' needs the highspy package (pip install highspy)") from exc
-        with _quiet_stdout():
-            h = highspy.Highs()
-        h.setOptionValue("output_flag", False)
-        # Tighter than HiGHS's defaults (1e-7): callers scale their programs to order one and
-        # decide on margins down to 1e-8 of that scale.
-        h.setOptionValue("primal_feasibility_tolerance", 1e-10)
-        h.setOptionValue("dual_feasibility_tolerance", 1e-10)
-        h.setOptionValue("presolve", "off")  # the programs are tiny: presolve costs more than it saves
-        _HIGHS = (highspy, h)
+        _HIGHS = new_highs()
     return _HIGHS
 
 

@@ -67,17 +67,12 @@ def _parts_figure(point: dict, insertor, container) -> str:
     tri_c = container.vertices[container.faces]
     ax.add_collection3d(Poly3DCollection(tri_c * 1e3, alpha=0.12, facecolor="tab:gray", edgecolor="0.6", linewidth=0.2))
     ax.add_collection3d(Poly3DCollection(tri_i * 1e3, alpha=0.25, facecolor="tab:blue", edgecolor="tab:blue", linewidth=0.2))
-    pts, nrm = [], []
-    for combo in point["combinations"]:
-        for c in combo["contacts"]:
-            pts.append(R @ np.array(c["point"]) + p)
-            nrm.append(R @ np.array(c["normal"]))
+    contacts = [c for combo in point["combinations"] for c in combo["contacts"]]
     lo = np.minimum(tri_i.reshape(-1, 3).min(axis=0), tri_c.reshape(-1, 3).min(axis=0))
     hi = np.maximum(tri_i.reshape(-1, 3).max(axis=0), tri_c.reshape(-1, 3).max(axis=0))
-    if pts:
-        pts, nrm = np.unique(np.round(np.array(pts), 12), axis=0, return_index=True)[0], None
-        pts_all = np.array([R @ np.array(c["point"]) + p for combo in point["combinations"] for c in combo["contacts"]])
-        nrm_all = np.array([R @ np.array(c["normal"]) for combo in point["combinations"] for c in combo["contacts"]])
+    if contacts:  # contact data is in the insertor frame: pose it into the container frame
+        pts_all = np.array([c["point"] for c in contacts]) @ R.T + p
+        nrm_all = np.array([c["normal"] for c in contacts]) @ R.T
         size = float(np.max(hi - lo)) * 1e3
         L = 0.12 * size
         ax.scatter(*(pts_all * 1e3).T, color="tab:red", s=8)
@@ -167,16 +162,16 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
         region = Polyhedron.from_dict(cp["region"]) if not cp["region"]["empty"] else None
         center, title = wrench, "merged region, slices through the command wrench"
         if region is None and cp["consistent"]:  # show the consistent subset instead
-            regs = [Polyhedron.from_dict(c["region"]) for c in cp["combinations"] if c["index"] in cp["consistent"]]
-            region = regs[0]
-            for r in regs[1:]:
-                region = region.intersect(r)
-            try:
-                from .schedule import ScheduleOptions, command_wrench
+            from .errors import PipelineError
+            from .schedule import ScheduleOptions, command_wrench, intersect_regions
 
+            region = intersect_regions([Polyhedron.from_dict(c["region"]) for c in cp["combinations"]
+                                        if c["index"] in cp["consistent"]])
+            try:  # a badly conditioned intersection: show no slices rather than fail the report
                 center, _ = command_wrench(region.canonical(), ScheduleOptions(
-                    force_bound=opts["force_bound"], torque_bound=opts["torque_bound"], torque_scale=opts["torque_scale"]))
-            except Exception:
+                    force_bound=opts["force_bound"], torque_bound=opts["torque_bound"],
+                    torque_scale=opts["torque_scale"]))
+            except PipelineError:
                 center = None
             title = "largest consistent subset, slices through its centre"
         if region is not None and center is not None:

@@ -45,8 +45,9 @@ from .statics import quasi_statics_matrix
 from .tolerances import DEFAULT, Tolerances
 
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
-           "wrench_scaling", "unscale_region",
-           "physical_constraints", "merge_regions", "command_wrench", "guarantee", "schedule_point",
+           "wrench_scaling", "unscale_region", "intersect_regions",
+           "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
+           "schedule_regions", "schedule_point",
            "schedule_to_dict"]
 
 SCHEMA_VERSION = "1.0"
@@ -200,7 +201,8 @@ def physical_constraints(normals, slidings, mu: float) -> Polyhedron:
     return Polyhedron(np.array(rows), np.zeros(len(rows)))
 
 
-def _intersection(regions, dim=6) -> Polyhedron:
+def intersect_regions(regions, dim: int = 6) -> Polyhedron:
+    """The intersection of polyhedra (rows stacked, not canonicalised); R^dim for none."""
     out = Polyhedron.whole_space(dim)
     for r in regions:
         out = out.intersect(r)
@@ -227,7 +229,7 @@ def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = D
         raise InputError(f"merge policy must be 'full-dimensional' or 'all'; got {policy!r}")
     merged = [r for r in regions if policy == "all" or r.dim == 6]
     transient = [r.index for r in regions if r not in merged]
-    total = _intersection([r.region for r in merged])
+    total = intersect_regions([r.region for r in merged])
     out = {"merged": [r.index for r in merged], "transient": transient, "conflict": None, "consistent": None}
     if not total.is_empty(tol):
         out["region"] = total.canonical(tol)
@@ -236,11 +238,11 @@ def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = D
     conflict = list(merged)
     for r in list(conflict):
         rest = [q for q in conflict if q is not r]
-        if rest and _intersection([q.region for q in rest]).is_empty(tol):
+        if rest and intersect_regions([q.region for q in rest]).is_empty(tol):
             conflict = rest
     consistent = []
     for r in merged:
-        if not _intersection([q.region for q in consistent + [r]]).is_empty(tol):
+        if not intersect_regions([q.region for q in consistent + [r]]).is_empty(tol):
             consistent.append(r)
     out.update(region=Polyhedron.empty_set(6), conflict=[r.index for r in conflict],
                consistent=[r.index for r in consistent])
@@ -333,9 +335,9 @@ class ScheduledPoint:
     guarantee: dict = field(default_factory=dict)
 
 
-def schedule_point(states, event: str = "", options: ScheduleOptions = ScheduleOptions(), progress=None,
-                   tol: Tolerances = DEFAULT) -> ScheduledPoint:
-    """Regions, merge, command wrench and guarantee for one critical point's contact states
+def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), progress=None,
+                        tol: Tolerances = DEFAULT) -> list:
+    """:func:`combination_region` for every combination of one critical point's contact states
     (:class:`pipeline.contacts.ContactStates`). ``progress``: called once per combination."""
     regions = []
     for k, combo in enumerate(states.combinations):
@@ -344,11 +346,23 @@ def schedule_point(states, event: str = "", options: ScheduleOptions = ScheduleO
                                           [c.sliding_direction for c in cs], options, index=k, tol=tol))
         if progress is not None:
             progress()
+    return regions
+
+
+def schedule_regions(states, regions, event: str = "", options: ScheduleOptions = ScheduleOptions(),
+                     tol: Tolerances = DEFAULT) -> ScheduledPoint:
+    """Merge, command wrench and guarantee from a critical point's combination regions."""
     merge = merge_regions(regions, options.merge, tol)
     wrench, radius = command_wrench(merge["region"], options, tol) if regions else (None, 0.0)
     merged = [r for r in regions if r.index in set(merge["merged"])]
     return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
                           guarantee(wrench, merged, options, tol))
+
+
+def schedule_point(states, event: str = "", options: ScheduleOptions = ScheduleOptions(), progress=None,
+                   tol: Tolerances = DEFAULT) -> ScheduledPoint:
+    """Regions, merge, command wrench and guarantee for one critical point's contact states."""
+    return schedule_regions(states, combination_regions(states, options, progress, tol), event, options, tol)
 
 
 def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = ScheduleOptions()) -> dict:
