@@ -188,7 +188,7 @@ def _cmd_contacts(args) -> int:
     spec = config.contacts
     states = contact_states_along(insertor, container, traj, points, pert, clearance=spec.clearance,
                                   max_size=args.max_size or spec.max_size, insertor_features=fi,
-                                  container_features=fc)
+                                  container_features=fc, maximise=args.maximise_margins or spec.maximise_margins)
     if args.json:
         print(json.dumps({"config": str(config.source), "frames": {
             "pose": "insertor2container", "dq": "container frame, about the insertor frame origin: [dp (m), dw (rad)]",
@@ -234,7 +234,8 @@ def _cmd_run(args) -> int:
     for p in tqdm(points, desc="contact states", unit="critical point", disable=args.quiet, file=sys.stderr):
         states += contact_states_along(insertor, container, traj, [p], pert, clearance=spec.clearance,
                                        max_size=args.max_size or spec.max_size, insertor_features=fi,
-                                       container_features=fc)
+                                       container_features=fc,
+                                       maximise=args.maximise_margins or spec.maximise_margins)
     total = sum(len(st.combinations) for st in states)
     scheduled = []
     with tqdm(total=total, desc="wrench regions", unit="combination", disable=args.quiet, file=sys.stderr) as bar:
@@ -290,12 +291,16 @@ def _parser() -> argparse.ArgumentParser:
     ps = sub.add_parser("contacts", help="possible contact combinations at each critical point")
     ps.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
     ps.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's, 6)")
+    ps.add_argument("--maximise-margins", action="store_true",
+                    help="give each combination its largest margin (same combinations, slower)")
     ps.add_argument("--json", action="store_true", help="print JSON (combinations with contacts, witness, margin)")
     ps.set_defaults(func=_cmd_contacts)
     pr = sub.add_parser("run", help="the wrench schedule (default: the paper's square peg-in-hole)")
     pr.add_argument("config", nargs="?", help="configuration file (default: the embedded square peg)")
     pr.add_argument("-o", "--output", default="out", help="output directory (default ./out)")
     pr.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's)")
+    pr.add_argument("--maximise-margins", action="store_true",
+                    help="give each combination its largest margin (same combinations, slower)")
     pr.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     pr.set_defaults(func=_cmd_run)
     return p

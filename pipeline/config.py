@@ -30,6 +30,8 @@ container's size, i.e. contact, for zero-clearance nominal parts.
       rotation: 0.02        # radians, bound on each component of dw (a number or three numbers;
                             #   default: the contact horizon / the insertor's radius)
       max_size: 6           # largest combination enumerated (default 6)
+      maximise_margins: false  # true: each combination's largest margin, not the first cell's
+                            #   (same combinations, several times more LPs; default false)
 
 ``forces`` and ``schedule`` (optional): the wrench schedule (:mod:`pipeline.schedule`)::
 
@@ -118,12 +120,13 @@ class Config:
 @dataclass(frozen=True)
 class ContactsSpec:
     """The ``contacts`` entry: clearance (metres), perturbation bounds (metres, radians; None
-    for the defaults) and the largest combination size."""
+    for the defaults), the largest combination size and whether margins are maximised."""
 
     clearance: float = 0.0
     translation: tuple | None = None
     rotation: tuple | None = None
     max_size: int = 6
+    maximise_margins: bool = False
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -221,13 +224,16 @@ def _triple(value, where: str, file: Path):
 def _contacts(data, file: Path) -> ContactsSpec:
     if data is None:
         return ContactsSpec()
-    d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size"})
+    d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size", "maximise_margins"})
     size = d.get("max_size", 6)
     if isinstance(size, bool) or not isinstance(size, int) or size < 1:
         raise ConfigError(f"{file}: contacts.max_size must be a positive integer; got {size!r}")
+    maximise = d.get("maximise_margins", False)
+    if not isinstance(maximise, bool):
+        raise ConfigError(f"{file}: contacts.maximise_margins must be true or false; got {maximise!r}")
     return ContactsSpec(_number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True),
                         _triple(d.get("translation"), "contacts.translation", file),
-                        _triple(d.get("rotation"), "contacts.rotation", file), size)
+                        _triple(d.get("rotation"), "contacts.rotation", file), size, maximise)
 
 
 def _schedule(forces, sched, file: Path):

@@ -37,14 +37,18 @@ edges (line contacts, which their endpoints' contacts represent) and points outs
 by more than the perturbation's reach are excluded, with the reason recorded.
 
 Combinations. A set C of candidates is *possible* when one dq inside the box closes every contact
-in C (``g = 0``, its patch and applicability rows ``>= t``) while every other candidate stays open
-by ``t``: its gap is ``>= t`` or the point is outside its patch by ``t`` (a disjunction, since a
-vertex below the plane of a face it is not over does not penetrate it). The margin ``t`` (metres)
-is maximised by linear programs (HiGHS) in a small branch and bound over those disjunctions, and
-the maximiser is the combination's witness. C is possible when ``t* > tol.margin * reach``. When
-``t* < -tol.margin * reach`` no dq closes C without penetration, and no superset of C can close
-either (adding closed contacts only removes freedom), so the enumeration (apriori style: a set is
-examined only when all its subsets one smaller can close) never examines them.
+in C (``g = 0``, its patch and applicability rows ``>= t``) while every other candidate stays open:
+its gap is ``>= t``, or its point is beside its patch (outside it across some boundary row), where
+the two features cannot touch (a vertex below the plane of a face it is not over does not
+penetrate it). Near a patch's boundary the margin is carried by the neighbouring candidates: a
+vertex just past the rim of a face is on the wall's patch, and an edge crossing the rim is an
+edge-edge candidate. ``t`` (metres) is maximised by linear programs (HiGHS) in a small branch
+and bound over those disjunctions, and the maximiser is the combination's witness. C is possible
+when ``t > tol.margin * reach``. By default the search stops at the first leaf with such a
+margin, so ``t`` is the largest margin in that convex cell of the free space;
+``maximise=True`` searches every cell. When the members alone cannot close with a positive margin
+no superset can either (adding closed contacts only removes freedom), so the enumeration
+(apriori style) never examines them.
 """
 
 from __future__ import annotations
@@ -207,8 +211,8 @@ class ContactStates:
     combinations : tuple of Combination
         Possible combinations, by size then candidate indices.
     stats : dict
-        ``examined`` (sets tested by LP), ``possible``, ``closable`` (sets that close without
-        penetration, margin aside), ``cut`` (sets one larger than ``max_size`` that the
+        ``examined`` (sets tested by LP), ``possible``, ``closable`` (sets whose members close
+        inside the box with a positive margin when the other candidates are ignored), ``cut`` (sets one larger than ``max_size`` that the
         enumeration would have examined next), ``undecided`` and ``undecided_sets`` (sets whose
         branch and bound reached ``NODE_LIMIT`` nodes without finding a positive margin: they
         may be possible; their supersets are still examined), ``lps``, ``seconds``, ``by_type``.
@@ -634,17 +638,24 @@ class _Problem:
         self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
         self.lps = 0
 
-    def openness(self, dq):
-        """Per piece, at dq: how far (metres) its point is from touching the patch, in the sense
-        of the disjunction: max(gap, distance outside the patch, min(depth under the plane,
-        ...)) with the "under" option counted when the point is outside the patch."""
+    def openness(self, dq, exact: bool = True):
+        """Per piece, at dq: by how much (metres) it is open, so that it is open by ``t`` when
+        the value is ``>= t``.
+
+        ``exact``: the largest of its gap, its distance outside the patch (across the row it is
+        most outside), and its depth under the plane when it is beside the patch. Otherwise the
+        relaxation the search branches on first: the gap, or ``inf`` when beside the patch at all.
+        """
         g = self.g0 + self.G @ dq
         out = g[self.piece_owner].copy()
         if self.PV.shape[0]:
             outside = -(self.pv0 + self.PV @ dq)
-            np.maximum.at(out, self.pown, outside)
-            under = np.where(outside >= 0, -g[self.piece_owner][self.pown], -np.inf)
-            np.maximum.at(out, self.pown, under)
+            if exact:
+                np.maximum.at(out, self.pown, outside)
+                under = np.where(outside >= 0, -g[self.piece_owner][self.pown], -np.inf)
+                np.maximum.at(out, self.pown, under)
+            else:
+                np.maximum.at(out, self.pown, np.where(outside >= 0, np.inf, -np.inf))
         return out
 
     def enough(self, best_t):
@@ -687,15 +698,46 @@ class _Problem:
         return A_ub, b_ub, np.array(owners, dtype=int), A_eq, b_eq
 
     def _choice_rows(self, q, choice):
-        how, r = choice
+        """Rows ``A z <= b`` (z = (dq, t)) of the options ``choice`` (a tuple of ``(how, row)``)
+        taken for piece ``q``, and their owner.
+
+        "open": gap ``>= t``; "beside": outside the patch across the row; "off": outside by
+        ``t`` across it; "under": ``t`` under the plane and outside the patch across the row.
+        """
         j = int(self.piece_owner[q])
-        if how == "open":  # gap >= t
-            return np.concatenate([-self.G[j], [1.0]])[None], [self.g0[j]], [j]
-        if how == "off":  # outside the patch by t across row r
-            return np.concatenate([self.PV[r], [1.0]])[None], [-self.pv0[r]], [j]
-        # "under": t below the patch's plane and outside it across row r (beside it)
-        return (np.vstack([np.concatenate([self.G[j], [1.0]]), np.concatenate([self.PV[r], [0.0]])]),
-                [-self.g0[j], -self.pv0[r]], [j, j])
+        rows, rhs = [], []
+        for how, r in choice:
+            if how == "open":
+                rows.append(np.concatenate([-self.G[j], [1.0]])), rhs.append(self.g0[j])
+            elif how == "off":
+                rows.append(np.concatenate([self.PV[r], [1.0]])), rhs.append(-self.pv0[r])
+            else:
+                if how == "under":
+                    rows.append(np.concatenate([self.G[j], [1.0]])), rhs.append(-self.g0[j])
+                rows.append(np.concatenate([self.PV[r], [0.0]])), rhs.append(-self.pv0[r])
+        return np.array(rows), rhs, [j] * len(rows)
+
+    def _options(self, q, dq, t, exact: bool):
+        """The branches on piece ``q`` at the node solution ``(dq, t)``, most promising first
+        (largest slack at dq): each a tuple of ``(how, row)``.
+
+        Relaxed: open (gap ``>= t``) or beside the patch across one of its rows. Exact: open, off
+        by ``t`` across a row, or ``t`` under the plane and beside it across a row (a point on
+        the wall just below a rim is t away from the rim's top face though neither of the
+        others holds).
+        """
+        j = self.piece_owner[q]
+        g = self.g0[j] + self.G[j] @ dq
+        options, slack = [(("open", -1),)], [g - t]
+        for r in np.flatnonzero(self.pown == q):
+            outside = -(self.pv0[r] + self.PV[r] @ dq)
+            if exact:
+                options += [(("off", int(r)),), (("under", int(r)),)]
+                slack += [outside - t, min(-g - t, outside)]
+            else:
+                options.append((("beside", int(r)),))
+                slack.append(outside)
+        return [options[k] for k in np.argsort(slack)[::-1]]
 
     def _scaled(self, A, b):
         """Rows in the scaled variables z = ((dq - center) / half, t / S), divided by S (the
@@ -711,8 +753,8 @@ class _Problem:
         return np.concatenate([self.center + self.half * z[:6], [self.scale * z[6]]])
 
     def solve(self, members, member_piece, choices):
-        """Max margin LP from scratch. ``choices``: sequence of (piece, ("open" | "off" |
-        "under", patch row)). Returns (LPResult in dq-space, non-members whose rows bound it)."""
+        """Max margin LP from scratch. ``choices``: sequence of (piece, ("open" | "beside",
+        patch row)). Returns (LPResult in dq-space, non-members whose rows bound it)."""
         A_ub, b_ub, owners, A_eq, b_eq = self._rows(members, member_piece, list(choices))
         c = np.zeros(7)
         c[6] = -1.0
@@ -727,30 +769,42 @@ class _Problem:
         return LPResult("optimal", x, -x[6]), set(int(j) for j in owners[keep])
 
 
-    def best_margin(self, members, node_limit: int = NODE_LIMIT):
+    def best_margin(self, members, node_limit: int = NODE_LIMIT, *, maximise: bool = False):
         """Branch and bound over member pieces and the open-by-margin disjunctions.
 
-        Returns ``(t*, dq*, root, branched, limited)``: the best margin (``-inf`` when the members
-        cannot close inside the box) and its witness; ``root``, the margin before any branching;
-        ``branched``, the non-member contacts whose constraints took part (branched on, with a
-        nonzero multiplier or in an infeasible program): a superset that adds none of them cannot
-        have a larger margin;
-        ``limited``, whether the node limit stopped the search.
+        Nodes whose bound is not above ``self.tol`` are never branched, so a set is possible
+        exactly when some leaf keeps every disjunction with ``t > self.tol``.
+
+        ``maximise=False`` (the default) searches depth first, the most promising option first,
+        and stops at the first such leaf: whether the set is possible is decided exactly, and the
+        margin is the largest one within that leaf's convex cell of the free space (a lower
+        bound on the set's largest margin). ``maximise=True`` searches best first and returns the
+        largest margin over every cell, within the relative gap ``tol.margin_gap``; it costs
+        many more programs (the relaxations know nothing of the non-members not yet branched on,
+        so their bounds are loose).
+
+        Returns ``(t, dq, root, branched, limited)``: the margin (``-inf`` when no leaf has a
+        margin above ``self.tol``, or the members cannot close inside the box) and its witness;
+        ``root``, the margin before any branching; ``branched``, the non-member contacts whose
+        constraints took part (branched on, with a nonzero multiplier or in an infeasible
+        program): a superset that adds none of them cannot have a larger margin; ``limited``,
+        whether the node limit stopped the search.
         """
         members = tuple(members)
         member_set = set(members)
         best_t, best_x = -np.inf, None
         piece_sets = itertools.product(*(range(len(self.contacts[j].pieces)) for j in members))
-        # Best first: nodes ordered by their parent's margin (an upper bound on theirs), so the
-        # first node whose solution keeps every disjunction is optimal and ends the search.
-        heap = [(-np.inf, k, dict(zip(members, ps)), {}) for k, ps in enumerate(piece_sets)]
+        # Heap keys: best first, nodes ordered by their parent's margin (an upper bound on theirs),
+        # so the first node whose solution keeps every disjunction is optimal; depth first, by
+        # the push counter alone (last pushed, first popped).
+        heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}) for k, ps in enumerate(piece_sets)]
         counter = len(heap)
         skip = np.array([j in member_set for j in self.piece_owner], dtype=bool) | self.always_open
         nodes, root, branched = 0, -np.inf, set()
         model_key, model = None, None  # one incremental model at a time, per member-piece choice
         while heap and nodes < node_limit:
             bound, _, member_piece, choices = heapq.heappop(heap)
-            if -bound <= self.enough(best_t):
+            if maximise and -bound <= self.enough(best_t):
                 heap = []
                 break
             nodes += 1
@@ -767,31 +821,34 @@ class _Problem:
             t, dq = float(res.x[6]), res.x[:6]
             if not choices:
                 root = max(root, t)
-            if t <= self.enough(best_t):
+            if t <= max(self.tol, self.enough(best_t)):
                 continue
-            openness = self.openness(dq)
-            violation = t - openness - self.tol * 1e-3
-            violation[skip] = -np.inf
-            if choices:
-                violation[list(choices)] = -np.inf
-            q = int(np.argmax(violation)) if violation.size else -1
-            if q < 0 or violation[q] <= 0:
+            # Branch first on the relaxation (open, or beside the patch at all: few options);
+            # at its leaves, on the exact condition of a piece that is beside its patch by less
+            # than t with its gap under t (off by t, or t under the plane; a point that close to
+            # a patch's boundary is not open by t).
+            q, refine = -1, False
+            for exact in (False, True):
+                violation = t - self.openness(dq, exact) - self.tol * 1e-3
+                violation[skip] = -np.inf
+                if choices:
+                    done = [k for k, c in choices.items() if not exact or any(h != "beside" for h, _ in c)]
+                    violation[done] = -np.inf
+                k = int(np.argmax(violation)) if violation.size else -1
+                if k >= 0 and violation[k] > 0:
+                    q, refine = k, exact
+                    break
+            if q < 0:
                 best_t, best_x = t, dq
+                if not maximise:
+                    heap = []
+                    break
                 continue
-            # Branch on piece q: open by its gap, or off the patch by t across one of its rows,
-            # or t under the patch's plane and beside it (a point on the wall just below a rim
-            # is t away from the rim's top face although neither of the first two holds).
             branched.add(int(self.piece_owner[q]))
-            j = self.piece_owner[q]
-            g = self.g0[j] + self.G[j] @ dq
-            options, values = [("open", -1)], [g]
-            for r in np.flatnonzero(self.pown == q):
-                inside = self.pv0[r] + self.PV[r] @ dq
-                options += [("off", int(r)), ("under", int(r))]
-                values += [-inside, min(-g, -inside + t)]
-            for k in np.argsort(values):  # ties pop last-in first: the most promising option
+            for option in reversed(self._options(q, dq, t, refine)):  # the most promising pops first
                 counter += 1
-                heapq.heappush(heap, (-t, -counter, member_piece, {**choices, q: options[k]}))
+                heapq.heappush(heap, (-t if maximise else 0.0, -counter, member_piece,
+                                      {**choices, q: choices.get(q, ()) + option}))
         return best_t, best_x, root, branched, bool(heap)
 
 
@@ -862,7 +919,7 @@ class _IncrementalLP:
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
-                           backend: str = "highspy", guards=()) -> tuple:
+                           backend: str = "highspy", guards=(), maximise: bool = False) -> tuple:
     """All possible combinations of the candidate contacts, up to ``max_size`` contacts.
 
     The search grows sets one contact at a time. Turning a non-member into a member only adds
@@ -883,6 +940,10 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         HiGHS interface for the LPs (:func:`pipeline.lp.solve_lp`).
     guards : sequence of Contact
         Non-penetration obstacles that are never members (see :func:`linearise_contacts`).
+    maximise : bool
+        Give every combination its largest margin (within ``tol.margin_gap``) instead of the
+        largest margin in the first free-space cell found (:meth:`_Problem.best_margin`). The
+        combinations found are the same; the search costs several times more programs.
 
     Returns
     -------
@@ -894,7 +955,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     K = len(contacts)
     prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend)
     found = []
-    dead = []  # sets whose margin is not positive even without non-member constraints
+    dead = set()  # sets whose margin is not positive even without non-member constraints
     level = {(j,) for j in range(K)}
     examined = closable = cut = 0
     undecided_sets = []
@@ -904,16 +965,17 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             break
         children = set()
         for members in sorted(level):
-            if any(d <= set(members) for d in dead):
+            if dead and any(frozenset(sub) in dead for r in range(1, len(members))
+                            for sub in itertools.combinations(members, r)):
                 continue
             examined += 1
-            t, dq, root, branched, limited = prob.best_margin(members)
+            t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise)
             if limited and t <= prob.tol:
                 undecided_sets.append(members)
             if root <= prob.tol:  # no superset can do better than the members alone
-                dead.append(frozenset(members))
+                dead.add(frozenset(members))
                 continue
-            closable += int(t >= -prob.tol)
+            closable += 1
             if t > prob.tol:
                 found.append(Combination(members, dq, t))
                 allowed = range(K)
@@ -955,11 +1017,12 @@ def contact_graph(combinations) -> "networkx.Graph":
 def contact_states(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                    perturbation: Perturbation, *, max_size: int = 6, insertor_features: Features | None = None,
                    container_features: Features | None = None, tol: Tolerances = DEFAULT,
-                   backend: str = "highspy") -> ContactStates:
+                   backend: str = "highspy", maximise: bool = False) -> ContactStates:
     """The possible contact combinations at one critical point, with their contact-state graph.
 
     ``container`` (and ``container_features``) are the container with its clearance
-    (:func:`enlarge_cavity`); see the module docstring for the model.
+    (:func:`enlarge_cavity`); see the module docstring for the model. ``maximise``: see
+    :func:`enumerate_combinations`.
 
     Returns
     -------
@@ -986,7 +1049,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
                              graph=contact_graph(()), **base)
     combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
-                                           guards=guards)
+                                           guards=guards, maximise=maximise)
     by_type = {}
     for c in combos:
         key = _signature(contacts[i].kind for i in c.contacts)
@@ -1003,7 +1066,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
 def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory, points, perturbation: Perturbation, *,
                          clearance: float = 0.0, max_size: int = 6, insertor_features: Features | None = None,
                          container_features: Features | None = None, tol: Tolerances = DEFAULT,
-                         backend: str = "highspy") -> list:
+                         backend: str = "highspy", maximise: bool = False) -> list:
     """:func:`contact_states` at every critical point of ``points``, on the container widened by
     ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`).
 
@@ -1018,4 +1081,4 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
         raise InputError("a clearance needs a trajectory that moves (its direction is the insertion axis)")
     widened, fw = enlarge_cavity(container, fc, axis if np.linalg.norm(axis) else np.array([0.0, 0.0, 1.0]), clearance)
     return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
-                           container_features=fw, tol=tol, backend=backend) for p in points]
+                           container_features=fw, tol=tol, backend=backend, maximise=maximise) for p in points]

@@ -50,7 +50,7 @@ class LPResult:
         return self.status == "optimal"
 
 
-def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend: str = "scipy") -> LPResult:
+def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend: str = "highspy") -> LPResult:
     """Minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and ``A_eq @ x == b_eq``.
 
     Parameters
@@ -201,4 +201,4 @@ def _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds) -> LPResult:
                 return probe
         return LPResult("unbounded", None, -np.inf)
     # Fall back on scipy's interface, which retries with HiGHS's other solvers.
-    return solve_lp(c, A_ub, b_ub, A_eq, b_eq, bounds)
+    return solve_lp(c, A_ub, b_ub, A_eq, b_eq, bounds, backend="scipy")

@@ -57,7 +57,7 @@ def _svg(fig) -> str:
 
 def _parts_figure(point: dict, insertor, container) -> str:
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     R = np.array(point["pose"]["rotation"])
     p = np.array(point["pose"]["translation"])
@@ -71,21 +71,24 @@ def _parts_figure(point: dict, insertor, container) -> str:
     lo = np.minimum(tri_i.reshape(-1, 3).min(axis=0), tri_c.reshape(-1, 3).min(axis=0))
     hi = np.maximum(tri_i.reshape(-1, 3).max(axis=0), tri_c.reshape(-1, 3).max(axis=0))
     if contacts:  # contact data is in the insertor frame: pose it into the container frame
-        pts_all = np.array([c["point"] for c in contacts]) @ R.T + p
-        nrm_all = np.array([c["normal"] for c in contacts]) @ R.T
+        # Combinations share contacts: draw each (point, normal) once.
+        data = np.unique(np.round(np.array([c["point"] + c["normal"] for c in contacts], dtype=float), 12), axis=0)
+        pts_all = data[:, :3] @ R.T + p
+        nrm_all = data[:, 3:] @ R.T
         size = float(np.max(hi - lo)) * 1e3
         L = 0.12 * size
         ax.scatter(*(pts_all * 1e3).T, color="tab:red", s=8)
         ax.quiver(*(pts_all * 1e3).T, *(nrm_all * L).T, color="tab:red", linewidth=0.8)
         mu = point.get("_mu", 0.25)
-        for x, n in zip(pts_all[:40], nrm_all[:40]):  # friction cone: a fan of edges
+        fans = []
+        for x, n in zip(pts_all, nrm_all):  # friction cone: a fan of 8 edges, one collection
             a = np.cross(n, [1, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1, 0])
             a /= np.linalg.norm(a)
             b = np.cross(n, a)
             for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False):
                 e = n + mu * (np.cos(phi) * a + np.sin(phi) * b)
-                seg = np.array([x, x + 0.6 * L * e / np.linalg.norm(e) * 1e-3]) * 1e3
-                ax.plot(*seg.T, color="tab:orange", linewidth=0.4)
+                fans.append(np.array([x, x + 0.6 * L * e / np.linalg.norm(e) * 1e-3]) * 1e3)
+        ax.add_collection3d(Line3DCollection(fans, colors="tab:orange", linewidths=0.4))
         c0 = pts_all.mean(axis=0) * 1e3
         ax.set_xlim(c0[0] - size / 2, c0[0] + size / 2)
         ax.set_ylim(c0[1] - size / 2, c0[1] + size / 2)

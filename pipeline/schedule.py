@@ -203,10 +203,15 @@ def physical_constraints(normals, slidings, mu: float) -> Polyhedron:
 
 def intersect_regions(regions, dim: int = 6) -> Polyhedron:
     """The intersection of polyhedra (rows stacked, not canonicalised); R^dim for none."""
-    out = Polyhedron.whole_space(dim)
-    for r in regions:
-        out = out.intersect(r)
-    return out
+    regions = list(regions)
+    if not regions:
+        return Polyhedron.whole_space(dim)
+    bad = [r.dim for r in regions if r.dim != dim]
+    if bad:
+        raise InputError(f"cannot intersect polyhedra of dimension {bad[0]} in R^{dim}")
+    return Polyhedron(np.vstack([r.normals for r in regions]), np.concatenate([r.offsets for r in regions]),
+                      np.vstack([r.eq_normals for r in regions]), np.concatenate([r.eq_offsets for r in regions]),
+                      any(r.empty for r in regions))
 
 
 def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = DEFAULT) -> dict:

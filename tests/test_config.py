@@ -55,6 +55,8 @@ def write(tmp_path, text):
     (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ntrajectory: {{mode: poses}}\n",
      "missing field trajectory.start"),
     ("insertor: [unclosed\n", "not valid YAML"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ncontacts: {{maximise_margins: 1}}\n",
+     "contacts.maximise_margins must be true or false; got 1"),
 ])
 def test_config_errors_name_the_field(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message):

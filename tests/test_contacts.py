@@ -226,17 +226,47 @@ def test_margins_agree_with_scipy_highs(square):
     b = _Problem(list(st.candidates), square["pert"], DEFAULT, "scipy")
     compared = 0
     for combo in st.combinations[::5]:
-        ta, _, _, _, limited_a = a.best_margin(combo.contacts)
-        tb, _, _, _, limited_b = b.best_margin(combo.contacts)
+        ta, _, _, _, limited_a = a.best_margin(combo.contacts, maximise=True)
+        tb, _, _, _, limited_b = b.best_margin(combo.contacts, maximise=True)
         if limited_a or limited_b:  # a lower bound only: not comparable
             continue
         # Each is within the relative gap DEFAULT.margin_gap of the maximum, so of each other.
         assert ta == pytest.approx(tb, rel=2 * DEFAULT.margin_gap, abs=1e-3 * a.tol)
-        # The enumeration's witness is valid, so its margin is a lower bound. (It can fall short
-        # of the maximum on near-degenerate sets, 6.7e-13 against 4e-12 m seen: open, issue 4.)
+        # The enumeration's margin is the best in the first cell its depth-first search found:
+        # a lower bound on the maximum.
         assert combo.margin <= ta + a.tol
         compared += 1
     assert compared >= 10
+
+
+def test_both_highs_interfaces_enumerate_the_same_combinations(square):
+    """The warm-started highspy models and scipy's from-scratch programs take different paths
+    through degenerate programs; they must agree on which sets are possible. (Before the
+    two-stage branching, the warm-started search missed three vertex-face pairs whose margin,
+    7e-13 m, scipy found.)"""
+    st = square["states"][0]
+    warm, stats_w = enumerate_combinations(st.candidates, square["pert"], max_size=2)
+    cold, stats_c = enumerate_combinations(st.candidates, square["pert"], max_size=2, backend="scipy")
+    assert stats_w["undecided"] == stats_c["undecided"] == 0
+    assert {c.contacts for c in warm} == {c.contacts for c in cold}
+    assert len(warm) > 50
+
+
+def test_depth_first_and_best_first_find_the_same_combinations(square):
+    """Deciding possibility at the first positive leaf (the default) finds exactly the sets the
+    margin-maximising search finds, with margins that never exceed the maxima."""
+    st = square["states"][1]
+    first, _ = enumerate_combinations(st.candidates, square["pert"], max_size=2)
+    best, stats = enumerate_combinations(st.candidates, square["pert"], max_size=2, maximise=True)
+    assert stats["undecided"] == 0
+    assert {c.contacts for c in first} == {c.contacts for c in best}
+    assert len(best) > 10
+    tol = DEFAULT.margin * stats["reach"]
+    maxima = {c.contacts: c.margin for c in best}
+    # The maxima are within the relative gap tol.margin_gap of the true maxima.
+    assert all(tol < c.margin <= maxima[c.contacts] * (1 + DEFAULT.margin_gap) + tol for c in first)
+    # Not vacuous: on some sets the first cell found is not the best one.
+    assert any(c.margin < (1 - 2 * DEFAULT.margin_gap) * maxima[c.contacts] for c in first)
 
 
 def test_enumeration_matches_brute_force_up_to_three_contacts(square):
