@@ -759,7 +759,8 @@ class _Problem:
         c = np.zeros(7)
         c[6] = -1.0
         self.lps += 1
-        res = solve_lp(c, *self._scaled(A_ub, b_ub), *self._scaled(A_eq, b_eq), self._bounds(), backend=self.backend)
+        res = solve_lp(c, *self._scaled(A_ub, b_ub), *self._scaled(A_eq, b_eq), self._bounds(), backend=self.backend,
+                       precise=self.backend == "highspy")
         if not res.optimal:
             return res, set(int(j) for j in owners[owners >= 0])
         keep = owners >= 0

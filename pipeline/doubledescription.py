@@ -157,6 +157,10 @@ def ray_lineality(rays: np.ndarray, tol: Tolerances = DEFAULT) -> np.ndarray:
     return res.x > 1e-7
 
 
+#: Smallest cosine between the slicing direction and a generator accepted without the LP.
+_SLICE_ANGLE = 0.2
+
+
 def _homogenized_slice(Y: np.ndarray, R: np.ndarray, tol: Tolerances):
     """Slice ``cone({(1, y)} u {(0, r)})`` by a hyperplane ``h . z = 1`` into a polytope.
 
@@ -174,15 +178,19 @@ def _homogenized_slice(Y: np.ndarray, R: np.ndarray, tol: Tolerances):
     r = Y.shape[1]
     G = np.vstack([np.hstack([np.ones((Y.shape[0], 1)), Y]), np.hstack([np.zeros((R.shape[0], 1)), R])])
     Gn = G / np.linalg.norm(G, axis=1)[:, None]
-    # max s  s.t.  Gn h >= s,  -1 <= h <= 1: a well-centred slicing direction.
-    c = np.zeros(r + 2)
-    c[-1] = -1.0
-    A_ub = np.hstack([-Gn, np.ones((Gn.shape[0], 1))])
-    res = solve_lp(c, A_ub, np.zeros(Gn.shape[0]), bounds=[(-1.0, 1.0)] * (r + 1) + [(None, 1.0)])
-    if not res.optimal or res.x[-1] <= tol.zero:
-        raise BackendError("the generators do not span a pointed cone (no slicing hyperplane)")
-    h = res.x[:-1]
-    h = h / np.linalg.norm(h)
+    # The generators' mean direction when every generator is at least _SLICE_ANGLE from its
+    # hyperplane; otherwise the best-centred one, by LP: max s  s.t.  Gn h >= s,  -1 <= h <= 1.
+    h = Gn.sum(axis=0)
+    h = h / max(np.linalg.norm(h), 1e-300)
+    if (Gn @ h).min() < _SLICE_ANGLE:
+        c = np.zeros(r + 2)
+        c[-1] = -1.0
+        A_ub = np.hstack([-Gn, np.ones((Gn.shape[0], 1))])
+        res = solve_lp(c, A_ub, np.zeros(Gn.shape[0]), bounds=[(-1.0, 1.0)] * (r + 1) + [(None, 1.0)])
+        if not res.optimal or res.x[-1] <= tol.zero:
+            raise BackendError("the generators do not span a pointed cone (no slicing hyperplane)")
+        h = res.x[:-1]
+        h = h / np.linalg.norm(h)
     _, _, vt = np.linalg.svd(h[None, :])
     W = vt[1:].T
     K = (G / (G @ h)[:, None]) @ W

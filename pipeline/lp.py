@@ -1,9 +1,14 @@
 """Linear programs through HiGHS, with the project's status handling.
 
-Two interfaces to the same solver: scipy's ``linprog(method="highs")`` (the default, used by the
-projection engine and as the referee in tests) and HiGHS's own Python package ``highspy``
-(``backend="highspy"``), which skips scipy's input processing and solves the small programs of
-the contact-state enumeration about five times faster (see benchmarks/contacts.py).
+Two interfaces to the same solver: HiGHS's own Python package ``highspy`` (the default), which
+skips scipy's input processing (most of the time of a small program), and scipy's
+``linprog(method="highs")`` (``backend="scipy"``, the referee in tests, and the fallback when
+highspy ends with an unusual status). By default highspy runs with the options scipy uses
+(presolve on, HiGHS's 1e-7 tolerances), so both give the same answers; ``precise=True`` turns
+presolve off and tightens the tolerances to 1e-10 for the contact-state programs, which are
+scaled to order one and decide margins down to 1e-8 of that scale. (Without presolve, plain
+feasibility programs on nearly parallel wrench-cone rows were seen to return a "solution" at
+1e13, feasible only by cancellation: the default keeps presolve.)
 
 All variables are free unless ``bounds`` says otherwise (scipy's default of ``x >= 0`` is not
 used anywhere in the project). Infeasible and unbounded programs are ordinary outcomes, reported
@@ -50,7 +55,8 @@ class LPResult:
         return self.status == "optimal"
 
 
-def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend: str = "highspy") -> LPResult:
+def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend: str = "highspy",
+             precise: bool = False) -> LPResult:
     """Minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and ``A_eq @ x == b_eq``.
 
     Parameters
@@ -62,15 +68,17 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend
     b_eq : array-like, shape (p,), optional
     bounds : sequence of (low, high), optional
         Per-variable bounds; ``None`` (the default) makes every variable free.
-    backend : {"scipy", "highspy"}
+    backend : {"highspy", "scipy"}
         Which interface to HiGHS. With ``highspy``, ``ineq_duals`` are the multipliers' magnitudes.
+    precise : bool
+        highspy only: presolve off and 1e-10 tolerances (see the module docstring).
 
     Returns
     -------
     LPResult
     """
     if backend == "highspy":
-        return _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds)
+        return _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds, precise)
     if backend != "scipy":
         raise InputError(f"backend must be 'scipy' or 'highspy', got {backend!r}")
     from scipy.optimize import linprog
@@ -121,11 +129,12 @@ def _quiet_stdout():
         os.close(saved)
 
 
-_HIGHS = None
+_HIGHS = {}
 
 
-def new_highs():
-    """``(highspy, solver)``: a silent HiGHS solver with the project's options."""
+def new_highs(precise: bool = True):
+    """``(highspy, solver)``: a silent HiGHS solver; ``precise``: presolve off and tolerances
+    1e-10 (see the module docstring), else HiGHS's defaults, as scipy uses them."""
     try:
         import highspy
     except ImportError as exc:  # a declared dependency; say how to get it
@@ -133,24 +142,24 @@ def new_highs():
     with _quiet_stdout():
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
-    # Tighter than HiGHS's defaults (1e-7): callers scale their programs to order one and
-    # decide on margins down to 1e-8 of that scale.
-    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
-    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
-    h.setOptionValue("presolve", "off")  # the programs are tiny: presolve costs more than it saves
+    if precise:
+        # Tighter than HiGHS's defaults (1e-7): callers scale their programs to order one and
+        # decide on margins down to 1e-8 of that scale.
+        h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+        h.setOptionValue("presolve", "off")  # tiny, well-scaled programs: presolve costs more than it saves
     return highspy, h
 
 
-def _highs():
-    """The solver shared by :func:`solve_lp` calls (each passes a new model)."""
-    global _HIGHS
-    if _HIGHS is None:
-        _HIGHS = new_highs()
-    return _HIGHS
+def _highs(precise: bool):
+    """The solvers shared by :func:`solve_lp` calls (each passes a new model), one per setting."""
+    if precise not in _HIGHS:
+        _HIGHS[precise] = new_highs(precise)
+    return _HIGHS[precise]
 
 
-def _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds) -> LPResult:
-    highspy, h = _highs()
+def _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds, precise: bool) -> LPResult:
+    highspy, h = _highs(precise)
     inf = highspy.kHighsInf
     c = np.asarray(c, dtype=float)
     n = c.shape[0]
@@ -196,7 +205,7 @@ def _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds) -> LPResult:
     if status in (S.kUnbounded, S.kUnboundedOrInfeasible):
         # Decide which, as scipy does: the feasibility problem has a zero objective.
         if status == S.kUnboundedOrInfeasible:
-            probe = _solve_highspy(np.zeros(n), A_ub, b_ub, A_eq, b_eq, bounds)
+            probe = _solve_highspy(np.zeros(n), A_ub, b_ub, A_eq, b_eq, bounds, precise)
             if probe.status == "infeasible":
                 return probe
         return LPResult("unbounded", None, -np.inf)

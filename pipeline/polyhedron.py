@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InfeasibleError, InputError, UnboundedError
+from .errors import BackendError, InfeasibleError, InputError, UnboundedError
 from .lp import solve_lp
 from .tolerances import DEFAULT, Tolerances
 
@@ -75,6 +75,11 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     arr = np.ascontiguousarray(arr, dtype=float)
     arr.setflags(write=False)
     return arr
+
+
+#: Emptiness is decided within this many times the largest offset of the origin (see
+#: :meth:`Polyhedron.is_empty`).
+EMPTINESS_RADIUS = 1e6
 
 
 @dataclass(frozen=True, eq=False)
@@ -269,12 +274,33 @@ class Polyhedron:
         return N, d, E, e
 
     def is_empty(self, tol: Tolerances = DEFAULT) -> bool:
-        """True when no point satisfies all rows (decided by LP)."""
+        """True when no point within ``EMPTINESS_RADIUS`` times the largest offset (at least 1)
+        of the origin satisfies all rows within ``tol.feasibility`` (decided by LP).
+
+        The program maximises the smallest slack ``t <= 1`` of the unit-normal rows inside that
+        box rather than asking for any feasible point in all of space: on merged wrench cones
+        that are empty by a little, HiGHS (both interfaces) and floating-point cddlib returned
+        "feasible" points near 1e13 whose rows held only by cancellation, and on others stopped
+        with no status at all. Points that far out are beyond what double precision says about
+        such rows; inside the box the program is bounded and well posed.
+        """
         if self.empty:
             return True
         N, d, E, e = self._unit()
-        res = solve_lp(np.zeros(self.dim), N, d + tol.feasibility, E, e)
-        return res.status == "infeasible"
+        n = self.dim
+        R = EMPTINESS_RADIUS * max(1.0, float(np.abs(np.concatenate([d, e])).max(initial=0.0)))
+        box = [(-R, R)] * n
+        if N.shape[0] == 0:
+            return solve_lp(np.zeros(n), None, None, E, e, box).status == "infeasible"
+        c = np.zeros(n + 1)
+        c[-1] = -1.0
+        A_eq = np.hstack([E, np.zeros((E.shape[0], 1))]) if E.shape[0] else None
+        try:
+            res = solve_lp(c, np.hstack([N, np.ones((N.shape[0], 1))]), d + tol.feasibility, A_eq,
+                           e if E.shape[0] else None, box + [(None, 1.0)])
+        except BackendError:  # the plain feasibility program decides
+            return solve_lp(np.zeros(n), N, d + tol.feasibility, E, e, box).status == "infeasible"
+        return res.status == "infeasible" or (res.optimal and -res.value < 0.0)
 
     def with_implicit_equalities(self, tol: Tolerances = DEFAULT) -> "Polyhedron":
         """The same set, with every inequality that holds with equality everywhere moved to the

@@ -191,24 +191,58 @@ def separable_blocks(P: Polyhedron, tol: Tolerances = DEFAULT):
         equality rows that involve only those variables. A variable that no row involves forms a
         block of its own with no rows (it is free).
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     n = P.dim
     M = np.vstack([P.normals, P.eq_normals])
     m = M.shape[0]
     scale = np.abs(M).max(axis=1, keepdims=True) if m else np.ones((0, 1))
     r, c = np.nonzero(np.abs(M) > tol.zero * scale)
-    # Bipartite graph: nodes 0..n-1 are variables, n..n+m-1 are rows.
-    graph = coo_matrix((np.ones(r.size), (c, n + r)), shape=(n + m, n + m))
-    _, label = connected_components(graph, directed=False)
+    # Union-find over the variables, joined through the rows they share (the programs are small).
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    first = {}
+    for row, col in zip(r.tolist(), c.tolist()):
+        if row in first:
+            a, b = find(first[row]), find(col)
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+        else:
+            first[row] = col
+    label = np.array([find(i) for i in range(n)], dtype=int)
+    row_label = np.full(m, -1)
+    for row, col in first.items():
+        row_label[row] = label[col]
     blocks = []
     n_ineq = P.normals.shape[0]
-    for lab in np.unique(label[:n]):
-        cols = np.flatnonzero(label[:n] == lab)
-        rows = np.flatnonzero(label[n:] == lab)
+    for lab in np.unique(label):
+        cols = np.flatnonzero(label == lab)
+        rows = np.flatnonzero(row_label == lab)
         blocks.append((cols, rows[rows < n_ineq], rows[rows >= n_ineq] - n_ineq))
     return blocks
+
+
+#: H-to-V results of per-contact blocks, keyed by their rows: a contact appears in many of a
+#: critical point's combinations.
+_BLOCK_GENERATORS: dict = {}
+
+
+def _block_generators(N, d, E, e, tol: Tolerances) -> Generators:
+    key = (N.shape, N.tobytes(), d.tobytes(), E.shape, E.tobytes(), e.tobytes(), tol)
+    gen = _BLOCK_GENERATORS.get(key)
+    if gen is None:
+        if len(_BLOCK_GENERATORS) > 4096:
+            _BLOCK_GENERATORS.clear()
+        gen = _BLOCK_GENERATORS[key] = generators_from_halfspaces(N, d, E, e, tol)
+    return gen
+
+
+#: Intermediate Minkowski sums with more points than this are pruned to their extreme points.
+_PRUNE_ABOVE = 48
 
 
 def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances):
@@ -221,9 +255,10 @@ def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances):
         if rows.size == 0 and eq_rows.size == 0:
             gen = Generators(np.zeros((1, cols.size)), np.zeros((0, cols.size)), np.eye(cols.size))
         else:
-            gen = generators_from_halfspaces(
-                P.normals[np.ix_(rows, cols)], P.offsets[rows],
-                P.eq_normals[np.ix_(eq_rows, cols)], P.eq_offsets[eq_rows], tol,
+            gen = _block_generators(
+                np.ascontiguousarray(P.normals[np.ix_(rows, cols)]), np.ascontiguousarray(P.offsets[rows]),
+                np.ascontiguousarray(P.eq_normals[np.ix_(eq_rows, cols)]), np.ascontiguousarray(P.eq_offsets[eq_rows]),
+                tol,
             )
         if gen.empty:
             return Polyhedron.empty_set(n2), {"blocks": len(blocks), "points": 0}
@@ -233,12 +268,14 @@ def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances):
     L, pointed = recession_basis(rays, lines, tol)
     # Minkowski sum of the point sets, pruned to extreme points of (sum + recession cone) after each
     # block: a point that is not extreme in a partial sum plus the full cone cannot become extreme.
+    # Intermediate sums are pruned only when large; the last always is, since qhull's facets are
+    # most reliable on vertex sets (see doubledescription._slice_facets).
     images.sort(key=lambda g: g.points.shape[0])
     total = None
-    for g in images:
+    for k, g in enumerate(images):
         pts = g.points - (g.points @ L.T) @ L if L.shape[0] else g.points
         total = pts if total is None else (total[:, None, :] + pts[None, :, :]).reshape(-1, n2)
-        if total.shape[0] > 1:
+        if total.shape[0] > 1 and (total.shape[0] > _PRUNE_ABOVE or k == len(images) - 1):
             total = prune_points(total, pointed, tol)
     region = halfspaces_from_generators(Generators(total, pointed, L), tol)
     return region, {"blocks": len(blocks), "points": int(total.shape[0])}

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,3 +121,29 @@ def test_dict_round_trip(unit_box):
         Polyhedron.from_dict({"dim": 2, "normals": []}, name="region")
     with pytest.raises(InputError, match=r"region.normals must have 2 columns"):
         Polyhedron.from_dict({"dim": 2, "normals": [[1, 2, 3]], "offsets": [1]}, name="region")
+
+
+def test_emptiness_of_nearly_empty_cones_is_decided_by_the_largest_slack():
+    """Sixteen merged wrench regions of the small square peg and one more (tests/data): empty by
+    3.5e-4 in the largest slack of their unit rows, yet HiGHS's plain feasibility program (both
+    interfaces) and cddlib in floating point return a "point" near 1e13 whose rows hold only by
+    cancellation. is_empty must say empty, and a Farkas certificate (y >= 0, N^T y = 0,
+    d^T y < 0, solved as its own program by scipy) must agree."""
+    from pipeline.doubledescription import generators_from_halfspaces
+    from pipeline.lp import solve_lp
+
+    data = np.load(Path(__file__).with_name("data") / "nearly_empty_cones.npz")
+    N, d = data["N"], data["d"]
+    assert Polyhedron(N, d).is_empty()
+    m = N.shape[0]
+    cert = solve_lp(d, None, None, np.vstack([N.T, np.ones((1, m))]), np.r_[np.zeros(N.shape[1]), 1.0],
+                    [(0.0, None)] * m, backend="scipy")
+    assert cert.optimal and cert.value < -1e-4
+    assert np.abs(N.T @ cert.x).max() < 1e-9
+    # The trap: a floating-point "generator" far away that does not satisfy the rows.
+    gen = generators_from_halfspaces(N, d)
+    if gen.points.shape[0]:
+        assert np.abs(gen.points).max() > 1e9 and (gen.points @ N.T - d).max() > 1e-5
+    # Not vacuous: dropping the rows the certificate uses leaves a nonempty set.
+    keep = cert.x < 1e-12
+    assert not Polyhedron(N[keep], d[keep]).is_empty()
