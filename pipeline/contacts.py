@@ -637,6 +637,7 @@ class _Problem:
         gmin = self.g0 - np.abs(self.G) @ half + self.G @ center
         self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
         self.lps = 0
+        self._scaled_choices, self._scaled_members = {}, {}
 
     def openness(self, dq, exact: bool = True):
         """Per piece, at dq: by how much (metres) it is open, so that it is open by ``t`` when
@@ -738,6 +739,31 @@ class _Problem:
                 options.append((("beside", int(r)),))
                 slack.append(outside)
         return [options[k] for k in np.argsort(slack)[::-1]]
+
+    def scaled_member(self, j, piece):
+        """Candidate ``j``'s rows as a member closed on patch piece ``piece``, scaled
+        (:meth:`_scaled`): ``(A_ub, b_ub, A_eq, b_eq)``, computed once."""
+        key = (j, piece)
+        out = self._scaled_members.get(key)
+        if out is None:
+            A_ub, b_ub, _, A_eq, b_eq = self._rows((j,), {j: piece}, [])
+            out = self._scaled_members[key] = self._scaled(A_ub, b_ub) + self._scaled(A_eq, b_eq)
+        return out
+
+    def scaled_choice(self, q, choice):
+        """The rows of :meth:`_choice_rows`, scaled and laid out for highspy's ``addRows``
+        (flattened values, lower and upper bounds, row starts, column indices, owners),
+        computed once per (piece, choice)."""
+        key = (q, choice)
+        out = self._scaled_choices.get(key)
+        if out is None:
+            A, b, owners = self._choice_rows(q, choice)
+            A, b = self._scaled(A, b)
+            n = A.shape[0]
+            out = (np.ascontiguousarray(A.ravel()), np.full(n, -np.inf), np.ascontiguousarray(b, dtype=float),
+                   np.arange(0, 7 * n, 7, dtype=np.int32), np.tile(np.arange(7, dtype=np.int32), n), owners)
+            self._scaled_choices[key] = out
+        return out
 
     def _scaled(self, A, b):
         """Rows in the scaled variables z = ((dq - center) / half, t / S), divided by S (the
@@ -860,9 +886,11 @@ class _IncrementalLP:
     def __init__(self, prob: "_Problem", members, member_piece):
         self.highspy, self.h = prob.incremental_solver()
         self.prob, self.members, self.member_piece = prob, members, member_piece
-        A_ub, b_ub, _, A_eq, b_eq = prob._rows(members, member_piece, [])
-        A1, b1 = prob._scaled(A_ub, b_ub)
-        A2, b2 = prob._scaled(A_eq, b_eq)
+        parts = [prob.scaled_member(j, member_piece[j]) for j in members]
+        A1 = np.vstack([q[0] for q in parts])
+        b1 = np.concatenate([q[1] for q in parts])
+        A2 = np.vstack([q[2] for q in parts])
+        b2 = np.concatenate([q[3] for q in parts])
         inf = self.highspy.kHighsInf
         A = np.vstack([A1, A2])
         lp = self.highspy.HighsLp()
@@ -886,29 +914,26 @@ class _IncrementalLP:
     def solve(self, choices):
         prob, h = self.prob, self.h
         choices = list(choices)
+        applied = self.applied
         k = 0
-        while k < min(len(choices), len(self.applied)) and self.applied[k][0] == choices[k]:
+        while k < min(len(choices), len(applied)) and applied[k][0] == choices[k]:
             k += 1
-        keep_rows = self.base + sum(len(o) for _, o in self.applied[:k])
-        total = self.base + sum(len(o) for _, o in self.applied)
+        keep_rows = self.base + sum(len(o) for _, o in applied[:k])
+        total = self.base + sum(len(o) for _, o in applied)
         if total > keep_rows:
             h.deleteRows(total - keep_rows, np.arange(keep_rows, total, dtype=np.int32))
-        del self.applied[k:]
-        inf = self.highspy.kHighsInf
-        for q, choice in choices[k:]:
-            A, b, owners = prob._choice_rows(q, choice)
-            A, b = prob._scaled(A, b)
-            n = A.shape[0]
-            h.addRows(n, np.full(n, -inf), b, 7 * n, np.arange(0, 7 * n, 7, dtype=np.int32),
-                      np.tile(np.arange(7, dtype=np.int32), n), A.ravel())
-            self.applied.append(((q, choice), owners))
+        del applied[k:]
+        for key in choices[k:]:
+            A, lower, b, starts, index, owners = prob.scaled_choice(*key)
+            h.addRows(b.size, lower, b, A.size, starts, index, A)
+            applied.append((key, owners))
         prob.lps += 1
         h.run()
         status = h.getModelStatus()
-        owners = np.array([j for _, o in self.applied for j in o], dtype=int)
+        owners = np.array([j for _, o in applied for j in o], dtype=int)
         if status != self.highspy.HighsModelStatus.kOptimal:
             if status in (self.highspy.HighsModelStatus.kInfeasible,):
-                return LPResult("infeasible", None, np.inf), set(int(j) for j in owners)
+                return LPResult("infeasible", None, np.inf), set(owners.tolist())
             # Anything else: solve this node from scratch through the checked path.
             return prob.solve(self.members, self.member_piece, choices)
         sol = h.getSolution()
@@ -916,7 +941,7 @@ class _IncrementalLP:
         duals = np.abs(np.asarray(sol.row_dual, dtype=float)[self.base:])
         active = owners[duals > 1e-12] if duals.size == owners.size else owners
         x = prob._unscale(z)
-        return LPResult("optimal", x, -x[6]), set(int(j) for j in active)
+        return LPResult("optimal", x, -x[6]), set(active.tolist())
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,

@@ -151,6 +151,11 @@ def ray_lineality(rays: np.ndarray, tol: Tolerances = DEFAULT) -> np.ndarray:
     if r == 0:
         return np.zeros(0, dtype=bool)
     R = rays / np.linalg.norm(rays, axis=1)[:, None]
+    # A direction h with h . r > 0 for every ray proves the cone pointed (a vanishing combination
+    # lam would give 0 = h . (R^T lam) > 0): the rays' mean direction usually is one.
+    h = R.sum(axis=0)
+    if (R @ h).min() > 1e-6 * max(np.linalg.norm(h), 1e-300):
+        return np.zeros(r, dtype=bool)
     res = solve_lp(-np.ones(r), None, None, R.T, np.zeros(R.shape[1]), [(0.0, 1.0)] * r)
     if not res.optimal:
         raise BackendError("LP for the lineality of a cone failed")

@@ -49,7 +49,10 @@ def _svg(fig) -> str:
     import matplotlib.pyplot as plt
 
     buf = io.StringIO()
-    fig.savefig(buf, format="svg", bbox_inches="tight")
+    # Text as SVG text, not glyph paths (smaller, faster); no bbox_inches="tight", which draws
+    # the figure twice (the figures set their own layout).
+    with plt.rc_context({"svg.fonttype": "none"}):
+        fig.savefig(buf, format="svg")
     plt.close(fig)
     text = buf.getvalue()
     return text[text.index("<svg"):]
@@ -61,8 +64,8 @@ def _parts_figure(point: dict, insertor, container) -> str:
 
     R = np.array(point["pose"]["rotation"])
     p = np.array(point["pose"]["translation"])
-    fig = plt.figure(figsize=(4.5, 4.5))
-    ax = fig.add_subplot(projection="3d")
+    fig = plt.figure(figsize=(4.5, 4.5))  # no layout engine: a 3-D tight box costs more than the drawing
+    ax = fig.add_axes((0.02, 0.02, 0.9, 0.9), projection="3d")
     tri_i = (insertor.vertices @ R.T + p)[insertor.faces]
     tri_c = container.vertices[container.faces]
     ax.add_collection3d(Poly3DCollection(tri_c * 1e3, alpha=0.12, facecolor="tab:gray", edgecolor="0.6", linewidth=0.2))
@@ -107,7 +110,7 @@ def _parts_figure(point: dict, insertor, container) -> str:
 def _slices_figure(region: Polyhedron, center, options: dict, title: str) -> str:
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(SLICES), figsize=(3.0 * len(SLICES), 3.0))
+    fig, axes = plt.subplots(1, len(SLICES), figsize=(3.0 * len(SLICES), 3.0), layout="constrained")
     scale = [options["force_bound"]] * 3 + [options["torque_bound"]] * 3
     for ax, (i, j) in zip(axes, SLICES):
         poly = region_slice(region, center, i, j, [scale[i], scale[j]])
