@@ -262,6 +262,10 @@ def _cmd_run(args) -> int:
             f"{len(m['merged'])} merged, {len(m['transient'])} transient"
         print(f"  s = {p.s:.6f}: {len(p.regions)} combinations, {state}; command wrench {w} "
               f"[{p.guarantee.get('verdict')}]")
+        if p.partial is not None and p.partial["command_wrench"] is not None:
+            pw = np.round(p.partial["command_wrench"], 4).tolist()
+            print(f"      partial command wrench {pw} for {len(p.partial['covers'])} of {len(m['merged'])} merged "
+                  f"combinations [{p.partial['guarantee'].get('verdict')}]")
     return 0
 
 

@@ -158,28 +158,23 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
         parts.append(f"<section id='cp{k}'><h2>Critical point {k}: s = {cp['s']:.6f}</h2>")
         parts.append(f"<p>{esc(cp['event'])}. {len(cp['combinations'])} combinations: {len(cp['merged'])} merged, "
                      f"{len(cp['transient'])} transient.</p>")
+        partial = cp.get("partial")
         if cp["region"]["empty"]:
             parts.append(f"<p class='verdict'>The merged region is empty: combinations {cp['conflict']} conflict "
                          f"(a smallest conflicting set); {cp['consistent']} are consistent.</p>")
+            if partial and partial["command_wrench"] is not None:
+                parts.append(f"<p class='verdict'>Partial command wrench {np.round(partial['command_wrench'], 4).tolist()}"
+                             f" for the consistent combinations: {esc(partial['guarantee'].get('verdict', 'none'))}; "
+                             f"it does not hold combinations {partial['uncovered']}.</p>")
         else:
             parts.append(f"<p class='verdict'>Command wrench {np.round(wrench, 4).tolist() if wrench else None}: "
                          f"{esc(verdict)} (robustness {cp['robustness']:.4g}).</p>")
         parts.append("<div class='figure parts'>" + _parts_figure(cp, insertor, container) + "</div>")
         region = Polyhedron.from_dict(cp["region"]) if not cp["region"]["empty"] else None
         center, title = wrench, "merged region, slices through the command wrench"
-        if region is None and cp["consistent"]:  # show the consistent subset instead
-            from .errors import PipelineError
-            from .schedule import ScheduleOptions, command_wrench, intersect_regions
-
-            region = intersect_regions([Polyhedron.from_dict(c["region"]) for c in cp["combinations"]
-                                        if c["index"] in cp["consistent"]])
-            try:  # a badly conditioned intersection: show no slices rather than fail the report
-                center, _ = command_wrench(region.canonical(), ScheduleOptions(
-                    force_bound=opts["force_bound"], torque_bound=opts["torque_bound"],
-                    torque_scale=opts["torque_scale"]))
-            except PipelineError:
-                center = None
-            title = "largest consistent subset, slices through its centre"
+        if region is None and partial and partial["command_wrench"] is not None:  # the consistent subset instead
+            region, center = Polyhedron.from_dict(partial["region"]), partial["command_wrench"]
+            title = "consistent subset, slices through the partial command wrench"
         if region is not None and center is not None:
             parts.append("<div class='figure slices'>" + _slices_figure(region, np.asarray(center), opts, title) + "</div>")
         parts.append("<table class='combinations'><tr><th>#</th><th>type</th><th>merged</th><th>dim</th>"

@@ -47,10 +47,10 @@ from .tolerances import DEFAULT, Tolerances
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
            "wrench_scaling", "unscale_region", "intersect_regions",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
-           "schedule_regions", "schedule_point",
+           "schedule_regions", "schedule_point", "partial_command", "canonical_or_stacked",
            "schedule_to_dict"]
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
 
 
 @dataclass(frozen=True)
@@ -214,13 +214,28 @@ def intersect_regions(regions, dim: int = 6) -> Polyhedron:
                       any(r.empty for r in regions))
 
 
-def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = DEFAULT) -> dict:
+def canonical_or_stacked(region: Polyhedron, tol: Tolerances = DEFAULT) -> Polyhedron:
+    """``region.canonical()``, or the region as given (the same set, with redundant rows) when
+    HiGHS cannot finish a redundancy program on a badly conditioned intersection."""
+    from .errors import BackendError
+
+    try:
+        return region.canonical(tol)
+    except BackendError:
+        return region
+
+
+def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = DEFAULT, scaling=None) -> dict:
     """Merge a critical point's combination regions.
 
     Parameters
     ----------
     regions : sequence of CombinationRegion
     policy : {"full-dimensional", "all"}
+    scaling : ndarray, shape (6,), optional
+        Work in the dimensionless coordinates ``scaling * w`` (:func:`wrench_scaling`), where
+        rows mixing newtons and newton-metres are far better conditioned; the merged region is
+        returned in physical units either way.
 
     Returns
     -------
@@ -234,20 +249,22 @@ def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = D
         raise InputError(f"merge policy must be 'full-dimensional' or 'all'; got {policy!r}")
     merged = [r for r in regions if policy == "all" or r.dim == 6]
     transient = [r.index for r in regions if r not in merged]
-    total = intersect_regions([r.region for r in merged])
+    s = np.ones(6) if scaling is None else np.asarray(scaling, dtype=float)
+    local = {r.index: unscale_region(r.region, 1.0 / s) for r in merged}  # in u = s * w
+    total = intersect_regions([local[r.index] for r in merged])
     out = {"merged": [r.index for r in merged], "transient": transient, "conflict": None, "consistent": None}
     if not total.is_empty(tol):
-        out["region"] = total.canonical(tol)
+        out["region"] = unscale_region(canonical_or_stacked(total, tol), s)
         return out
     # Deletion filter: drop each region in turn when the rest still conflict.
     conflict = list(merged)
     for r in list(conflict):
         rest = [q for q in conflict if q is not r]
-        if rest and intersect_regions([q.region for q in rest]).is_empty(tol):
+        if rest and intersect_regions([local[q.index] for q in rest]).is_empty(tol):
             conflict = rest
     consistent = []
     for r in merged:
-        if not intersect_regions([q.region for q in consistent + [r]]).is_empty(tol):
+        if not intersect_regions([local[q.index] for q in consistent + [r]]).is_empty(tol):
             consistent.append(r)
     out.update(region=Polyhedron.empty_set(6), conflict=[r.index for r in conflict],
                consistent=[r.index for r in consistent])
@@ -338,6 +355,7 @@ class ScheduledPoint:
     command_wrench: np.ndarray | None
     radius: float
     guarantee: dict = field(default_factory=dict)
+    partial: dict | None = None
 
 
 def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), progress=None,
@@ -357,17 +375,58 @@ def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), pr
 def schedule_regions(states, regions, event: str = "", options: ScheduleOptions = ScheduleOptions(),
                      tol: Tolerances = DEFAULT) -> ScheduledPoint:
     """Merge, command wrench and guarantee from a critical point's combination regions."""
-    merge = merge_regions(regions, options.merge, tol)
+    merge = merge_regions(regions, options.merge, tol, scaling=wrench_scaling(options))
     wrench, radius = command_wrench(merge["region"], options, tol) if regions else (None, 0.0)
     merged = [r for r in regions if r.index in set(merge["merged"])]
     return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
-                          guarantee(wrench, merged, options, tol))
+                          guarantee(wrench, merged, options, tol), partial_command(merged, merge, options, tol))
+
+
+def partial_command(merged, merge: dict, options: ScheduleOptions = ScheduleOptions(),
+                    tol: Tolerances = DEFAULT) -> dict | None:
+    """When the merged region is empty: a command wrench for as many merged combinations as
+    one wrench inside the wrench bound can hold.
+
+    No wrench holds every anticipated combination then. The combinations are taken greedily in
+    order, each kept when the regions kept so far, that one and the wrench bound still
+    intersect (so the subset is maximal, not necessarily largest; ``merge["consistent"]``
+    ignores the bound, and its wrenches can lie far outside it). Returns None when the merged
+    region is not empty or no merged region meets the bound; else ``{"covers", "uncovered",
+    "region", "command_wrench" ((6,) or None), "robustness", "guarantee"}``, the guarantee over
+    the covered combinations only.
+    """
+    if not merge["region"].empty or not merged:
+        return None
+    s = wrench_scaling(options)
+    bound = unscale_region(_bound(options), 1.0 / s)
+    local = {r.index: unscale_region(r.region, 1.0 / s) for r in merged}  # in u = s * w
+    covered = []
+    for r in merged:
+        if not intersect_regions([bound] + [local[q.index] for q in covered + [r]]).is_empty(tol):
+            covered.append(r)
+    if not covered:
+        return None
+    covers = {r.index for r in covered}
+    region = unscale_region(canonical_or_stacked(intersect_regions([local[r.index] for r in covered]), tol), s)
+    wrench, radius = command_wrench(region, options, tol)
+    return {"covers": sorted(covers), "uncovered": [r.index for r in merged if r.index not in covers],
+            "region": region, "command_wrench": wrench, "robustness": radius,
+            "guarantee": guarantee(wrench, covered, options, tol)}
 
 
 def schedule_point(states, event: str = "", options: ScheduleOptions = ScheduleOptions(), progress=None,
                    tol: Tolerances = DEFAULT) -> ScheduledPoint:
     """Regions, merge, command wrench and guarantee for one critical point's contact states."""
     return schedule_regions(states, combination_regions(states, options, progress, tol), event, options, tol)
+
+
+def _partial_dict(partial):
+    if partial is None:
+        return None
+    w = partial["command_wrench"]
+    return {"covers": partial["covers"], "uncovered": partial["uncovered"],
+            "command_wrench": None if w is None else np.asarray(w).tolist(), "robustness": partial["robustness"],
+            "guarantee": partial["guarantee"], "region": partial["region"].to_dict()}
 
 
 def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = ScheduleOptions()) -> dict:
@@ -397,7 +456,7 @@ def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = Sch
             "merged": m["merged"], "transient": m["transient"], "conflict": m["conflict"],
             "consistent": m["consistent"], "region": m["region"].to_dict(),
             "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),
-            "robustness": p.radius, "guarantee": p.guarantee,
+            "robustness": p.radius, "guarantee": p.guarantee, "partial": _partial_dict(p.partial),
             "contact_stats": {k: v for k, v in p.states.stats.items() if k != "undecided_sets"},
             "reason": p.states.reason,
         })

@@ -12,7 +12,7 @@ from pipeline.paper import SQUARE_PEG_POINTS, square_peg_three_point
 from pipeline.polyhedron import Polyhedron
 from pipeline.projection import project
 from pipeline.schedule import (CombinationRegion, ScheduleOptions, combination_region, command_wrench, guarantee,
-                               merge_regions, physical_constraints)
+                               merge_regions, physical_constraints, wrench_scaling)
 from pipeline.testing import assert_same_region
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -65,6 +65,32 @@ def test_merge_intersects_full_dimensional_regions_and_reports_conflicts():
     assert m_all["region"].empty and m_all["transient"] == []
     with pytest.raises(InputError, match="merge policy"):
         merge_regions([a], policy="some")
+
+
+def test_partial_command_wrench_holds_a_maximal_subset_inside_the_bound():
+    """An empty merged region still gets a commandable wrench for a maximal subset: greedy in
+    order, inside the wrench bound; the regions it leaves out do not contain it."""
+    from pipeline.schedule import partial_command
+
+    opts = ScheduleOptions(torque_scale=1.0, force_bound=10.0, torque_bound=10.0)
+    a = _box_region(0, -np.ones(6), np.ones(6))
+    far = _box_region(1, np.full(6, 50.0), np.full(6, 60.0))  # consistent with nothing inside the bound
+    b = _box_region(2, np.zeros(6), 2 * np.ones(6))
+    c = _box_region(3, np.full(6, 3.0), np.full(6, 4.0))  # disjoint from a and b
+    regions = [far, a, b, c]
+    m = merge_regions(regions, scaling=wrench_scaling(opts))
+    assert m["region"].empty
+    part = partial_command(regions, m, opts)
+    assert part["covers"] == [0, 2] and part["uncovered"] == [1, 3]
+    w = part["command_wrench"]
+    assert a.region.contains(w) and b.region.contains(w) and part["region"].contains(w)
+    assert not far.region.contains(w) and not c.region.contains(w)
+    assert np.all(np.abs(w) <= 10.0 + 1e-9)
+    assert part["guarantee"]["verdict"] in ("guaranteed", "necessary only", "unrealisable")
+    # Not vacuous: merge's own consistent subset ignores the bound and takes the far region.
+    assert 1 in m["consistent"]
+    # Nothing to do when the merged region is not empty.
+    assert partial_command([a, b], merge_regions([a, b]), opts) is None
 
 
 def test_command_wrench_is_inside_the_region_and_bound():
@@ -121,7 +147,7 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
-    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.0"
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.1"
     cp = data["critical_points"][0]
     assert {"s", "pose", "event", "combinations", "region", "command_wrench", "guarantee"} <= set(cp)
     assert {"normals", "offsets", "eq_normals", "eq_offsets", "empty"} <= set(cp["region"])
@@ -133,6 +159,14 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
         for c in merged:
             P = Polyhedron.from_dict(c["region"])
             assert P.contains(np.array(cp["command_wrench"]))
+    for point in data["critical_points"]:  # a partial wrench holds every combination it covers
+        part = point["partial"]
+        if not point["region"]["empty"]:
+            assert part is None
+        if part is not None and part["command_wrench"] is not None:
+            regions = {c["index"]: Polyhedron.from_dict(c["region"]) for c in point["combinations"]}
+            assert part["covers"] and all(regions[i].contains(np.array(part["command_wrench"])) for i in part["covers"])
+            assert set(part["covers"]) | set(part["uncovered"]) == set(point["merged"])
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert main(["run", str(cfg), "-o", str(blocker / "sub"), "--max-size", "1", "-q"]) == 2
