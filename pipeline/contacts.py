@@ -37,18 +37,17 @@ edges (line contacts, which their endpoints' contacts represent) and points outs
 by more than the perturbation's reach are excluded, with the reason recorded.
 
 Combinations. A set C of candidates is *possible* when one dq inside the box closes every contact
-in C (``g = 0``, its patch and applicability rows ``>= t``) while every other candidate stays open:
-its gap is ``>= t``, or its point is beside its patch (outside it across some boundary row), where
-the two features cannot touch (a vertex below the plane of a face it is not over does not
-penetrate it). Near a patch's boundary the margin is carried by the neighbouring candidates: a
-vertex just past the rim of a face is on the wall's patch, and an edge crossing the rim is an
-edge-edge candidate. ``t`` (metres) is maximised by linear programs (HiGHS) in a small branch
-and bound over those disjunctions, and the maximiser is the combination's witness. C is possible
-when ``t > tol.margin * reach``. By default the search stops at the first leaf with such a
-margin, so ``t`` is the largest margin in that convex cell of the free space;
-``maximise=True`` searches every cell. When the members alone cannot close with a positive margin
-no superset can either (adding closed contacts only removes freedom), so the enumeration
-(apriori style) never examines them.
+in C (``g = 0``, its patch and applicability rows ``>= t``) while every other candidate stays open
+by ``t``: its gap is ``>= t``, or its point is outside its patch by ``t``, or ``t`` under the
+patch's plane and beside it (a vertex below the plane of a face it is not over does not penetrate
+it). C is possible when ``t > tol.margin * reach``. A branch and bound over those disjunctions
+decides it with linear programs (HiGHS), branching first on a relaxation with fewer options (gap
+``>= t``, or beside the patch at all) and on the exact options only at the relaxation's leaves.
+By default it searches depth first and stops at the first leaf with such a margin, whose
+maximiser (the largest margin in that convex cell of the free space) is the combination's
+witness; ``maximise=True`` searches every cell for the largest margin. When the members alone
+cannot close with a positive margin no superset can either (adding closed contacts only removes
+freedom), so the enumeration (apriori style) never examines them.
 """
 
 from __future__ import annotations
@@ -212,8 +211,8 @@ class ContactStates:
         Possible combinations, by size then candidate indices.
     stats : dict
         ``examined`` (sets tested by LP), ``possible``, ``closable`` (sets whose members close
-        inside the box with a positive margin when the other candidates are ignored), ``cut`` (sets one larger than ``max_size`` that the
-        enumeration would have examined next), ``undecided`` and ``undecided_sets`` (sets whose
+        inside the box with a positive margin when the other candidates are ignored), ``cut``
+        (sets one larger than ``max_size`` that the enumeration would have examined next), ``undecided`` and ``undecided_sets`` (sets whose
         branch and bound reached ``NODE_LIMIT`` nodes without finding a positive margin: they
         may be possible; their supersets are still examined), ``lps``, ``seconds``, ``by_type``.
     reason : str or None
@@ -779,8 +778,9 @@ class _Problem:
         return np.concatenate([self.center + self.half * z[:6], [self.scale * z[6]]])
 
     def solve(self, members, member_piece, choices):
-        """Max margin LP from scratch. ``choices``: sequence of (piece, ("open" | "beside",
-        patch row)). Returns (LPResult in dq-space, non-members whose rows bound it)."""
+        """Max margin LP from scratch. ``choices``: sequence of (piece, options), the options a
+        tuple of ``(how, patch row)`` (:meth:`_choice_rows`). Returns (LPResult in dq-space,
+        non-members whose rows bound it)."""
         A_ub, b_ub, owners, A_eq, b_eq = self._rows(members, member_piece, list(choices))
         c = np.zeros(7)
         c[6] = -1.0

@@ -6,9 +6,9 @@ skips scipy's input processing (most of the time of a small program), and scipy'
 highspy ends with an unusual status). By default highspy runs with the options scipy uses
 (presolve on, HiGHS's 1e-7 tolerances), so both give the same answers; ``precise=True`` turns
 presolve off and tightens the tolerances to 1e-10 for the contact-state programs, which are
-scaled to order one and decide margins down to 1e-8 of that scale. (Without presolve, plain
-feasibility programs on nearly parallel wrench-cone rows were seen to return a "solution" at
-1e13, feasible only by cancellation: the default keeps presolve.)
+scaled to order one and decide margins down to 1e-8 of that scale. (Plain feasibility programs
+on nearly empty wrench cones can return "solutions" near 1e13, feasible only by cancellation,
+through either interface: :meth:`pipeline.polyhedron.Polyhedron.is_empty` bounds its program.)
 
 All variables are free unless ``bounds`` says otherwise (scipy's default of ``x >= 0`` is not
 used anywhere in the project). Infeasible and unbounded programs are ordinary outcomes, reported
