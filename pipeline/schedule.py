@@ -256,16 +256,22 @@ def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = D
     if not total.is_empty(tol):
         out["region"] = unscale_region(canonical_or_stacked(total, tol), s)
         return out
-    # Deletion filter: drop each region in turn when the rest still conflict.
-    conflict = list(merged)
-    for r in list(conflict):
-        rest = [q for q in conflict if q is not r]
-        if rest and intersect_regions([local[q.index] for q in rest]).is_empty(tol):
-            conflict = rest
-    consistent = []
+    # Greedy consistent subset; the first region it rejects conflicts with the regions kept before
+    # it, so a smallest conflicting set lies among those: a deletion filter over them (the
+    # rejected one stays, since the others alone are consistent).
+    consistent, first = [], None
     for r in merged:
         if not intersect_regions([local[q.index] for q in consistent + [r]]).is_empty(tol):
             consistent.append(r)
+        elif first is None:
+            first = consistent + [r]
+    if first is None:  # the stacked test and the greedy one disagree (a borderline case): all of them
+        first = list(merged)
+    conflict = list(first)
+    for r in first[:-1]:
+        rest = [q for q in conflict if q is not r]
+        if intersect_regions([local[q.index] for q in rest]).is_empty(tol):
+            conflict = rest
     out.update(region=Polyhedron.empty_set(6), conflict=[r.index for r in conflict],
                consistent=[r.index for r in consistent])
     return out

@@ -46,3 +46,25 @@ def test_schedule_matches_the_golden_file(current):
             assert_same_region(a, b)
         for field in ("merged", "transient", "conflict", "consistent", "empty"):
             assert now[field] == then[field], field
+
+
+def test_conflicts_are_smallest_and_consistent_subsets_consistent(current):
+    """Checked by their definitions, not against the file: the conflicting set's regions do not
+    meet and any one fewer do; the consistent subset's regions meet."""
+    from pipeline.polyhedron import Polyhedron
+    from pipeline.schedule import ScheduleOptions, intersect_regions, unscale_region, wrench_scaling
+
+    s = wrench_scaling(ScheduleOptions())
+    checked = 0
+    for cp in current["critical_points"]:
+        if not cp["empty"]:
+            continue
+        regions = {i: unscale_region(Polyhedron.from_dict(c["region"]), 1.0 / s)
+                   for i, c in enumerate(cp["combinations"])}
+        conflict = cp["conflict"]
+        assert intersect_regions([regions[i] for i in conflict]).is_empty()
+        for k in conflict:
+            assert not intersect_regions([regions[i] for i in conflict if i != k]).is_empty()
+        assert not intersect_regions([regions[i] for i in cp["consistent"]]).is_empty()
+        checked += 1
+    assert checked >= 1
