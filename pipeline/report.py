@@ -110,7 +110,9 @@ def _parts_figure(point: dict, insertor, container) -> str:
 def _slices_figure(region: Polyhedron, center, options: dict, title: str) -> str:
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(SLICES), figsize=(3.0 * len(SLICES), 3.0), layout="constrained")
+    fig, axes = plt.subplots(1, len(SLICES), figsize=(3.0 * len(SLICES), 3.0))
+    # Fixed margins: a layout engine's tight boxes cost more than drawing the four slices.
+    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.17, top=0.86, wspace=0.42)
     scale = [options["force_bound"]] * 3 + [options["torque_bound"]] * 3
     for ax, (i, j) in zip(axes, SLICES):
         poly = region_slice(region, center, i, j, [scale[i], scale[j]])
@@ -164,8 +166,9 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
                          f"(a smallest conflicting set); {cp['consistent']} are consistent.</p>")
             if partial and partial["command_wrench"] is not None:
                 parts.append(f"<p class='verdict'>Partial command wrench {np.round(partial['command_wrench'], 4).tolist()}"
-                             f" for the consistent combinations: {esc(partial['guarantee'].get('verdict', 'none'))}; "
-                             f"it does not hold combinations {partial['uncovered']}.</p>")
+                             f" for combinations {partial['covers']} (inside the wrench bound): "
+                             f"{esc(partial['guarantee'].get('verdict', 'none'))}; it does not hold combinations "
+                             f"{partial['uncovered']}.</p>")
         else:
             parts.append(f"<p class='verdict'>Command wrench {np.round(wrench, 4).tolist() if wrench else None}: "
                          f"{esc(verdict)} (robustness {cp['robustness']:.4g}).</p>")
@@ -174,7 +177,7 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
         center, title = wrench, "merged region, slices through the command wrench"
         if region is None and partial and partial["command_wrench"] is not None:  # the consistent subset instead
             region, center = Polyhedron.from_dict(partial["region"]), partial["command_wrench"]
-            title = "consistent subset, slices through the partial command wrench"
+            title = "partial command wrench's region, slices through it"
         if region is not None and center is not None:
             parts.append("<div class='figure slices'>" + _slices_figure(region, np.asarray(center), opts, title) + "</div>")
         parts.append("<table class='combinations'><tr><th>#</th><th>type</th><th>merged</th><th>dim</th>"
