@@ -1,8 +1,10 @@
 """End-to-end benchmark of the wrench schedule: time per stage for a configuration.
 
 Run: ``python benchmarks/schedule.py [CONFIG ...]`` (default: configs/square_peg.yaml and
-configs/agh_square.yaml). Prints one table row per configuration: parts and features, critical
-points, contact states, combination regions, merge + command wrench + guarantee, report.
+configs/agh_square.yaml; configs/factory_round.yaml takes about 75 s, its contact states cut by
+its time limit and labelled INCOMPLETE). Prints one table row per configuration: parts and
+features, critical points, contact states, combination regions, merge + command wrench +
+guarantee, report.
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ def run(path):
     t0 = time.perf_counter()
     states = contact_states_along(ins, con, traj, points, build_perturbation(cfg, ins, con),
                                   clearance=cfg.contacts.clearance, max_size=cfg.contacts.max_size,
-                                  insertor_features=fi, container_features=fc)
+                                  insertor_features=fi, container_features=fc,
+                                  maximise=cfg.contacts.maximise_margins, time_limit=cfg.contacts.time_limit)
     t["contact states"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     regions = [combination_regions(st, cfg.schedule) for st in states]
@@ -50,7 +53,7 @@ def run(path):
     wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
     render_report(data, ins, wide, name=cfg.name)
     t["report"] = time.perf_counter() - t0
-    return t, sum(len(r) for r in regions)
+    return t, sum(len(r) for r in regions), all(st.stats.get("complete", True) for st in states)
 
 
 def main():
@@ -59,8 +62,9 @@ def main():
     print("| configuration | combinations | " + " | ".join(cols) + " | total |")
     print("|---|---|" + "---|" * len(cols) + "---|")
     for path in paths:
-        t, n = run(Path(path))
-        print(f"| {Path(path).stem} | {n} | " + " | ".join(f"{t[c]:.2f} s" for c in cols) + f" | {sum(t.values()):.2f} s |")
+        t, n, complete = run(Path(path))
+        name = Path(path).stem + ("" if complete else " (INCOMPLETE: time limit)")
+        print(f"| {name} | {n} | " + " | ".join(f"{t[c]:.2f} s" for c in cols) + f" | {sum(t.values()):.2f} s |")
 
 
 if __name__ == "__main__":

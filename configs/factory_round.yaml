@@ -8,3 +8,7 @@ trajectory:
   start: {translation: [0, 0, 0.014]}
   goal: {translation: [0, 0, 0.0]}
 contact_horizon: 0.0001   # metres: the 0.057 mm radial clearance plus perturbations
+contacts:
+  # The 144-sided peg's contact-state enumeration does not finish (docs/contacts.md): stop each
+  # critical point after 30 s and label the schedule INCOMPLETE rather than run for hours.
+  time_limit: 30

@@ -188,7 +188,8 @@ def _cmd_contacts(args) -> int:
     spec = config.contacts
     states = contact_states_along(insertor, container, traj, points, pert, clearance=spec.clearance,
                                   max_size=args.max_size or spec.max_size, insertor_features=fi,
-                                  container_features=fc, maximise=args.maximise_margins or spec.maximise_margins)
+                                  container_features=fc, maximise=args.maximise_margins or spec.maximise_margins,
+                                  time_limit=args.time_limit or spec.time_limit)
     if args.json:
         print(json.dumps({"config": str(config.source), "frames": {
             "pose": "insertor2container", "dq": "container frame, about the insertor frame origin: [dp (m), dw (rad)]",
@@ -206,6 +207,8 @@ def _cmd_contacts(args) -> int:
               f"{s['possible']} possible, {s['cut']} cut by max_size; {s['lps']} LPs in {s['seconds']:.2f} s")
         if st.reason:
             print(f"    {st.reason}")
+        if not s.get("complete", True):
+            print(f"    INCOMPLETE: {s['stopped']}")
         for kind, n in s.get("by_type", {}).items():
             print(f"    {n:5d} x {kind}")
     return 0
@@ -235,7 +238,8 @@ def _cmd_run(args) -> int:
         states += contact_states_along(insertor, container, traj, [p], pert, clearance=spec.clearance,
                                        max_size=args.max_size or spec.max_size, insertor_features=fi,
                                        container_features=fc,
-                                       maximise=args.maximise_margins or spec.maximise_margins)
+                                       maximise=args.maximise_margins or spec.maximise_margins,
+                                       time_limit=args.time_limit or spec.time_limit)
     total = sum(len(st.combinations) for st in states)
     scheduled = []
     with tqdm(total=total, desc="wrench regions", unit="combination", disable=args.quiet, file=sys.stderr) as bar:
@@ -262,6 +266,8 @@ def _cmd_run(args) -> int:
             f"{len(m['merged'])} merged, {len(m['transient'])} transient"
         print(f"  s = {p.s:.6f}: {len(p.regions)} combinations, {state}; command wrench {w} "
               f"[{p.guarantee.get('verdict')}]")
+        if not p.states.stats.get("complete", True):
+            print(f"      INCOMPLETE contact states: {p.states.stats['stopped']}")
         if p.partial is not None and p.partial["command_wrench"] is not None:
             pw = np.round(p.partial["command_wrench"], 4).tolist()
             print(f"      partial command wrench {pw} for {len(p.partial['covers'])} of {len(m['merged'])} merged "
@@ -297,6 +303,9 @@ def _parser() -> argparse.ArgumentParser:
     ps.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's, 6)")
     ps.add_argument("--maximise-margins", action="store_true",
                     help="give each combination its largest margin (same combinations, slower)")
+    ps.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                    help="stop each critical point's enumeration after this long and say so "
+                         "(default: the configuration's, no limit)")
     ps.add_argument("--json", action="store_true", help="print JSON (combinations with contacts, witness, margin)")
     ps.set_defaults(func=_cmd_contacts)
     pr = sub.add_parser("run", help="the wrench schedule (default: the paper's square peg-in-hole)")
@@ -305,6 +314,9 @@ def _parser() -> argparse.ArgumentParser:
     pr.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's)")
     pr.add_argument("--maximise-margins", action="store_true",
                     help="give each combination its largest margin (same combinations, slower)")
+    pr.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                    help="stop each critical point's enumeration after this long and say so "
+                         "(default: the configuration's, no limit)")
     pr.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     pr.set_defaults(func=_cmd_run)
     return p

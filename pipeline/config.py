@@ -32,6 +32,8 @@ container's size, i.e. contact, for zero-clearance nominal parts.
       max_size: 6           # largest combination enumerated (default 6)
       maximise_margins: false  # true: each combination's largest margin, not the first cell's
                             #   (same combinations, several times more LPs; default false)
+      time_limit: null      # seconds per critical point after which the enumeration stops and
+                            #   says it is incomplete (default null: no limit)
 
 ``forces`` and ``schedule`` (optional): the wrench schedule (:mod:`pipeline.schedule`)::
 
@@ -127,6 +129,7 @@ class ContactsSpec:
     rotation: tuple | None = None
     max_size: int = 6
     maximise_margins: bool = False
+    time_limit: float | None = None
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -224,16 +227,18 @@ def _triple(value, where: str, file: Path):
 def _contacts(data, file: Path) -> ContactsSpec:
     if data is None:
         return ContactsSpec()
-    d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size", "maximise_margins"})
+    d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size", "maximise_margins",
+                                         "time_limit"})
     size = d.get("max_size", 6)
     if isinstance(size, bool) or not isinstance(size, int) or size < 1:
         raise ConfigError(f"{file}: contacts.max_size must be a positive integer; got {size!r}")
     maximise = d.get("maximise_margins", False)
     if not isinstance(maximise, bool):
         raise ConfigError(f"{file}: contacts.maximise_margins must be true or false; got {maximise!r}")
+    limit = _number(d.get("time_limit"), "contacts.time_limit (seconds, or null for no limit)", file, positive=True)
     return ContactsSpec(_number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True),
                         _triple(d.get("translation"), "contacts.translation", file),
-                        _triple(d.get("rotation"), "contacts.rotation", file), size, maximise)
+                        _triple(d.get("rotation"), "contacts.rotation", file), size, maximise, limit)
 
 
 def _schedule(forces, sched, file: Path):

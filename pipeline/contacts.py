@@ -214,7 +214,9 @@ class ContactStates:
         inside the box with a positive margin when the other candidates are ignored), ``cut``
         (sets one larger than ``max_size`` that the enumeration would have examined next), ``undecided`` and ``undecided_sets`` (sets whose
         branch and bound reached ``NODE_LIMIT`` nodes without finding a positive margin: they
-        may be possible; their supersets are still examined), ``lps``, ``seconds``, ``by_type``.
+        may be possible; their supersets are still examined), ``complete`` (False when a time
+        limit stopped the enumeration; ``stopped`` says where and ``unexamined`` counts at
+        least the sets left), ``lps``, ``seconds``, ``by_type``.
     reason : str or None
         Why there are no combinations, when there are none.
     """
@@ -945,7 +947,8 @@ class _IncrementalLP:
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
-                           backend: str = "highspy", guards=(), maximise: bool = False) -> tuple:
+                           backend: str = "highspy", guards=(), maximise: bool = False,
+                           time_limit: float | None = None) -> tuple:
     """All possible combinations of the candidate contacts, up to ``max_size`` contacts.
 
     The search grows sets one contact at a time. Turning a non-member into a member only adds
@@ -970,6 +973,10 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         Give every combination its largest margin (within ``tol.margin_gap``) instead of the
         largest margin in the first free-space cell found (:meth:`_Problem.best_margin`). The
         combinations found are the same; the search costs several times more programs.
+    time_limit : float, optional
+        Seconds after which no further set is examined. The combinations found by then are
+        returned and ``stats["complete"]`` is False, with ``stats["stopped"]`` saying where
+        (sets not examined: ``stats["unexamined"]``). None (the default): no limit.
 
     Returns
     -------
@@ -977,7 +984,10 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     """
     if int(max_size) != max_size or max_size < 1:
         raise InputError(f"max_size must be a positive integer, got {max_size!r}")
+    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise InputError(f"time_limit must be a positive number of seconds or None, got {time_limit!r}")
     start = time.perf_counter()
+    stopped, unexamined = None, 0
     K = len(contacts)
     prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend)
     found = []
@@ -990,7 +1000,13 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             cut = len(level)
             break
         children = set()
-        for members in sorted(level):
+        todo = sorted(level)
+        for n_done, members in enumerate(todo):
+            if time_limit is not None and time.perf_counter() - start > time_limit:
+                unexamined = len(todo) - n_done + len(children)
+                stopped = (f"time limit of {time_limit:g} s reached at size {size}, after {examined} sets; "
+                           f"{len(todo) - n_done} sets of that size and every larger one not examined")
+                break
             if dead and any(frozenset(sub) in dead for r in range(1, len(members))
                             for sub in itertools.combinations(members, r)):
                 continue
@@ -1010,14 +1026,16 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             else:
                 allowed = branched
             children.update(tuple(sorted(members + (j,))) for j in allowed if j < K and j not in members)
+        if stopped:
+            break
         level = children
         if not level:
             break
     found.sort(key=lambda c: (c.size, c.contacts))
     stats = {"candidates": K, "guards": len(guards), "examined": examined, "closable": closable, "possible": len(found),
              "cut": cut, "undecided": len(undecided_sets), "undecided_sets": [list(u) for u in undecided_sets],
-             "lps": prob.lps, "reach": prob.reach,
-             "seconds": time.perf_counter() - start}
+             "lps": prob.lps, "reach": prob.reach, "complete": stopped is None, "stopped": stopped,
+             "unexamined": unexamined, "seconds": time.perf_counter() - start}
     return tuple(found), stats
 
 
@@ -1043,12 +1061,13 @@ def contact_graph(combinations) -> "networkx.Graph":
 def contact_states(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                    perturbation: Perturbation, *, max_size: int = 6, insertor_features: Features | None = None,
                    container_features: Features | None = None, tol: Tolerances = DEFAULT,
-                   backend: str = "highspy", maximise: bool = False) -> ContactStates:
+                   backend: str = "highspy", maximise: bool = False,
+                   time_limit: float | None = None) -> ContactStates:
     """The possible contact combinations at one critical point, with their contact-state graph.
 
     ``container`` (and ``container_features``) are the container with its clearance
-    (:func:`enlarge_cavity`); see the module docstring for the model. ``maximise``: see
-    :func:`enumerate_combinations`.
+    (:func:`enlarge_cavity`); see the module docstring for the model. ``maximise`` and
+    ``time_limit`` (seconds, per critical point): see :func:`enumerate_combinations`.
 
     Returns
     -------
@@ -1061,7 +1080,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation)
     problem = perturbation.problem()
     empty_stats = {"candidates": 0, "guards": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
-                   "undecided_sets": [],
+                   "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,
                    "lps": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
@@ -1075,7 +1094,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
                              graph=contact_graph(()), **base)
     combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
-                                           guards=guards, maximise=maximise)
+                                           guards=guards, maximise=maximise, time_limit=time_limit)
     by_type = {}
     for c in combos:
         key = _signature(contacts[i].kind for i in c.contacts)
@@ -1092,7 +1111,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
 def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory, points, perturbation: Perturbation, *,
                          clearance: float = 0.0, max_size: int = 6, insertor_features: Features | None = None,
                          container_features: Features | None = None, tol: Tolerances = DEFAULT,
-                         backend: str = "highspy", maximise: bool = False) -> list:
+                         backend: str = "highspy", maximise: bool = False,
+                         time_limit: float | None = None) -> list:
     """:func:`contact_states` at every critical point of ``points``, on the container widened by
     ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`).
 
@@ -1107,4 +1127,5 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
         raise InputError("a clearance needs a trajectory that moves (its direction is the insertion axis)")
     widened, fw = enlarge_cavity(container, fc, axis if np.linalg.norm(axis) else np.array([0.0, 0.0, 1.0]), clearance)
     return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
-                           container_features=fw, tol=tol, backend=backend, maximise=maximise) for p in points]
+                           container_features=fw, tol=tol, backend=backend, maximise=maximise, time_limit=time_limit)
+            for p in points]

@@ -380,9 +380,13 @@ def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), pr
 
 def schedule_regions(states, regions, event: str = "", options: ScheduleOptions = ScheduleOptions(),
                      tol: Tolerances = DEFAULT) -> ScheduledPoint:
-    """Merge, command wrench and guarantee from a critical point's combination regions."""
+    """Merge, command wrench and guarantee from a critical point's combination regions.
+
+    No command wrench is recommended when nothing is merged (no combinations, or only transient
+    ones under the "full-dimensional" policy): the merged region would be all of R^6 and its
+    centre, the zero wrench, would say nothing about any contact state."""
     merge = merge_regions(regions, options.merge, tol, scaling=wrench_scaling(options))
-    wrench, radius = command_wrench(merge["region"], options, tol) if regions else (None, 0.0)
+    wrench, radius = command_wrench(merge["region"], options, tol) if merge["merged"] else (None, 0.0)
     merged = [r for r in regions if r.index in set(merge["merged"])]
     return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
                           guarantee(wrench, merged, options, tol), partial_command(merged, merge, options, tol))

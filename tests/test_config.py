@@ -57,6 +57,8 @@ def write(tmp_path, text):
     ("insertor: [unclosed\n", "not valid YAML"),
     (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ncontacts: {{maximise_margins: 1}}\n",
      "contacts.maximise_margins must be true or false; got 1"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ncontacts: {{time_limit: 0}}\n",
+     r"contacts.time_limit \(seconds, or null for no limit\) must be positive; got 0"),
 ])
 def test_config_errors_name_the_field(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message):

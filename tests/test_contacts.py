@@ -286,6 +286,19 @@ def test_enumeration_matches_brute_force_up_to_three_contacts(square):
     assert stats["examined"] < sum(len(list(itertools.combinations(range(len(st.candidates)), k))) for k in (1, 2, 3))
 
 
+def test_time_limit_stops_early_and_says_so(square):
+    """A time limit returns what was found by then, flagged incomplete: a subset of the full
+    enumeration's combinations, with the same witnesses' validity."""
+    st = square["states"][0]
+    full = {c.contacts for c in st.combinations}
+    assert st.stats["complete"] and st.stats["stopped"] is None
+    part, stats = enumerate_combinations(st.candidates, square["pert"], time_limit=0.05)
+    assert not stats["complete"] and "time limit of 0.05 s" in stats["stopped"] and stats["unexamined"] > 0
+    assert {c.contacts for c in part} < full
+    with pytest.raises(InputError, match="time_limit"):
+        enumerate_combinations(st.candidates, square["pert"], time_limit=0)
+
+
 def test_max_size_cuts_and_reports(square):
     st = square["states"][0]
     found, stats = enumerate_combinations(st.candidates, square["pert"], max_size=1)

@@ -93,6 +93,23 @@ def test_partial_command_wrench_holds_a_maximal_subset_inside_the_bound():
     assert partial_command([a, b], merge_regions([a, b]), opts) is None
 
 
+def test_no_command_wrench_when_nothing_is_merged():
+    """Only transient (lower-dimensional) combinations: no wrench is recommended, rather than
+    the centre of all of R^6."""
+    from types import SimpleNamespace
+
+    from pipeline.schedule import schedule_regions
+
+    flat = CombinationRegion(0, np.zeros((1, 3)), np.eye(3)[:1], (None,), Polyhedron.whole_space(3), np.zeros((6, 3)),
+                             Polyhedron(np.zeros((0, 6)), np.zeros(0), np.eye(6)[:1], np.array([5.0])))
+    point = schedule_regions(SimpleNamespace(s=0.5, pose=None), [flat])
+    assert point.merge["merged"] == [] and point.merge["transient"] == [0]
+    assert point.command_wrench is None and point.guarantee["verdict"] == "none"
+    # Not vacuous: with the "all" policy the flat region is merged and gets a wrench on it.
+    point = schedule_regions(SimpleNamespace(s=0.5, pose=None), [flat], options=ScheduleOptions(merge="all"))
+    assert point.command_wrench is not None and abs(point.command_wrench[0] - 5.0) < 1e-6
+
+
 def test_command_wrench_is_inside_the_region_and_bound():
     r, opts = _section5(0.25, 0.5, 5.0)
     w, radius = command_wrench(r.region, opts)
