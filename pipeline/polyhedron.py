@@ -570,7 +570,53 @@ def merge_duplicates(N: np.ndarray, d: np.ndarray, tol: Tolerances = DEFAULT):
 
 
 def irredundant_rows(N, d, E=None, e=None, tol: Tolerances = DEFAULT) -> np.ndarray:
-    """Indices of a minimal subset of rows describing the same set (one LP per row).
+    """Indices of a minimal subset of rows describing the same set.
+
+    Clarkson's method: row i is tested against the rows already known to be facets only (small
+    programs). If it is redundant there, it is redundant; otherwise the program's maximiser lies
+    outside the set, and the segment to it from an interior point leaves the set through a facet,
+    which joins the known ones; row i is tested again. That is one program per row plus one per
+    facet, each with about as many rows as there are facets, instead of one program over all rows
+    per row. When the set has no interior point or a segment leaves through several rows at once
+    (degenerate input, duplicates), the plain method decides (:func:`_irredundant_rows_plain`).
+    Rows must have unit normals and the set must be nonempty, as in :meth:`Polyhedron.canonical`.
+    """
+    N = np.asarray(N, dtype=float)
+    d = np.asarray(d, dtype=float)
+    m, n = N.shape
+    if m <= 16:
+        return _irredundant_rows_plain(N, d, E, e, tol)
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    A_eq = np.hstack([E, np.zeros((E.shape[0], 1))]) if E is not None and E.shape[0] else None
+    inner = solve_lp(c, np.hstack([N, np.ones((m, 1))]), d, A_eq, e if A_eq is not None else None,
+                     [(None, None)] * n + [(None, 1.0)])
+    if not inner.optimal or inner.x[n] <= 1e3 * tol.redundancy:
+        return _irredundant_rows_plain(N, d, E, e, tol)
+    x0 = inner.x[:n]
+    slack = d - N @ x0
+    known = np.zeros(m, dtype=bool)
+    for i in range(m):
+        while not known[i]:
+            S = np.flatnonzero(known)
+            res = solve_lp(-N[i], np.vstack([N[S], N[i]]), np.concatenate([d[S], [d[i] + 1.0]]), E, e)
+            if not res.optimal:
+                return _irredundant_rows_plain(N, d, E, e, tol)
+            if -res.value <= d[i] + tol.redundancy:
+                break  # redundant among the known facets, so among all rows
+            rate = N @ (res.x - x0)
+            out = rate > 1e-12 * max(1.0, float(np.abs(rate).max()))
+            lam = np.full(m, np.inf)
+            lam[out] = slack[out] / rate[out]
+            k = int(np.argmin(lam))
+            if np.count_nonzero(lam <= lam[k] * (1 + 1e-9) + 1e-15) > 1:
+                return _irredundant_rows_plain(N, d, E, e, tol)
+            known[k] = True
+    return np.flatnonzero(known)
+
+
+def _irredundant_rows_plain(N, d, E=None, e=None, tol: Tolerances = DEFAULT) -> np.ndarray:
+    """:func:`irredundant_rows` by one program over all remaining rows per row.
 
     Row i is redundant when ``max N_i x`` over the other remaining rows does not exceed ``d_i``.
     Rows are tested in order and removed as soon as found redundant, so duplicates collapse to one.

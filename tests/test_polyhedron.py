@@ -147,3 +147,31 @@ def test_emptiness_of_nearly_empty_cones_is_decided_by_the_largest_slack():
     # Not vacuous: dropping the rows the certificate uses leaves a nonempty set.
     keep = cert.x < 1e-12
     assert not Polyhedron(N[keep], d[keep]).is_empty()
+
+
+def test_clarkson_irredundant_rows_match_one_program_per_row():
+    """The output-sensitive redundancy removal keeps exactly the rows the plain method keeps, on
+    bounded and unbounded sets, with equalities, and with many redundant rows."""
+    from pipeline.polyhedron import _irredundant_rows_plain, irredundant_rows
+
+    rng = np.random.default_rng(3)
+    fewer = 0
+    for trial in range(40):
+        n = int(rng.integers(2, 6))
+        m = int(rng.integers(20, 80))
+        N = rng.standard_normal((m, n))
+        if trial % 3 == 0:
+            N[:, 0] = np.abs(N[:, 0]) + 0.1  # recedes along -e_0: unbounded
+        N /= np.linalg.norm(N, axis=1)[:, None]
+        d = rng.uniform(0.5, 2.0, m) * (1 + 3 * (rng.random(m) < 0.5))  # half pushed far out: redundant
+        if trial % 4 == 1:  # in the hyperplane x_0 = 0.1 (rows orthogonal to it, as canonical() leaves them)
+            E, e = np.eye(n)[:1], np.array([0.1])
+            N[:, 0] = 0.0
+            keep = np.linalg.norm(N, axis=1) > 1e-6
+            N, d = N[keep] / np.linalg.norm(N[keep], axis=1)[:, None], d[keep]
+        else:
+            E, e = np.zeros((0, n)), np.zeros(0)
+        a = irredundant_rows(N, d, E, e)
+        assert set(a.tolist()) == set(_irredundant_rows_plain(N, d, E, e).tolist())
+        fewer += len(a) < N.shape[0]
+    assert fewer > 30  # not vacuous: most inputs had redundant rows
