@@ -265,10 +265,11 @@ def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = D
             consistent.append(r)
         elif first is None:
             first = consistent + [r]
+    droppable = first[:-1] if first is not None else list(merged)
     if first is None:  # the stacked test and the greedy one disagree (a borderline case): all of them
         first = list(merged)
     conflict = list(first)
-    for r in first[:-1]:
+    for r in droppable:
         rest = [q for q in conflict if q is not r]
         if intersect_regions([local[q.index] for q in rest]).is_empty(tol):
             conflict = rest
