@@ -151,12 +151,14 @@ def project(N, d=None, A=None, method: str = "auto", tol: Tolerances = DEFAULT) 
     if method not in METHODS:
         raise InputError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
     start = time.perf_counter()
+    blocks = None
     if method == "auto":
-        method = "block" if len(separable_blocks(P, tol)) >= 2 else "dd"
+        blocks = separable_blocks(P, tol)
+        method = "block" if len(blocks) >= 2 else "dd"
     if method == "dd":
         region, stats = _project_dd(P, A, tol)
     elif method == "block":
-        region, stats = _project_block(P, A, tol)
+        region, stats = _project_block(P, A, tol, blocks)
     else:
         region, stats = _project_ktuple(P, A, tol)
     stats = {"method": method, **stats, "seconds": time.perf_counter() - start}
@@ -245,9 +247,9 @@ def _block_generators(N, d, E, e, tol: Tolerances) -> Generators:
 _PRUNE_ABOVE = 48
 
 
-def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances):
+def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None):
     n2 = A.shape[0]
-    blocks = separable_blocks(P, tol)
+    blocks = separable_blocks(P, tol) if blocks is None else blocks
     if P.empty:
         return Polyhedron.empty_set(n2), {"blocks": len(blocks), "points": 0}
     images = []

@@ -173,6 +173,9 @@ def _snap(points, distance: float) -> np.ndarray:
 
     if points.shape[0] < 2 or distance <= 0:
         return points
+    gaps = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+    if gaps[np.triu_indices(points.shape[0], 1)].min() > distance:
+        return points  # the usual case: nothing to merge
     labels = fcluster(linkage(points, method="single"), t=distance, criterion="distance")
     out = points.copy()
     for k in np.unique(labels):
