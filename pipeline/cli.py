@@ -178,6 +178,27 @@ def _cmd_critical_points(args) -> int:
     return 0
 
 
+def _contact_options(args, spec) -> dict:
+    """Keyword arguments of :func:`pipeline.contacts.contact_states_along`: the command line's
+    options where given, else the configuration's ``contacts`` entry."""
+    def given(value, default):
+        return default if value is None else value
+
+    return dict(clearance=spec.clearance, max_size=given(args.max_size, spec.max_size),
+                maximise=args.maximise_margins or spec.maximise_margins,
+                time_limit=given(args.time_limit, spec.time_limit))
+
+
+def _add_contact_arguments(parser) -> None:
+    parser.add_argument("--max-size", type=int, default=None,
+                        help="largest combination (default: the configuration's, 6)")
+    parser.add_argument("--maximise-margins", action="store_true",
+                        help="give each combination its largest margin (same combinations, slower)")
+    parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                        help="stop each critical point's enumeration after this long and say so "
+                             "(default: the configuration's, no limit)")
+
+
 def _cmd_contacts(args) -> int:
     from .config import build_perturbation
     from .contacts import contact_states_along
@@ -186,10 +207,8 @@ def _cmd_contacts(args) -> int:
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
     pert = build_perturbation(config, insertor, container)
     spec = config.contacts
-    states = contact_states_along(insertor, container, traj, points, pert, clearance=spec.clearance,
-                                  max_size=args.max_size or spec.max_size, insertor_features=fi,
-                                  container_features=fc, maximise=args.maximise_margins or spec.maximise_margins,
-                                  time_limit=args.time_limit or spec.time_limit)
+    states = contact_states_along(insertor, container, traj, points, pert, insertor_features=fi,
+                                  container_features=fc, **_contact_options(args, spec))
     if args.json:
         print(json.dumps({"config": str(config.source), "frames": {
             "pose": "insertor2container", "dq": "container frame, about the insertor frame origin: [dp (m), dw (rad)]",
@@ -235,11 +254,8 @@ def _cmd_run(args) -> int:
     spec = config.contacts
     states = []
     for p in tqdm(points, desc="contact states", unit="critical point", disable=args.quiet, file=sys.stderr):
-        states += contact_states_along(insertor, container, traj, [p], pert, clearance=spec.clearance,
-                                       max_size=args.max_size or spec.max_size, insertor_features=fi,
-                                       container_features=fc,
-                                       maximise=args.maximise_margins or spec.maximise_margins,
-                                       time_limit=args.time_limit or spec.time_limit)
+        states += contact_states_along(insertor, container, traj, [p], pert, insertor_features=fi,
+                                       container_features=fc, **_contact_options(args, spec))
     total = sum(len(st.combinations) for st in states)
     scheduled = []
     with tqdm(total=total, desc="wrench regions", unit="combination", disable=args.quiet, file=sys.stderr) as bar:
@@ -300,23 +316,13 @@ def _parser() -> argparse.ArgumentParser:
     pc.set_defaults(func=_cmd_critical_points)
     ps = sub.add_parser("contacts", help="possible contact combinations at each critical point")
     ps.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
-    ps.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's, 6)")
-    ps.add_argument("--maximise-margins", action="store_true",
-                    help="give each combination its largest margin (same combinations, slower)")
-    ps.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                    help="stop each critical point's enumeration after this long and say so "
-                         "(default: the configuration's, no limit)")
+    _add_contact_arguments(ps)
     ps.add_argument("--json", action="store_true", help="print JSON (combinations with contacts, witness, margin)")
     ps.set_defaults(func=_cmd_contacts)
     pr = sub.add_parser("run", help="the wrench schedule (default: the paper's square peg-in-hole)")
     pr.add_argument("config", nargs="?", help="configuration file (default: the embedded square peg)")
     pr.add_argument("-o", "--output", default="out", help="output directory (default ./out)")
-    pr.add_argument("--max-size", type=int, default=None, help="largest combination (default: the configuration's)")
-    pr.add_argument("--maximise-margins", action="store_true",
-                    help="give each combination its largest margin (same combinations, slower)")
-    pr.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
-                    help="stop each critical point's enumeration after this long and say so "
-                         "(default: the configuration's, no limit)")
+    _add_contact_arguments(pr)
     pr.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     pr.set_defaults(func=_cmd_run)
     return p
