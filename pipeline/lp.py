@@ -142,6 +142,9 @@ def new_highs(precise: bool = True):
     with _quiet_stdout():
         h = highspy.Highs()
     h.setOptionValue("output_flag", False)
+    # One thread: the programs are small, and HiGHS's task scheduler costs about 70 us per run
+    # (118 us against 49 us for a re-solve of a 60-row program), more than the solve itself.
+    h.setOptionValue("threads", 1)
     if precise:
         # Tighter than HiGHS's defaults (1e-7): callers scale their programs to order one and
         # decide on margins down to 1e-8 of that scale.
