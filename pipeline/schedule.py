@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InfeasibleError, InputError, UnboundedError
+from .errors import BackendError, InfeasibleError, InputError, UnboundedError
 from .forceconstraints import ForceParameters, combination_force_constraints
 from .polyhedron import Polyhedron, check_vector
 from .projection import project
@@ -220,12 +220,28 @@ def intersect_regions(regions, dim: int = 6) -> Polyhedron:
 def canonical_or_stacked(region: Polyhedron, tol: Tolerances = DEFAULT) -> Polyhedron:
     """``region.canonical()``, or the region as given (the same set, with redundant rows) when
     HiGHS cannot finish a redundancy program on a badly conditioned intersection."""
-    from .errors import BackendError
-
     try:
         return region.canonical(tol)
     except BackendError:
         return region
+
+
+def _dimensionless(regions, s) -> dict:
+    """Combination index -> its region in the coordinates ``u = s * w``."""
+    return {r.index: unscale_region(r.region, 1.0 / s) for r in regions}
+
+
+def _greedy_consistent(regions, local: dict, tol: Tolerances, within: Polyhedron | None = None):
+    """Regions kept in order while the kept ones (and ``within``) still intersect, and the
+    first rejected one with the regions kept before it (a conflicting set; None if none was)."""
+    extra = [] if within is None else [within]
+    kept, first = [], None
+    for r in regions:
+        if not intersect_regions(extra + [local[q.index] for q in kept + [r]]).is_empty(tol):
+            kept.append(r)
+        elif first is None:
+            first = kept + [r]
+    return kept, first
 
 
 def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = DEFAULT, scaling=None) -> dict:
@@ -253,7 +269,7 @@ def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = D
     merged = [r for r in regions if policy == "all" or r.dim == 6]
     transient = [r.index for r in regions if r not in merged]
     s = np.ones(6) if scaling is None else np.asarray(scaling, dtype=float)
-    local = {r.index: unscale_region(r.region, 1.0 / s) for r in merged}  # in u = s * w
+    local = _dimensionless(merged, s)
     total = intersect_regions([local[r.index] for r in merged])
     out = {"merged": [r.index for r in merged], "transient": transient, "conflict": None, "consistent": None}
     if not total.is_empty(tol):
@@ -262,12 +278,7 @@ def merge_regions(regions, policy: str = "full-dimensional", tol: Tolerances = D
     # Greedy consistent subset; the first region it rejects conflicts with the regions kept before
     # it, so a smallest conflicting set lies among those: a deletion filter over them (the
     # rejected one stays, since the others alone are consistent).
-    consistent, first = [], None
-    for r in merged:
-        if not intersect_regions([local[q.index] for q in consistent + [r]]).is_empty(tol):
-            consistent.append(r)
-        elif first is None:
-            first = consistent + [r]
+    consistent, first = _greedy_consistent(merged, local, tol)
     droppable = first[:-1] if first is not None else list(merged)
     if first is None:  # the stacked test and the greedy one disagree (a borderline case): all of them
         first = list(merged)
@@ -413,11 +424,8 @@ def partial_command(merged, merge: dict, options: ScheduleOptions = ScheduleOpti
         return None
     s = wrench_scaling(options)
     bound = unscale_region(_bound(options), 1.0 / s)
-    local = {r.index: unscale_region(r.region, 1.0 / s) for r in merged}  # in u = s * w
-    covered = []
-    for r in merged:
-        if not intersect_regions([bound] + [local[q.index] for q in covered + [r]]).is_empty(tol):
-            covered.append(r)
+    local = _dimensionless(merged, s)
+    covered, _ = _greedy_consistent(merged, local, tol, within=bound)
     if not covered:
         return None
     covers = {r.index for r in covered}
