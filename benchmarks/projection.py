@@ -7,6 +7,9 @@ times of ktuple (only up to ``--max-tuples``), lifted dd (only up to ``--max-dd-
 block, their ratios, the facet count and whether all methods that ran gave the same region.
 "plain cdd" is a general-purpose lifted double description (cddlib both ways, as a direct use of
 pycddlib would be), timed and checked against the others; it is not one of the library's methods.
+"block, hull route" is the block method's previous V-to-H (every sum of the blocks' points,
+pruned, then joggled qhull), kept as the fallback when the edge enumeration declines; it too is
+checked against block.
 A second table times the vectorised k-tuple procedure against a plain per-tuple loop.
 
 Run: ``python benchmarks/projection.py`` (or ``make bench``). Times are the best of ``--repeat``
@@ -27,7 +30,8 @@ import numpy as np  # noqa: E402
 from _timing import best_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 from pipeline.doubledescription import generators_from_halfspaces  # noqa: E402
 from pipeline.polyhedron import Polyhedron  # noqa: E402
-from pipeline.projection import ktuple_candidates, project  # noqa: E402
+from pipeline.projection import _project_block, ktuple_candidates, project  # noqa: E402
+from pipeline.tolerances import DEFAULT  # noqa: E402
 from pipeline.testing import random_contact_problem, region_difference  # noqa: E402
 
 
@@ -72,6 +76,8 @@ def main():
     ap.add_argument("--per-contact", type=int, nargs="+", default=[3, 4])
     ap.add_argument("--max-tuples", type=int, default=200_000, help="skip ktuple above this many k-tuples")
     ap.add_argument("--max-dd-contacts", type=int, default=8, help="skip lifted dd above this many contacts")
+    ap.add_argument("--max-hull-contacts", type=int, default=12,
+                    help="skip the block method's hull route above this many contacts")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--kind", choices=["peg", "random"], default="peg",
@@ -79,8 +85,9 @@ def main():
     args = ap.parse_args()
 
     project(*random_contact_problem(np.random.default_rng(0), 2, 3), method="block")  # warm up imports
-    header = ("| n | m | k-tuples | ktuple | plain cdd (lifted) | dd (lifted, ours) | block | plain cdd / block "
-              "| dd / block | ktuple / block | facets | same | plain cdd right |")
+    header = ("| n | m | k-tuples | ktuple | plain cdd (lifted) | dd (lifted, ours) | block, hull route | block "
+              "| plain cdd / block | dd / block | hull route / block | ktuple / block | facets | same "
+              "| plain cdd right | hull route right |")
     print(header)
     print("|" + "---|" * (header.count("|") - 1))
     for n in args.contacts:
@@ -90,8 +97,13 @@ def main():
             tuples = math.comb(n * m, k) if 0 < k <= n * m else 0
             t_block, r_block = best_time(lambda: project(P, A, method="block"), args.repeat)
             regions = [r_block.region]
-            t_dd = t_kt = t_cdd = None
-            cdd_ok = "-"
+            t_dd = t_kt = t_cdd = t_hull = None
+            cdd_ok = hull_ok = "-"
+            if n <= args.max_hull_contacts:
+                t_hull, (r_hull, _) = best_time(lambda: _project_block(P, A, DEFAULT, facets="hull"),
+                                                1 if n >= 8 else args.repeat)
+                gap = region_difference(r_hull, r_block.region)
+                hull_ok = "yes" if gap <= 1e-6 else f"no ({r_hull.normals.shape[0]} facets)"
             if n <= args.max_dd_contacts:
                 t_cdd, r_cdd = best_time(lambda: plain_cdd(P, A), 1 if n >= 6 else args.repeat)
                 if isinstance(r_cdd, str):
@@ -111,10 +123,10 @@ def main():
             same = all(region_difference(regions[0], r) <= 1e-6 for r in regions[1:])
             facets = r_block.region.normals.shape[0]
             eqs = r_block.region.eq_normals.shape[0]
-            print(f"| {n} | {m} | {tuples:,} | {fmt_t(t_kt)} | {fmt_t(t_cdd)} | {fmt_t(t_dd)} | {fmt_t(t_block)} | "
-                  f"{fmt_r(t_cdd, t_block)} | {fmt_r(t_dd, t_block)} | {fmt_r(t_kt, t_block)} | "
-                  f"{facets}{f' (+{eqs} eq)' if eqs else ''} | {'yes' if same else 'NO'} ({len(regions)} methods) | "
-                  f"{cdd_ok} |", flush=True)
+            print(f"| {n} | {m} | {tuples:,} | {fmt_t(t_kt)} | {fmt_t(t_cdd)} | {fmt_t(t_dd)} | {fmt_t(t_hull)} | "
+                  f"{fmt_t(t_block)} | {fmt_r(t_cdd, t_block)} | {fmt_r(t_dd, t_block)} | {fmt_r(t_hull, t_block)} | "
+                  f"{fmt_r(t_kt, t_block)} | {facets}{f' (+{eqs} eq)' if eqs else ''} | "
+                  f"{'yes' if same else 'NO'} ({len(regions)} methods) | {cdd_ok} | {hull_ok} |", flush=True)
 
     print()
     print("| k-tuples | vectorised | per-tuple loop | loop / vectorised | same output |")

@@ -57,6 +57,7 @@ from .doubledescription import (
 )
 from .errors import InputError, ProjectionError
 from .lp import solve_lp
+from .minkowski import minkowski_halfspaces, polyhedron_edges
 from .polyhedron import Polyhedron, check_matrix, check_vector, merge_duplicates
 from .tolerances import DEFAULT, Tolerances
 
@@ -233,31 +234,36 @@ def separable_blocks(P: Polyhedron, tol: Tolerances = DEFAULT):
 _BLOCK_GENERATORS: dict = {}
 
 
-def _block_generators(N, d, E, e, tol: Tolerances) -> Generators:
+def _block_generators(N, d, E, e, tol: Tolerances):
+    """The block's generators and the pairs of its points that span edges (cached)."""
     key = (N.shape, N.tobytes(), d.tobytes(), E.shape, E.tobytes(), e.tobytes(), tol)
-    gen = _BLOCK_GENERATORS.get(key)
-    if gen is None:
+    entry = _BLOCK_GENERATORS.get(key)
+    if entry is None:
         if len(_BLOCK_GENERATORS) > 4096:
             _BLOCK_GENERATORS.clear()
-        gen = _BLOCK_GENERATORS[key] = generators_from_halfspaces(N, d, E, e, tol)
-    return gen
+        gen = generators_from_halfspaces(N, d, E, e, tol)
+        entry = _BLOCK_GENERATORS[key] = (gen, polyhedron_edges(N, d, E, e, gen, tol))
+    return entry
 
 
 #: Intermediate Minkowski sums with more points than this are pruned to their extreme points.
 _PRUNE_ABOVE = 48
 
 
-def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None):
+def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None, facets: str = "auto"):
+    """The block method; ``facets`` picks the sum's V-to-H: "edges" (:mod:`pipeline.minkowski`,
+    falling back to the hull when it declines), "hull" (point sums and qhull) or "auto" (edges)."""
     n2 = A.shape[0]
     blocks = separable_blocks(P, tol) if blocks is None else blocks
     if P.empty:
         return Polyhedron.empty_set(n2), {"blocks": len(blocks), "points": 0}
-    images = []
+    images, summands = [], []
     for cols, rows, eq_rows in blocks:
         if rows.size == 0 and eq_rows.size == 0:
             gen = Generators(np.zeros((1, cols.size)), np.zeros((0, cols.size)), np.eye(cols.size))
+            edges = np.zeros((0, 2), dtype=int)
         else:
-            gen = _block_generators(
+            gen, edges = _block_generators(
                 np.ascontiguousarray(P.normals[np.ix_(rows, cols)]), np.ascontiguousarray(P.offsets[rows]),
                 np.ascontiguousarray(P.eq_normals[np.ix_(eq_rows, cols)]), np.ascontiguousarray(P.eq_offsets[eq_rows]),
                 tol,
@@ -265,6 +271,11 @@ def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None):
         if gen.empty:
             return Polyhedron.empty_set(n2), {"blocks": len(blocks), "points": 0}
         images.append(gen.mapped(A[:, cols]))
+        summands.append((images[-1], edges))
+    if facets in ("auto", "edges"):
+        region = minkowski_halfspaces(summands, tol)
+        if region is not None:
+            return region, {"blocks": len(blocks), "facets": "edges"}
     rays = np.vstack([g.rays for g in images])
     lines = np.vstack([g.lines for g in images])
     L, pointed = recession_basis(rays, lines, tol)
@@ -280,7 +291,7 @@ def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None):
         if total.shape[0] > 1 and (total.shape[0] > _PRUNE_ABOVE or k == len(images) - 1):
             total = prune_points(total, pointed, tol)
     region = halfspaces_from_generators(Generators(total, pointed, L), tol)
-    return region, {"blocks": len(blocks), "points": int(total.shape[0])}
+    return region, {"blocks": len(blocks), "facets": "hull", "points": int(total.shape[0])}
 
 
 # ---------------------------------------------------------------------- the paper's k-tuples
