@@ -24,9 +24,11 @@ lower-dimensional image, ``empty=True`` for an empty input). The methods:
 ``"block"``
     For separable constraints (every row involves the variables of one block only, as contact
     force constraints do), ``A P`` is the Minkowski sum of the blocks' images. Each block is
-    converted to generators in its own low dimension, the generator sums are pruned to extreme
-    points after every block, and only the final sum is converted to halfspaces in R^n2. Nothing
-    is lifted to R^n1.
+    converted to generators (and edges) in its own low dimension, and the sum's facets come
+    straight from the blocks' edge directions (:mod:`pipeline.minkowski`), with no point of the
+    sum formed and no hull. When that enumeration would be too large, the generator sums are
+    pruned to extreme points after every block and only the final sum is converted to halfspaces
+    in R^n2 (the hull route). Nothing is lifted to R^n1.
 ``"auto"``
     ``"block"`` when the input splits into two or more blocks, ``"dd"`` otherwise.
 
