@@ -33,7 +33,7 @@ from .doubledescription import Generators, _complement, _orth, recession_basis
 from .polyhedron import Polyhedron, canonical_equalities, merge_duplicates
 from .tolerances import DEFAULT, Tolerances
 
-__all__ = ["polyhedron_edges", "minkowski_halfspaces", "MINKOWSKI_SUBSET_LIMIT"]
+__all__ = ["polyhedron_edges", "edges_span", "minkowski_halfspaces", "MINKOWSKI_SUBSET_LIMIT"]
 
 #: Largest number of direction subsets :func:`minkowski_halfspaces` enumerates before declining.
 MINKOWSKI_SUBSET_LIMIT = 1_500_000
@@ -100,6 +100,24 @@ def polyhedron_edges(N, d, E, e, gen: Generators, tol: Tolerances = DEFAULT) -> 
             if (np.linalg.matrix_rank(rows, tol.rank) if rows.shape[0] else 0) == target:
                 edges.append((a, b))
     return np.array(edges, dtype=int).reshape(-1, 2)
+
+
+def edges_span(points: np.ndarray, edges: np.ndarray) -> bool:
+    """Whether the edge directions span the differences of the points (a check on the edges found:
+    a linear map preserves it, so it holds for the summand's image when it holds for the block).
+
+    Parameters
+    ----------
+    points : ndarray, shape (k, n)
+    edges : ndarray of int, shape (e, 2)
+    """
+    if points.shape[0] <= 1:
+        return True
+    if edges.shape[0] == 0:
+        return False
+    scale = max(1.0, float(np.abs(points).max()))
+    return bool(np.linalg.matrix_rank((points[edges[:, 1]] - points[edges[:, 0]]) / scale, _INDEPENDENT)
+                == np.linalg.matrix_rank((points - points[0]) / scale, _INDEPENDENT))
 
 
 def _householder_complement(Q: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -305,17 +323,22 @@ def _children(last: np.ndarray, counts: np.ndarray):
     return parent, j
 
 
-def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKOWSKI_SUBSET_LIMIT):
+def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKOWSKI_SUBSET_LIMIT,
+                         recession=None):
     """Canonical H-representation of a Minkowski sum, from the summands' edges.
 
     Parameters
     ----------
-    summands : sequence of (Generators, ndarray of int, shape (k, 2))
+    summands : sequence of (Generators, ndarray of int, shape (k, 2) or None)
         Each summand's generators in R^n and the pairs of its points that span its edges
-        (:func:`polyhedron_edges`; extra pairs are harmless, missing edges are not).
+        (:func:`polyhedron_edges`; extra pairs are harmless, missing edges are not: None, for
+        edges that fail :func:`edges_span`, makes the function decline).
     tol : Tolerances
     limit : int
         Decline when the direction subsets to enumerate exceed this many.
+    recession : (ndarray, ndarray), optional
+        The sum's recession cone split by :func:`~pipeline.doubledescription.recession_basis`
+        (lineality basis, pointed rays), when the caller has it already.
 
     Returns
     -------
@@ -326,9 +349,10 @@ def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKO
         handles directly).
     """
     n = summands[0][0].points.shape[1]
-    rays = np.vstack([g.rays for g, _ in summands])
-    lines = np.vstack([g.lines for g, _ in summands])
-    L, pointed = recession_basis(rays, lines, tol)
+    if recession is None:
+        recession = recession_basis(np.vstack([g.rays for g, _ in summands]),
+                                    np.vstack([g.lines for g, _ in summands]), tol)
+    L, pointed = recession
     pts = [g.points - (g.points @ L.T) @ L if L.shape[0] else g.points for g, _ in summands]
     x0 = np.sum([p[0] for p in pts], axis=0)
     B = _orth(np.vstack([p - p[0] for p in pts] + [pointed]), tol)
@@ -347,9 +371,8 @@ def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKO
     directions, groups = [], []  # groups: per direction, the (point index a, point index b) pairs
     offset = np.cumsum([0] + [y.shape[0] for y in Y])
     for i, ((_, edges), y) in enumerate(zip(summands, Y)):
-        if y.shape[0] > 1 and (edges.shape[0] == 0 or np.linalg.matrix_rank(y[edges[:, 1]] - y[edges[:, 0]], _INDEPENDENT)
-                               < np.linalg.matrix_rank(y - y[0], _INDEPENDENT)):
-            return None  # the edges do not span this summand: leave it to the hull
+        if edges is None:
+            return None  # the edges do not span this summand (see edges_span): leave it to the hull
         own = []
         for a, b in edges:
             v = y[b] - y[a]

@@ -534,6 +534,10 @@ def _canonical_rows(N, d, E, e, tol: Tolerances, irredundant: bool) -> Polyhedro
     return Polyhedron(N, d, Ec, ec)
 
 
+#: Up to this many rows, :func:`merge_duplicates` compares all pairs directly (no k-d tree).
+_SMALL_MERGE = 64
+
+
 def merge_duplicates(N: np.ndarray, d: np.ndarray, tol: Tolerances = DEFAULT):
     """Merge rows with the same unit normal (max-norm distance ``tol.duplicate``), keeping the
     smallest offset; each group keeps its first normal, in input order.
@@ -552,15 +556,29 @@ def merge_duplicates(N: np.ndarray, d: np.ndarray, tol: Tolerances = DEFAULT):
     m = N.shape[0]
     if m <= 1:
         return N, d
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    if m <= _SMALL_MERGE:
+        # Small inputs (most calls): all pairwise distances, and the groups by transitive closure.
+        near = np.abs(N[:, None, :] - N[None, :, :]).max(axis=2) <= tol.duplicate
+        if np.count_nonzero(near) == m:
+            return N, d
+        reach = near.astype(np.int32)
+        while True:
+            grown = (reach @ reach > 0).astype(np.int32)
+            if np.array_equal(grown, reach):
+                break
+            reach = grown
+        # Each row's smallest-index group member names the group; numbered 0, 1, ... as below.
+        _, label = np.unique(reach.argmax(axis=1), return_inverse=True)
+    else:
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
 
-    pairs = cKDTree(N).query_pairs(tol.duplicate, p=np.inf, output_type="ndarray")
-    if pairs.shape[0] == 0:
-        return N, d
-    graph = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-    _, label = connected_components(graph, directed=False)
+        pairs = cKDTree(N).query_pairs(tol.duplicate, p=np.inf, output_type="ndarray")
+        if pairs.shape[0] == 0:
+            return N, d
+        graph = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+        _, label = connected_components(graph, directed=False)
     first = np.full(label.max() + 1, m)
     np.minimum.at(first, label, np.arange(m))
     low = np.full(label.max() + 1, np.inf)

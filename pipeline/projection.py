@@ -59,7 +59,7 @@ from .doubledescription import (
 )
 from .errors import InputError, ProjectionError
 from .lp import solve_lp
-from .minkowski import minkowski_halfspaces, polyhedron_edges
+from .minkowski import edges_span, minkowski_halfspaces, polyhedron_edges
 from .polyhedron import Polyhedron, check_matrix, check_vector, merge_duplicates
 from .tolerances import DEFAULT, Tolerances
 
@@ -244,7 +244,8 @@ def _block_generators(N, d, E, e, tol: Tolerances):
         if len(_BLOCK_GENERATORS) > 4096:
             _BLOCK_GENERATORS.clear()
         gen = generators_from_halfspaces(N, d, E, e, tol)
-        entry = _BLOCK_GENERATORS[key] = (gen, polyhedron_edges(N, d, E, e, gen, tol))
+        edges = polyhedron_edges(N, d, E, e, gen, tol)
+        entry = _BLOCK_GENERATORS[key] = (gen, edges if edges_span(gen.points, edges) else None)
     return entry
 
 
@@ -274,13 +275,13 @@ def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None, f
             return Polyhedron.empty_set(n2), {"blocks": len(blocks), "points": 0}
         images.append(gen.mapped(A[:, cols]))
         summands.append((images[-1], edges))
-    if facets in ("auto", "edges"):
-        region = minkowski_halfspaces(summands, tol)
-        if region is not None:
-            return region, {"blocks": len(blocks), "facets": "edges"}
     rays = np.vstack([g.rays for g in images])
     lines = np.vstack([g.lines for g in images])
     L, pointed = recession_basis(rays, lines, tol)
+    if facets in ("auto", "edges"):
+        region = minkowski_halfspaces(summands, tol, recession=(L, pointed))
+        if region is not None:
+            return region, {"blocks": len(blocks), "facets": "edges"}
     # Minkowski sum of the point sets, pruned to extreme points of (sum + recession cone) after each
     # block: a point that is not extreme in a partial sum plus the full cone cannot become extreme.
     # Intermediate sums are pruned only when large; the last always is, since qhull's facets are

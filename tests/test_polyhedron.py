@@ -175,3 +175,22 @@ def test_clarkson_irredundant_rows_match_one_program_per_row():
         assert set(a.tolist()) == set(_irredundant_rows_plain(N, d, E, e).tolist())
         fewer += len(a) < N.shape[0]
     assert fewer > 30  # not vacuous: most inputs had redundant rows
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_merge_duplicates_small_path_matches_the_k_d_tree_path(seed, monkeypatch):
+    import pipeline.polyhedron as poly
+
+    rng = np.random.default_rng(seed)
+    base = rng.standard_normal((12, 4))
+    base /= np.linalg.norm(base, axis=1)[:, None]
+    # Clusters of near-copies (within the tolerance, chained), in shuffled order.
+    rows = np.vstack([base] + [base[:5] + 3e-8 * k * rng.uniform(-1, 1, (5, 4)) for k in (1, 2)])
+    d = rng.uniform(0, 1, rows.shape[0])
+    order = rng.permutation(rows.shape[0])
+    rows, d = rows[order], d[order]
+    small = poly.merge_duplicates(rows, d)
+    monkeypatch.setattr(poly, "_SMALL_MERGE", 0)
+    large = poly.merge_duplicates(rows, d)
+    assert small[0].shape[0] == large[0].shape[0] == 12
+    assert np.array_equal(small[0], large[0]) and np.array_equal(small[1], large[1])
