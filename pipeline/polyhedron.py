@@ -284,14 +284,25 @@ class Polyhedron:
         with no status at all. Points that far out are beyond what double precision says about
         such rows; inside the box the program is bounded and well posed.
         """
+        return self.witness(tol) is None
+
+    def witness(self, tol: Tolerances = DEFAULT) -> np.ndarray | None:
+        """A point that shows the set nonempty in the sense of :meth:`is_empty` (the maximiser of
+        the smallest slack, inside the box), or None when it is empty.
+
+        Returns
+        -------
+        ndarray, shape (dim,), or None
+        """
         if self.empty:
-            return True
+            return None
         N, d, E, e = self._unit()
         n = self.dim
         R = EMPTINESS_RADIUS * max(1.0, float(np.abs(np.concatenate([d, e])).max(initial=0.0)))
         box = [(-R, R)] * n
         if N.shape[0] == 0:
-            return solve_lp(np.zeros(n), None, None, E, e, box).status == "infeasible"
+            res = solve_lp(np.zeros(n), None, None, E, e, box)
+            return res.x if res.optimal else None
         c = np.zeros(n + 1)
         c[-1] = -1.0
         A_eq = np.hstack([E, np.zeros((E.shape[0], 1))]) if E.shape[0] else None
@@ -299,8 +310,20 @@ class Polyhedron:
             res = solve_lp(c, np.hstack([N, np.ones((N.shape[0], 1))]), d + tol.feasibility, A_eq,
                            e if E.shape[0] else None, box + [(None, 1.0)])
         except BackendError:  # the plain feasibility program decides
-            return solve_lp(np.zeros(n), N, d + tol.feasibility, E, e, box).status == "infeasible"
-        return res.status == "infeasible" or (res.optimal and -res.value < 0.0)
+            res = solve_lp(np.zeros(n), N, d + tol.feasibility, E, e, box)
+            return res.x if res.optimal else None
+        return res.x[:n] if res.optimal and -res.value >= 0.0 else None
+
+    def holds_at(self, x, tol: Tolerances = DEFAULT) -> bool:
+        """Whether ``x`` satisfies every unit-normal row within ``tol.feasibility`` (equalities
+        within ``tol.zero`` times the offsets' scale): then :meth:`is_empty` would say False."""
+        if self.empty:
+            return False
+        N, d, E, e = self._unit()
+        x = np.asarray(x, dtype=float)
+        if N.shape[0] and np.max(N @ x - d) > tol.feasibility:
+            return False
+        return not E.shape[0] or np.max(np.abs(E @ x - e)) <= tol.zero * max(1.0, float(np.abs(e).max()))
 
     def with_implicit_equalities(self, tol: Tolerances = DEFAULT) -> "Polyhedron":
         """The same set, with every inequality that holds with equality everywhere moved to the

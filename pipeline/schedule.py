@@ -236,9 +236,17 @@ def _greedy_consistent(regions, local: dict, tol: Tolerances, within: Polyhedron
     first rejected one with the regions kept before it (a conflicting set; None if none was)."""
     extra = [] if within is None else [within]
     kept, first = [], None
+    point = None  # a witness that the kept regions intersect
     for r in regions:
-        if not intersect_regions(extra + [local[q.index] for q in kept + [r]]).is_empty(tol):
+        # The last witness often lies in the next region too: then the intersection is nonempty
+        # in the sense of is_empty (every row holds there within the tolerance), with no program.
+        if point is not None and local[r.index].holds_at(point, tol):
             kept.append(r)
+            continue
+        found = intersect_regions(extra + [local[q.index] for q in kept + [r]]).witness(tol)
+        if found is not None:
+            kept.append(r)
+            point = found
         elif first is None:
             first = kept + [r]
     return kept, first

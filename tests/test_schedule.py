@@ -14,6 +14,7 @@ from pipeline.projection import project
 from pipeline.schedule import (CombinationRegion, ScheduleOptions, combination_region, command_wrench, guarantee,
                                merge_regions, physical_constraints, wrench_scaling)
 from pipeline.testing import assert_same_region
+from pipeline.tolerances import DEFAULT as DEFAULT_TOL
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 SMALL_CONFIG = Path(__file__).resolve().parent / "golden" / "square_peg_small.yaml"  # the square peg at a tenth of the bounds
@@ -243,3 +244,39 @@ def test_closest_to_a_nominal_wrench_keeps_the_margin():
     assert command_wrench(box, too_big) == (None, 0.0)
     with pytest.raises(InputError, match="nominal_margin"):
         ScheduleOptions(nominal_margin=-1.0)
+
+
+def test_greedy_witness_shortcut_keeps_what_one_program_per_step_keeps():
+    """_greedy_consistent skips the emptiness program when the last witness lies in the next
+    region; the kept regions and the first conflict equal those of one program per step."""
+    from pipeline.schedule import _greedy_consistent
+
+    rng = np.random.default_rng(5)
+    regions = []
+    for k in range(14):  # overlapping boxes around the origin, and a few far ones
+        c = rng.uniform(-1, 1, 6) * (6.0 if k % 5 == 4 else 0.6)
+        regions.append(_box_region(k, c - 1.0, c + 1.0))
+    local = {r.index: r.region for r in regions}
+    kept, first = _greedy_consistent(regions, local, DEFAULT_TOL)
+    plain_kept, plain_first = [], None
+    for r in regions:
+        from pipeline.schedule import intersect_regions
+
+        if not intersect_regions([local[q.index] for q in plain_kept + [r]]).is_empty():
+            plain_kept.append(r)
+        elif plain_first is None:
+            plain_first = plain_kept + [r]
+    assert [r.index for r in kept] == [r.index for r in plain_kept]
+    assert [r.index for r in first] == [r.index for r in plain_first]
+    assert 2 < len(kept) < len(regions)  # not vacuous: some kept, some rejected
+
+
+def test_witness_lies_in_the_set_and_holds_at_checks_every_row():
+    box = _box_region(0, np.zeros(6), np.ones(6)).region
+    x = box.witness()
+    assert x is not None and box.contains(x) and box.holds_at(x)
+    assert not box.holds_at(np.full(6, 1.1))
+    flat = Polyhedron(np.zeros((0, 6)), np.zeros(0), np.eye(6)[:1], np.array([5.0]))
+    assert flat.holds_at(np.r_[5.0, np.zeros(5)]) and not flat.holds_at(np.zeros(6))
+    empty = Polyhedron(np.array([[1.0, 0, 0, 0, 0, 0], [-1.0, 0, 0, 0, 0, 0]]), np.array([-1.0, -1.0]))
+    assert empty.witness() is None and empty.is_empty()
