@@ -60,6 +60,7 @@ def _svg(fig) -> str:
 
 def _parts_figure(point: dict, insertor, container) -> str:
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     R = np.array(point["pose"]["rotation"])
@@ -100,6 +101,9 @@ def _parts_figure(point: dict, insertor, container) -> str:
         ax.set_xlim(lo[0] * 1e3, hi[0] * 1e3)
         ax.set_ylim(lo[1] * 1e3, hi[1] * 1e3)
         ax.set_zlim(lo[2] * 1e3, hi[2] * 1e3)
+    # Few ticks: matplotlib builds every tick as artists, the largest share of drawing time.
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(4))
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
@@ -109,6 +113,7 @@ def _parts_figure(point: dict, insertor, container) -> str:
 
 def _slices_figure(region: Polyhedron, center, options: dict, title: str) -> str:
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, axes = plt.subplots(1, len(SLICES), figsize=(3.0 * len(SLICES), 3.0))
     # Fixed margins: a layout engine's tight boxes cost more than drawing the four slices.
@@ -121,6 +126,8 @@ def _slices_figure(region: Polyhedron, center, options: dict, title: str) -> str
         else:
             ax.text(0.5, 0.5, "no interior in this slice", ha="center", va="center", transform=ax.transAxes, fontsize=7)
         ax.plot([center[i]], [center[j]], marker="*", color="tab:red", markersize=10, label="command wrench")
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.yaxis.set_major_locator(MaxNLocator(4))
         ax.set_xlabel(LABELS[i])
         ax.set_ylabel(LABELS[j])
         ax.grid(alpha=0.3)
