@@ -265,7 +265,6 @@ def _polished_facets(Y: np.ndarray, R: np.ndarray, tol: Tolerances):
         Unit facet normals, ``G y <= b``; ``b`` is recomputed as the exact support over ``Y``.
     b : ndarray, shape (f,)
     """
-    r = Y.shape[1]
     K, h, W = _homogenized_slice(Y, R, tol)
     eqs = _slice_facets(K)
     # A facet a . k + b <= 0 of the slice is the cone facet phi . z <= 0 with phi = W a + b h, and

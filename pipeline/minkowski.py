@@ -36,7 +36,7 @@ from .tolerances import DEFAULT, Tolerances
 __all__ = ["polyhedron_edges", "edges_span", "minkowski_halfspaces", "MINKOWSKI_SUBSET_LIMIT"]
 
 #: Largest number of direction subsets :func:`minkowski_halfspaces` enumerates before declining.
-MINKOWSKI_SUBSET_LIMIT = 1_500_000
+MINKOWSKI_SUBSET_LIMIT = 30_000_000
 
 #: Two unit directions of one summand whose cosine exceeds 1 minus this are one direction.
 _PARALLEL = 1e-12

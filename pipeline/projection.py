@@ -454,7 +454,6 @@ def _complete(Q: np.ndarray, complete: int, tol: Tolerances) -> np.ndarray:
 def _ktuple_batch(N, d, A, T, k, tol: Tolerances):
     """The paper's procedure on a batch of k-tuples ``T`` (B, k); returns (normals, offsets, counts)."""
     n1 = N.shape[1]
-    n2 = A.shape[0]
     NT = N[T]  # (B, k, n1)
     # GS_n1: orthonormal Q of the tuple normals, then (for independent tuples only) the tangents
     # u_1..u_{n2-1} of the tuple's space S.

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline.config import build_parts, build_trajectory, contact_horizon, load_config
-from pipeline.contacts import (Perturbation, _Problem, contact_states, contact_states_along, enlarge_cavity,
-                               enumerate_combinations, linearise_contacts, offset_faces, perturbed_pose)
+from pipeline.contacts import (Perturbation, _Problem, contact_states, enlarge_cavity, enumerate_combinations,
+                               offset_faces, perturbed_pose)
 from pipeline.criticalpoints import CriticalPoint, _bvh, critical_points
 from pipeline.distance import point_triangle_distance, segment_segment_distance
 from pipeline.errors import InputError
@@ -337,7 +337,7 @@ def test_bad_arguments():
 
 
 def test_enlarged_cavity_moves_walls_only(square):
-    con, wide = square["con"], square["wide"]
+    con = square["con"]
     fc = extract_features(con)
     fw = square["fw"]
     axis = square["traj"].twist()[:3]

@@ -62,14 +62,13 @@ def test_edges_are_used_and_the_hull_is_the_fallback():
     region, stats = _project_block(P, A, DEFAULT)
     assert stats["facets"] == "edges"
     # Forced over the limit, the edge enumeration declines and the hull gives the same region.
-    from pipeline import minkowski
     blocks = []
     for i in range(5):
         G, h = P.normals[4 * i:4 * i + 4, 3 * i:3 * i + 3], P.offsets[4 * i:4 * i + 4]
         gen, edges = _edges_of(G, h)
         blocks.append((gen.mapped(A[:, 3 * i:3 * i + 3]), edges))
-    assert minkowski.minkowski_halfspaces(blocks, limit=10) is None
-    assert_same_region(minkowski.minkowski_halfspaces(blocks), region, 1e-9, what="direct call")
+    assert minkowski_halfspaces(blocks, limit=10) is None
+    assert_same_region(minkowski_halfspaces(blocks), region, 1e-9, what="direct call")
     hull, hull_stats = _project_block(P, A, DEFAULT, facets="hull")
     assert hull_stats["facets"] == "hull"
     assert_same_region(region, hull, 1e-6, what="edges vs hull")

@@ -3,7 +3,7 @@ import pytest
 
 from pipeline.errors import InputError
 from pipeline.paper import whitney_two_point
-from pipeline.statics import planar_quasi_statics_matrix, quasi_statics_matrix, skew
+from pipeline.statics import quasi_statics_matrix, skew
 
 
 def test_skew_is_the_cross_product(rng):
