@@ -59,7 +59,7 @@ from .doubledescription import (
 )
 from .errors import InputError, ProjectionError
 from .lp import solve_lp
-from .minkowski import edges_span, minkowski_halfspaces, polyhedron_edges
+from .minkowski import MINKOWSKI_SUBSET_LIMIT, edges_span, minkowski_halfspaces, polyhedron_edges
 from .polyhedron import Polyhedron, check_matrix, check_vector, merge_duplicates
 from .tolerances import DEFAULT, Tolerances
 
@@ -252,6 +252,10 @@ def _block_generators(N, d, E, e, tol: Tolerances):
 #: Intermediate Minkowski sums with more points than this are pruned to their extreme points.
 _PRUNE_ABOVE = 48
 
+#: The hull route refuses (ProjectionError) a partial sum of more points than this: beyond it
+#: the pruning's hulls in wrench space outgrow memory (twelve five-row contacts passed 16 GB).
+_HULL_POINT_LIMIT = 2_000_000
+
 
 def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None, facets: str = "auto"):
     """The block method; ``facets`` picks the sum's V-to-H: "edges" (:mod:`pipeline.minkowski`,
@@ -290,6 +294,13 @@ def _project_block(P: Polyhedron, A: np.ndarray, tol: Tolerances, blocks=None, f
     total = None
     for k, g in enumerate(images):
         pts = g.points - (g.points @ L.T) @ L if L.shape[0] else g.points
+        if total is not None and total.shape[0] * pts.shape[0] > _HULL_POINT_LIMIT:
+            raise ProjectionError(
+                f"the block projection's sum is too large for the hull route: {total.shape[0]} extreme points "
+                f"after {k} of {len(images)} contacts, times {pts.shape[0]} (limit {_HULL_POINT_LIMIT:,} points)"
+                + ("" if facets == "hull" else
+                   f", and the edge enumeration declined (more than {MINKOWSKI_SUBSET_LIMIT:,} direction subsets)")
+                + "; split the contacts or use fewer constraints per contact")
         total = pts if total is None else (total[:, None, :] + pts[None, :, :]).reshape(-1, n2)
         if total.shape[0] > 1 and (total.shape[0] > _PRUNE_ABOVE or k == len(images) - 1):
             total = prune_points(total, pointed, tol)

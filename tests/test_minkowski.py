@@ -122,3 +122,16 @@ def test_an_interval_is_one_edge():
     # it once dropped a facet of two-contact regions of the square peg (golden file).
     gen, edges = _edges_of([[1.0], [-1.0]], [50.0, -1.0])
     assert gen.points.shape[0] == 2 and edges.tolist() == [[0, 1]]
+
+
+def test_hull_route_refuses_a_sum_too_large_with_a_clear_error(monkeypatch):
+    import pipeline.projection as projection
+    from pipeline.errors import ProjectionError
+
+    P, A = random_contact_problem(np.random.default_rng(4), 4, 5, "peg")
+    monkeypatch.setattr(projection, "_HULL_POINT_LIMIT", 20)
+    pattern = r"too large for the hull route: \d+ extreme points after \d of 4 contacts, times \d+ \(limit 20 points\); split"
+    with pytest.raises(ProjectionError, match=pattern):
+        _project_block(P, A, DEFAULT, facets="hull")
+    region, stats = _project_block(P, A, DEFAULT)  # the edge enumeration does not need the points
+    assert stats["facets"] == "edges" and region.normals.shape[0] > 0
