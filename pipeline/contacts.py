@@ -634,6 +634,10 @@ class _Problem:
         self.pown = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
         self.piece_owner = np.array([j for j, _ in self.piece_keys], dtype=int)
         self.n_pieces = len(self.piece_keys)
+        # The rows are grouped by piece (pown is sorted): per-piece maxima by reduceat.
+        self._row_pieces, self._row_starts = np.unique(self.pown, return_index=True)
+        self._piece_rows = [np.flatnonzero(self.pown == q) for q in range(self.n_pieces)]
+        self._index_rows: dict = {}
         # Pieces that can never be within the margin cap: their gap stays above it over the box.
         gmin = self.g0 - np.abs(self.G) @ half + self.G @ center
         self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
@@ -649,15 +653,16 @@ class _Problem:
         relaxation the search branches on first: the gap, or ``inf`` when beside the patch at all.
         """
         g = self.g0 + self.G @ dq
-        out = g[self.piece_owner].copy()
+        out = g[self.piece_owner]
         if self.PV.shape[0]:
             outside = -(self.pv0 + self.PV @ dq)
             if exact:
-                np.maximum.at(out, self.pown, outside)
-                under = np.where(outside >= 0, -g[self.piece_owner][self.pown], -np.inf)
-                np.maximum.at(out, self.pown, under)
+                under = np.where(outside >= 0, -out[self.pown], -np.inf)
+                per_row = np.maximum(outside, under)
             else:
-                np.maximum.at(out, self.pown, np.where(outside >= 0, np.inf, -np.inf))
+                per_row = np.where(outside >= 0, np.inf, -np.inf)
+            pieces = self._row_pieces
+            out[pieces] = np.maximum(out[pieces], np.maximum.reduceat(per_row, self._row_starts))
         return out
 
     def enough(self, best_t):
@@ -731,7 +736,7 @@ class _Problem:
         j = self.piece_owner[q]
         g = self.g0[j] + self.G[j] @ dq
         options, slack = [(("open", -1),)], [g - t]
-        for r in np.flatnonzero(self.pown == q):
+        for r in self._piece_rows[q]:
             outside = -(self.pv0[r] + self.PV[r] @ dq)
             if exact:
                 options += [(("off", int(r)),), (("under", int(r)),)]
@@ -764,6 +769,13 @@ class _Problem:
             out = (np.ascontiguousarray(A.ravel()), np.full(n, -np.inf), np.ascontiguousarray(b, dtype=float),
                    np.arange(0, 7 * n, 7, dtype=np.int32), np.tile(np.arange(7, dtype=np.int32), n), owners)
             self._scaled_choices[key] = out
+        return out
+
+    def rowwise_index(self, m: int):
+        """Row starts and column indices of ``m`` dense rows of 7 columns (highspy row-wise), cached."""
+        out = self._index_rows.get(m)
+        if out is None:
+            out = self._index_rows[m] = (np.arange(0, 7 * m + 1, 7, dtype=np.int32), np.tile(np.arange(7, dtype=np.int32), m))
         return out
 
     def _scaled(self, A, b):
@@ -820,7 +832,6 @@ class _Problem:
         whether the node limit stopped the search.
         """
         members = tuple(members)
-        member_set = set(members)
         best_t, best_x = -np.inf, None
         piece_sets = itertools.product(*(range(len(self.contacts[j].pieces)) for j in members))
         # Heap keys: best first, nodes ordered by their parent's margin (an upper bound on theirs),
@@ -828,7 +839,7 @@ class _Problem:
         # the push counter alone (last pushed, first popped).
         heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}) for k, ps in enumerate(piece_sets)]
         counter = len(heap)
-        skip = np.array([j in member_set for j in self.piece_owner], dtype=bool) | self.always_open
+        skip = np.isin(self.piece_owner, members) | self.always_open
         nodes, root, branched = 0, -np.inf, set()
         model_key, model = None, None  # one incremental model at a time, per member-piece choice
         while heap and nodes < node_limit:
@@ -905,13 +916,13 @@ class _IncrementalLP:
         lp.row_lower_ = np.concatenate([np.full(b1.shape, -inf), b2])
         lp.row_upper_ = np.concatenate([b1, b2])
         lp.a_matrix_.format_ = self.highspy.MatrixFormat.kRowwise
-        lp.a_matrix_.start_ = np.arange(0, 7 * m + 1, 7, dtype=np.int32)
-        lp.a_matrix_.index_ = np.tile(np.arange(7, dtype=np.int32), m)
+        lp.a_matrix_.start_, lp.a_matrix_.index_ = prob.rowwise_index(m)
         lp.a_matrix_.value_ = A.ravel()
         self.h.clearSolver()
         self.h.passModel(lp)
         self.base = m
         self.applied = []  # [(key, owners)] of the choice rows in the model, in order
+        self._owners = None  # the owners of those rows, as an array
 
     def solve(self, choices):
         prob, h = self.prob, self.h
@@ -924,6 +935,7 @@ class _IncrementalLP:
         total = self.base + sum(len(o) for _, o in applied)
         if total > keep_rows:
             h.deleteRows(total - keep_rows, np.arange(keep_rows, total, dtype=np.int32))
+        changed = k < len(applied) or k < len(choices)
         del applied[k:]
         for key in choices[k:]:
             A, lower, b, starts, index, owners = prob.scaled_choice(*key)
@@ -932,7 +944,9 @@ class _IncrementalLP:
         prob.lps += 1
         h.run()
         status = h.getModelStatus()
-        owners = np.array([j for _, o in applied for j in o], dtype=int)
+        if changed or self._owners is None:
+            self._owners = np.array([j for _, o in applied for j in o], dtype=int)
+        owners = self._owners
         if status != self.highspy.HighsModelStatus.kOptimal:
             if status in (self.highspy.HighsModelStatus.kInfeasible,):
                 return LPResult("infeasible", None, np.inf), set(owners.tolist())
