@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from pipeline.doubledescription import Generators, generators_from_halfspaces
 from pipeline.minkowski import minkowski_halfspaces, polyhedron_edges
 from pipeline.polyhedron import Polyhedron
-from pipeline.projection import _project_block, project, verify_projection
+from pipeline.projection import _project_block, project, separable_blocks, verify_projection
 from pipeline.testing import assert_same_region, random_contact_problem
 from pipeline.tolerances import DEFAULT
 
@@ -135,3 +135,38 @@ def test_hull_route_refuses_a_sum_too_large_with_a_clear_error(monkeypatch):
         _project_block(P, A, DEFAULT, facets="hull")
     region, stats = _project_block(P, A, DEFAULT)  # the edge enumeration does not need the points
     assert stats["facets"] == "edges" and region.normals.shape[0] > 0
+
+
+def test_a_facet_of_a_real_two_contact_region_that_the_hull_routes_missed():
+    """AGH hexagonal peg, two contacts (saved from configs/agh_hexagonal.yaml, in the merge's
+    dimensionless coordinates). The edge route finds 7 facets; the hull route and lifted dd, 6.
+    The seventh is checked here by its definition, with neither route: its offset is the support
+    of the image (the sum over contacts of the largest value on cddlib's generators), and the
+    generators of the explicit sum that attain it span a 4-dimensional face of the 5-dimensional
+    region. Of 66 regions of the square and hexagonal pegs where the routes differed, 56 were such
+    missed facets; in one the edge route added a valid, tight but redundant row instead (docs)."""
+    data = np.load(__file__.replace("test_minkowski.py", "data/agh_hexagonal_two_contacts.npz"))
+    P = Polyhedron(data["N"], data["d"], data["E"], data["e"])
+    A = data["A"]
+    a, b = data["facet"][:6], data["facet"][6]
+    region, stats = _project_block(P, A, DEFAULT)
+    assert stats["facets"] == "edges" and region.eq_normals.shape[0] == 1
+    assert np.min(np.abs(region.normals - a).max(axis=1)) < 1e-9  # the facet is in the region
+    # The referee: each contact's generators from cddlib, then the explicit sum.
+    gens = []
+    for cols, rows, eq_rows in separable_blocks(P):
+        if rows.size == 0 and eq_rows.size == 0:
+            gens.append(Generators(np.zeros((1, 6)), np.zeros((0, 6)), A[:, cols].T))
+            continue
+        g = generators_from_halfspaces(P.normals[np.ix_(rows, cols)], P.offsets[rows],
+                                       P.eq_normals[np.ix_(eq_rows, cols)], P.eq_offsets[eq_rows])
+        gens.append(g.mapped(A[:, cols]))
+    for g in gens:  # the normal is bounded on every contact's set
+        assert np.all(np.abs(g.lines @ a) < 1e-9) and np.all(g.rays @ a < 1e-9)
+    support = sum(np.max(g.points @ a) for g in gens)
+    assert b == pytest.approx(support, abs=1e-9)
+    points = np.array([sum(c) for c in itertools.product(*[g.points for g in gens])])
+    on = points[np.abs(points @ a - support) <= 1e-9]
+    rays = np.vstack([g.rays for g in gens])
+    face = np.vstack([on - on[0], rays[np.abs(rays @ a) <= 1e-9], np.vstack([g.lines for g in gens])])
+    assert np.linalg.matrix_rank(face, 1e-7) == 4  # a facet of the 5-dimensional region
