@@ -29,6 +29,7 @@ __all__ = [
     "Generators",
     "generators_from_halfspaces",
     "halfspaces_from_generators",
+    "polyhedron_from_reduced",
     "prune_points",
     "ray_lineality",
     "recession_basis",
@@ -417,11 +418,33 @@ def halfspaces_from_generators(gen: Generators, tol: Tolerances = DEFAULT) -> Po
         R = R / np.linalg.norm(R, axis=1)[:, None]
     scale = max(1.0, float(np.abs(Y).max()) if Y.size else 1.0)
     G, b = _polished_facets(Y / scale, R, tol)
-    b = b * scale
+    return polyhedron_from_reduced(G, b * scale, B, x0, eq_space, tol)
+
+
+def polyhedron_from_reduced(G: np.ndarray, b: np.ndarray, B: np.ndarray, x0: np.ndarray, eq_space: np.ndarray,
+                            tol: Tolerances = DEFAULT, *, merge: bool = True) -> Polyhedron:
+    """The canonical polyhedron of facets ``G y <= b`` given in affine-hull coordinates.
+
+    Parameters
+    ----------
+    G : ndarray, shape (f, r)
+        Unit facet normals in the coordinates ``y = B (x - x0)``.
+    b : ndarray, shape (f,)
+    B : ndarray, shape (r, n)
+        Orthonormal rows spanning the directions of the affine hull.
+    x0 : ndarray, shape (n,)
+        A point of the affine hull.
+    eq_space : ndarray, shape (n - r - l, n)
+        Orthonormal rows of the directions the set does not extend in (neither ``B`` nor lines).
+    merge : bool
+        Merge duplicate rows (callers that merged them in the coordinates ``y`` already skip it).
+    """
+    n = B.shape[1]
     # Back to R^n: G (B (x - x0)) <= b  ->  (G B) x <= b + (G B) x0.
     Nn = G @ B
     dn = b + Nn @ x0
-    Nn, dn = merge_duplicates(Nn, dn, tol)
+    if merge:
+        Nn, dn = merge_duplicates(Nn, dn, tol)
     E, e = canonical_equalities(eq_space, eq_space @ x0, n, tol)
     order = np.lexsort(np.round(Nn, 9).T[::-1]) if Nn.shape[0] else np.zeros(0, dtype=int)
     return Polyhedron(Nn[order] if Nn.shape[0] else np.zeros((0, n)), dn[order] if Nn.shape[0] else np.zeros(0), E, e)

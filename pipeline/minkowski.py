@@ -29,8 +29,8 @@ import math
 
 import numpy as np
 
-from .doubledescription import Generators, _complement, _orth, recession_basis
-from .polyhedron import Polyhedron, canonical_equalities, merge_duplicates
+from .doubledescription import Generators, _complement, _orth, polyhedron_from_reduced, recession_basis
+from .polyhedron import merge_duplicates
 from .tolerances import DEFAULT, Tolerances
 
 __all__ = ["polyhedron_edges", "edges_span", "minkowski_halfspaces", "MINKOWSKI_SUBSET_LIMIT"]
@@ -344,9 +344,10 @@ def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKO
     -------
     Polyhedron or None
         The sum as :func:`~pipeline.doubledescription.halfspaces_from_generators` would give it
-        (unit normals, no redundant row, equalities for the affine hull); None when declined (more
-        subsets than ``limit``, or a sum of dimension below 2, which the hull-based conversion
-        handles directly).
+        (unit normals, facets only, equalities for the affine hull; on near-degenerate input a
+        valid, tight row through a face just short of a facet can remain, as the README's
+        projection section says); None when declined (more subsets than ``limit``, or a sum of
+        dimension below 2, which the hull-based conversion handles directly).
     """
     n = summands[0][0].points.shape[1]
     if recession is None:
@@ -390,7 +391,7 @@ def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKO
                 groups.append([(offset[i] + a, offset[i] + b)])
     n_edge_dirs = len(directions)
     D = np.vstack(directions + [R]) if directions or R.shape[0] else np.zeros((0, r))
-    if D.shape[0] < r - 1 or np.linalg.matrix_rank(D, _INDEPENDENT) < r:
+    if np.linalg.matrix_rank(D, _INDEPENDENT) < r:
         return None  # the edges do not span the sum's directions: leave it to the hull
     if math.comb(D.shape[0], r - 1) > limit:
         return None
@@ -399,7 +400,7 @@ def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKO
     Yall = np.vstack(Y)
     owner = np.repeat(np.arange(len(Y)), [y.shape[0] for y in Y])
     starts = offset[:-1]
-    found_U, found_h = [], []
+    found = []
     for U, sub, eps in _hyperplanes(D, R):
         if U.shape[0] == 0:
             continue
@@ -410,23 +411,15 @@ def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKO
         if n_edge_dirs:
             both = attained[:, pairs[:, 0]] & attained[:, pairs[:, 1]]
             in_face[:, :n_edge_dirs] = np.logical_or.reduceat(both, group_starts, axis=1)
-        valid = np.all(np.take_along_axis(in_face, sub, axis=1), axis=1)
-        found_U.append(U[valid])
-        found_h.append(best[valid].sum(axis=1))
-    G = np.vstack(found_U) if found_U else np.zeros((0, r))
-    b = np.concatenate(found_h) if found_h else np.zeros(0)
+        found.append(U[np.all(np.take_along_axis(in_face, sub, axis=1), axis=1)])
+    G = np.vstack(found) if found else np.zeros((0, r))
     if G.shape[0] == 0:
         return None
-    # One hyperplane can be spanned by several subsets; identical ones go first, cheaply.
+    # One hyperplane can be spanned by several subsets; identical ones go first, cheaply. The
+    # offsets are the exact support values of the normals kept.
     keys = np.ascontiguousarray(np.round(G, 10) + 0.0).view(np.dtype((np.void, G.itemsize * r)))[:, 0]
     _, first = np.unique(keys, return_index=True)
     first.sort()
-    G, b = merge_duplicates(G[first], b[first], tol)
+    G, _ = merge_duplicates(G[first], np.zeros(first.size), tol)
     b = sum((y @ G.T).max(axis=0) for y in Y) * scale
-    # Back to R^n: G (B (x - x0)) <= b  ->  (G B) x <= b + (G B) x0.
-    Nn = G @ B
-    dn = b + Nn @ x0
-    eq_space = _complement(np.vstack([L, B]), n, tol)
-    E, e = canonical_equalities(eq_space, eq_space @ x0, n, tol)
-    order = np.lexsort(np.round(Nn, 9).T[::-1])
-    return Polyhedron(Nn[order], dn[order], E, e)
+    return polyhedron_from_reduced(G, b, B, x0, _complement(np.vstack([L, B]), n, tol), tol, merge=False)
