@@ -94,9 +94,15 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend
     # Round-off in a computed objective (e.g. a^T A for a direction orthogonal to range(A)) can
     # leave entries of 1e-17; HiGHS then sometimes stops with status "Not Set".
     c = np.where(np.abs(c) < 1e-13, 0.0, c)
-    for method in ("highs", "highs-ipm", "highs-ds"):  # retry with the other HiGHS solvers
+    # Retry with HiGHS's other solvers, then without presolve: on a region with two rows 1e-7
+    # from parallel and the objective along one of them, every solver with presolve stopped with
+    # "Not Set" while the interior point method without presolve solved it.
+    attempts = [("highs", {}), ("highs-ipm", {}), ("highs-ds", {}),
+                ("highs-ipm", {"presolve": False}), ("highs-ds", {"presolve": False})]
+    for method, options in attempts:
         try:
-            res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method=method)
+            res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method=method,
+                          options=options)
         except ValueError as exc:  # scipy's shape and value checks
             raise BackendError(f"HiGHS rejected the linear program: {exc}") from exc
         if res.status in (0, 2, 3):

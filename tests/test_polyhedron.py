@@ -194,3 +194,17 @@ def test_merge_duplicates_small_path_matches_the_k_d_tree_path(seed, monkeypatch
     large = poly.merge_duplicates(rows, d)
     assert small[0].shape[0] == large[0].shape[0] == 12
     assert np.array_equal(small[0], large[0]) and np.array_equal(small[1], large[1])
+
+
+def test_support_where_every_presolving_highs_solver_stopped():
+    """A region of the AGH hexagonal peg (edge route) with two rows 1e-7 from parallel, asked
+    for its support along one of them: HiGHS's simplex and interior point solvers with presolve
+    all stopped with status "Not Set" (a BackendError before); without presolve the interior
+    point method solves it. The support is that row's offset: an upper bound by the row itself,
+    and attained, since the row is a facet."""
+    data = np.load(Path(__file__).resolve().parent / "data" / "support_not_set.npz")
+    region = Polyhedron(data["N"], data["d"])
+    c = data["c"]
+    row = int(np.argmin(np.abs(region.normals - c).max(axis=1)))
+    assert np.abs(region.normals[row] - c).max() < 1e-12
+    assert region.support(c) == pytest.approx(region.offsets[row], abs=1e-6)
