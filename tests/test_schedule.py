@@ -246,10 +246,14 @@ def test_closest_to_a_nominal_wrench_keeps_the_margin():
         ScheduleOptions(nominal_margin=-1.0)
 
 
-def test_greedy_witness_shortcut_keeps_what_one_program_per_step_keeps():
+def test_greedy_witness_shortcut_keeps_what_one_program_per_step_keeps(monkeypatch):
     """_greedy_consistent skips the emptiness program when the last witness lies in the next
     region; the kept regions and the first conflict equal those of one program per step."""
     from pipeline.schedule import _greedy_consistent
+
+    programs = []
+    witness = Polyhedron.witness
+    monkeypatch.setattr(Polyhedron, "witness", lambda self, tol=DEFAULT_TOL: programs.append(1) or witness(self, tol))
 
     rng = np.random.default_rng(5)
     regions = []
@@ -258,6 +262,7 @@ def test_greedy_witness_shortcut_keeps_what_one_program_per_step_keeps():
         regions.append(_box_region(k, c - 1.0, c + 1.0))
     local = {r.index: r.region for r in regions}
     kept, first = _greedy_consistent(regions, local, DEFAULT_TOL)
+    assert len(programs) < len(regions) // 2  # the shortcut took most steps
     plain_kept, plain_first = [], None
     for r in regions:
         from pipeline.schedule import intersect_regions
