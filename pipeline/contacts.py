@@ -636,7 +636,8 @@ class _Problem:
         self.n_pieces = len(self.piece_keys)
         # The rows are grouped by piece (pown is sorted): per-piece maxima by reduceat.
         self._row_pieces, self._row_starts = np.unique(self.pown, return_index=True)
-        self._piece_rows = [np.flatnonzero(self.pown == q) for q in range(self.n_pieces)]
+        bounds = np.searchsorted(self.pown, np.arange(self.n_pieces + 1))
+        self._piece_rows = [np.arange(bounds[q], bounds[q + 1]) for q in range(self.n_pieces)]
         self._index_rows: dict = {}
         # Pieces that can never be within the margin cap: their gap stays above it over the box.
         gmin = self.g0 - np.abs(self.G) @ half + self.G @ center
@@ -766,8 +767,9 @@ class _Problem:
             A, b, owners = self._choice_rows(q, choice)
             A, b = self._scaled(A, b)
             n = A.shape[0]
+            starts, index = self.rowwise_index(n)
             out = (np.ascontiguousarray(A.ravel()), np.full(n, -np.inf), np.ascontiguousarray(b, dtype=float),
-                   np.arange(0, 7 * n, 7, dtype=np.int32), np.tile(np.arange(7, dtype=np.int32), n), owners)
+                   starts[:-1], index, owners)
             self._scaled_choices[key] = out
         return out
 
