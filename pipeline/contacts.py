@@ -597,6 +597,8 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
 
 NODE_LIMIT = 1000
+DIVE = True
+DIVE_MISSES = 3
 """Branch-and-bound nodes per set; a set that reaches it is reported as undecided."""
 
 
@@ -634,6 +636,13 @@ class _Problem:
         self.pown = np.concatenate(owner) if owner else np.zeros(0, dtype=int)
         self.piece_owner = np.array([j for j, _ in self.piece_keys], dtype=int)
         self.n_pieces = len(self.piece_keys)
+        # Pieces of candidates along one line against one face (the guards of a parallel edge
+        # pair) form a group, which the depth-first search dives through at once.
+        groups = {}
+        owner_group = np.array([groups.setdefault((c.pair.kind, c.pair.insertor, c.pair.container,
+                                                   tuple(np.round(c.normal, 9))), j)
+                                for j, c in enumerate(contacts)], dtype=int)
+        self.piece_group = owner_group[self.piece_owner] if self.n_pieces else np.zeros(0, dtype=int)
         # The rows are grouped by piece (pown is sorted): per-piece maxima by reduceat.
         self._row_pieces, self._row_starts = np.unique(self.pown, return_index=True)
         bounds = np.searchsorted(self.pown, np.arange(self.n_pieces + 1))
@@ -749,12 +758,16 @@ class _Problem:
 
     def scaled_member(self, j, piece):
         """Candidate ``j``'s rows as a member closed on patch piece ``piece``, scaled
-        (:meth:`_scaled`): ``(A_ub, b_ub, A_eq, b_eq)``, computed once."""
+        (:meth:`_scaled`) and laid out for highspy (row-wise values, row lower and upper
+        bounds: its inequalities, then its gap row as an equality), computed once."""
         key = (j, piece)
         out = self._scaled_members.get(key)
         if out is None:
             A_ub, b_ub, _, A_eq, b_eq = self._rows((j,), {j: piece}, [])
-            out = self._scaled_members[key] = self._scaled(A_ub, b_ub) + self._scaled(A_eq, b_eq)
+            (A1, b1), (A2, b2) = self._scaled(A_ub, b_ub), self._scaled(A_eq, b_eq)
+            out = self._scaled_members[key] = (np.concatenate([A1.ravel(), A2.ravel()]),
+                                               np.concatenate([np.full(b1.shape, -np.inf), b2]),
+                                               np.concatenate([b1, b2]))
         return out
 
     def scaled_choice(self, q, choice):
@@ -791,7 +804,19 @@ class _Problem:
         return [(-1.0, 1.0) if h > 0 else (0.0, 0.0) for h in self.half] + [(-self.cap / self.scale, self.cap / self.scale)]
 
     def _unscale(self, z):
-        return np.concatenate([self.center + self.half * z[:6], [self.scale * z[6]]])
+        if getattr(self, "_unscale_ab", None) is None:
+            self._unscale_ab = (np.concatenate([self.center, [0.0]]), np.concatenate([self.half, [self.scale]]))
+        a, b = self._unscale_ab
+        return a + b * np.asarray(z, dtype=float)
+
+    def model_columns(self):
+        """Cost, lower and upper bounds of the scaled variables z = (dq, t), for highspy, cached."""
+        if getattr(self, "_columns", None) is None:
+            bounds = np.array(self._bounds())
+            cost = np.zeros(7)
+            cost[6] = -1.0
+            self._columns = (cost, np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(bounds[:, 1]))
+        return self._columns
 
     def solve(self, members, member_piece, choices):
         """Max margin LP from scratch. ``choices``: sequence of (piece, options), the options a
@@ -812,7 +837,7 @@ class _Problem:
         return LPResult("optimal", x, -x[6]), set(int(j) for j in owners[keep])
 
 
-    def best_margin(self, members, node_limit: int = NODE_LIMIT, *, maximise: bool = False):
+    def best_margin(self, members, node_limit: int = NODE_LIMIT, *, maximise: bool = False, hint=None):
         """Branch and bound over member pieces and the open-by-margin disjunctions.
 
         Nodes whose bound is not above ``self.tol`` are never branched, so a set is possible
@@ -832,20 +857,28 @@ class _Problem:
         constraints took part (branched on, with a nonzero multiplier or in an infeasible
         program): a superset that adds none of them cannot have a larger margin; ``limited``,
         whether the node limit stopped the search.
+
+        ``hint``: the choices of a leaf of a subset (``self.leaf`` after its search), tried as a
+        dive from the root (depth first only). The leaf found is kept in ``self.leaf``.
         """
         members = tuple(members)
         best_t, best_x = -np.inf, None
+        self.leaf = None
         piece_sets = itertools.product(*(range(len(self.contacts[j].pieces)) for j in members))
         # Heap keys: best first, nodes ordered by their parent's margin (an upper bound on theirs),
         # so the first node whose solution keeps every disjunction is optimal; depth first, by
         # the push counter alone (last pushed, first popped).
-        heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}) for k, ps in enumerate(piece_sets)]
+        heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}, False, False)
+                for k, ps in enumerate(piece_sets)]
         counter = len(heap)
-        skip = np.isin(self.piece_owner, members) | self.always_open
+        diving, misses = DIVE and not maximise, 0
+        is_member = np.zeros(self.K, dtype=bool)
+        is_member[list(members)] = True
+        skip = is_member[self.piece_owner] | self.always_open
         nodes, root, branched = 0, -np.inf, set()
         model_key, model = None, None  # one incremental model at a time, per member-piece choice
         while heap and nodes < node_limit:
-            bound, _, member_piece, choices = heapq.heappop(heap)
+            bound, _, member_piece, choices, dived, is_dive = heapq.heappop(heap)
             if maximise and -bound <= self.enough(best_t):
                 heap = []
                 break
@@ -857,7 +890,16 @@ class _Problem:
                 res, active = model.solve(choices.items())
             else:
                 res, active = self.solve(members, member_piece, choices.items())
-            branched |= active
+            if dived and (not res.optimal or res.x[6] <= self.tol):
+                misses += 1
+                if is_dive or misses > DIVE_MISSES:
+                    # A failed dive: back to the plain search, which never dives again here.
+                    diving = False
+                    heap = [e for e in heap if not e[4]]
+                    heapq.heapify(heap)
+                    continue
+            if not dived:
+                branched |= active
             if not res.optimal:
                 continue
             t, dq = float(res.x[6]), res.x[:6]
@@ -869,7 +911,7 @@ class _Problem:
             # at its leaves, on the exact condition of a piece that is beside its patch by less
             # than t with its gap under t (off by t, or t under the plane; a point that close to
             # a patch's boundary is not open by t).
-            q, refine = -1, False
+            q, refine, violation = -1, False, None
             for exact in (False, True):
                 violation = t - self.openness(dq, exact) - self.tol * 1e-3
                 violation[skip] = -np.inf
@@ -882,16 +924,37 @@ class _Problem:
                     break
             if q < 0:
                 best_t, best_x = t, dq
+                self.leaf = choices
                 if not maximise:
                     heap = []
                     break
                 continue
-            branched.add(int(self.piece_owner[q]))
+            if not dived:
+                branched.add(int(self.piece_owner[q]))
             for option in reversed(self._options(q, dq, t, refine)):  # the most promising pops first
                 counter += 1
                 heapq.heappush(heap, (-t if maximise else 0.0, -counter, member_piece,
-                                      {**choices, q: choices.get(q, ()) + option}))
+                                      {**choices, q: choices.get(q, ()) + option}, dived, False))
+            many = np.flatnonzero((violation > 0) & (self.piece_group == self.piece_group[q])) if diving else ()
+            if diving and hint and not choices:
+                dive = {k: c for k, c in hint.items() if not skip[k]}
+                if dive:
+                    counter += 1
+                    heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True))
+            elif len(many) > 1:
+                # Dive: one node that takes the most promising option of every violated piece
+                # at once, popped first. It restricts the first child above, so the plain
+                # search it shortcuts is still there: when a dive fails, its nodes are dropped,
+                # and the plain search (and the non-members it reports) is the one without dives.
+                dive = dict(choices)
+                for k in many.tolist():
+                    dive[k] = choices.get(k, ()) + self._options(k, dq, t, refine)[0]
+                counter += 1
+                heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True))
         return best_t, best_x, root, branched, bool(heap)
+
+
+_CONTINUOUS = np.zeros(7, dtype=np.int32)  # highspy's integrality codes of the 7 columns
 
 
 class _IncrementalLP:
@@ -902,64 +965,56 @@ class _IncrementalLP:
         self.highspy, self.h = prob.incremental_solver()
         self.prob, self.members, self.member_piece = prob, members, member_piece
         parts = [prob.scaled_member(j, member_piece[j]) for j in members]
-        A1 = np.vstack([q[0] for q in parts])
-        b1 = np.concatenate([q[1] for q in parts])
-        A2 = np.vstack([q[2] for q in parts])
-        b2 = np.concatenate([q[3] for q in parts])
-        inf = self.highspy.kHighsInf
-        A = np.vstack([A1, A2])
-        lp = self.highspy.HighsLp()
-        m = A.shape[0]
-        lp.num_col_, lp.num_row_ = 7, m
-        cost = np.zeros(7)
-        cost[6] = -1.0
-        bounds = np.array(prob._bounds())
-        lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, bounds[:, 0], bounds[:, 1]
-        lp.row_lower_ = np.concatenate([np.full(b1.shape, -inf), b2])
-        lp.row_upper_ = np.concatenate([b1, b2])
-        lp.a_matrix_.format_ = self.highspy.MatrixFormat.kRowwise
-        lp.a_matrix_.start_, lp.a_matrix_.index_ = prob.rowwise_index(m)
-        lp.a_matrix_.value_ = A.ravel()
+        if len(parts) == 1:
+            values, lower, upper = parts[0]
+        else:
+            values, lower, upper = (np.concatenate([q[k] for q in parts]) for k in range(3))
+        m = lower.size
+        starts, index = prob.rowwise_index(m)
+        cost, col_lower, col_upper = prob.model_columns()
         self.h.clearSolver()
-        self.h.passModel(lp)
+        self.h.passModel(7, m, 7 * m, int(self.highspy.MatrixFormat.kRowwise), int(self.highspy.ObjSense.kMinimize),
+                         0.0, cost, col_lower, col_upper, lower, upper, starts[:m], index, values,
+                         _CONTINUOUS)
         self.base = m
         self.applied = []  # [(key, owners)] of the choice rows in the model, in order
-        self._owners = None  # the owners of those rows, as an array
+        self.counts = [0]  # cumulative numbers of choice rows in the model, per applied key
+        self.owners = []  # the owners of those rows
 
     def solve(self, choices):
         prob, h = self.prob, self.h
         choices = list(choices)
-        applied = self.applied
-        k = 0
-        while k < min(len(choices), len(applied)) and applied[k][0] == choices[k]:
+        applied, counts = self.applied, self.counts
+        k, n = 0, min(len(choices), len(applied))
+        while k < n and applied[k][0] == choices[k]:
             k += 1
-        keep_rows = self.base + sum(len(o) for _, o in applied[:k])
-        total = self.base + sum(len(o) for _, o in applied)
+        keep_rows, total = self.base + counts[k], self.base + counts[-1]
         if total > keep_rows:
             h.deleteRows(total - keep_rows, np.arange(keep_rows, total, dtype=np.int32))
-        changed = k < len(applied) or k < len(choices)
-        del applied[k:]
+            del self.owners[counts[k]:]
+        del applied[k:], counts[k + 1:]
         for key in choices[k:]:
             A, lower, b, starts, index, owners = prob.scaled_choice(*key)
             h.addRows(b.size, lower, b, A.size, starts, index, A)
             applied.append((key, owners))
+            counts.append(counts[-1] + len(owners))
+            self.owners += owners
         prob.lps += 1
         h.run()
         status = h.getModelStatus()
-        if changed or self._owners is None:
-            self._owners = np.array([j for _, o in applied for j in o], dtype=int)
-        owners = self._owners
         if status != self.highspy.HighsModelStatus.kOptimal:
-            if status in (self.highspy.HighsModelStatus.kInfeasible,):
-                return LPResult("infeasible", None, np.inf), set(owners.tolist())
+            if status == self.highspy.HighsModelStatus.kInfeasible:
+                return LPResult("infeasible", None, np.inf), set(self.owners)
             # Anything else: solve this node from scratch through the checked path.
             return prob.solve(self.members, self.member_piece, choices)
         sol = h.getSolution()
-        z = np.asarray(sol.col_value, dtype=float)
-        duals = np.abs(np.asarray(sol.row_dual, dtype=float)[self.base:])
-        active = owners[duals > 1e-12] if duals.size == owners.size else owners
-        x = prob._unscale(z)
-        return LPResult("optimal", x, -x[6]), set(active.tolist())
+        x = prob._unscale(sol.col_value)
+        if not self.owners:
+            return LPResult("optimal", x, -x[6]), set()
+        duals = np.asarray(sol.row_dual, dtype=float)[self.base:]
+        if duals.size != len(self.owners):
+            return LPResult("optimal", x, -x[6]), set(self.owners)
+        return LPResult("optimal", x, -x[6]), {self.owners[i] for i in np.flatnonzero(np.abs(duals) > 1e-12).tolist()}
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
@@ -1009,6 +1064,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     found = []
     dead = set()  # sets whose margin is not positive even without non-member constraints
     level = {(j,) for j in range(K)}
+    hints = {}  # set -> the leaf choices of a possible subset, tried first
     examined = closable = cut = 0
     undecided_sets = []
     for size in range(1, int(max_size) + 2):
@@ -1016,6 +1072,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             cut = len(level)
             break
         children = set()
+        nxt_hints = {}
         todo = sorted(level)
         for n_done, members in enumerate(todo):
             if time_limit is not None and time.perf_counter() - start > time_limit:
@@ -1027,7 +1084,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                             for sub in itertools.combinations(members, r)):
                 continue
             examined += 1
-            t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise)
+            t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise, hint=hints.pop(members, None))
             if limited and t <= prob.tol:
                 undecided_sets.append(members)
             if root <= prob.tol:  # no superset can do better than the members alone
@@ -1041,10 +1098,14 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                 allowed = range(K)
             else:
                 allowed = branched
-            children.update(tuple(sorted(members + (j,))) for j in allowed if j < K and j not in members)
+            new = [tuple(sorted(members + (j,))) for j in allowed if j < K and j not in members]
+            children.update(new)
+            if t > prob.tol and prob.leaf:
+                for child in new:
+                    nxt_hints.setdefault(child, prob.leaf)
         if stopped:
             break
-        level = children
+        level, hints = children, nxt_hints
         if not level:
             break
     found.sort(key=lambda c: (c.size, c.contacts))
