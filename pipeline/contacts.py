@@ -72,6 +72,15 @@ __all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates"
            "contact_graph"]
 
 
+def _cross(a, b):
+    """``np.cross`` over the last axis (length 3), broadcast, without its axis bookkeeping
+    (which costs more than the product on the small arrays here)."""
+    a, b = np.asarray(a), np.asarray(b)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _unit(v):
     v = np.asarray(v, dtype=float)
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
@@ -316,7 +325,7 @@ def offset_faces(part: Part, features: Features, amounts) -> tuple[Part, Feature
     # Offsets: area-weighted mean over each face's triangles of n . (triangle centroid).
     tri = V[part.faces]
     centroids = tri.mean(axis=1)
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = 0.5 * np.linalg.norm(_cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     tf = features.triangle_face
     num = np.bincount(tf, weights=area * np.einsum("ij,ij->i", n[tf], centroids), minlength=n.shape[0])
     offsets = num / np.bincount(tf, weights=area, minlength=n.shape[0])
@@ -329,7 +338,7 @@ def offset_faces(part: Part, features: Features, amounts) -> tuple[Part, Feature
 def _interior_direction(normal, other_normal, edge_dir):
     """Unit direction in a face, perpendicular to an edge, pointing away from the edge into the
     face (convex edge: away from the other face's outward side)."""
-    t = _unit(np.cross(normal, edge_dir))
+    t = _unit(_cross(normal, edge_dir))
     return np.where((np.einsum("...i,...i->...", t, other_normal) > 0)[..., None], -t, t)
 
 
@@ -347,7 +356,7 @@ def _pieces(y, n, coords, loops, radius, p, moving: bool, tol: Tolerances):
     keep = length > 0
     a, b, d, length, loops = a[keep], b[keep], d[keep], length[keep], loops[keep]
     dirs = d / length[:, None]
-    m = np.cross(n, dirs)  # in-plane, pointing into the face
+    m = _cross(n, dirs)  # in-plane, pointing into the face
     yp = y - np.dot(y - a[0], n) * n  # projection on the face plane
     # Distance from the projected point to each boundary segment.
     u = np.clip(np.einsum("ij,ij->i", yp - a, dirs), 0, length)
@@ -355,9 +364,9 @@ def _pieces(y, n, coords, loops, radius, p, moving: bool, tol: Tolerances):
     near = np.flatnonzero(dist <= radius)
     value = np.einsum("ij,ij->i", m, y - a)
     if moving:
-        grad = np.hstack([-m, np.cross(m, y - p)])
+        grad = np.hstack([-m, _cross(m, y - p)])
     else:
-        grad = np.hstack([m, np.cross(y - p, m)])
+        grad = np.hstack([m, _cross(y - p, m)])
     if near.size == 0:
         return None
     # Reflex corners among the near edges: edge i ends where edge j starts and turns clockwise.
@@ -365,7 +374,7 @@ def _pieces(y, n, coords, loops, radius, p, moving: bool, tol: Tolerances):
     reflex = []
     for i in near:
         j = starts.get(int(loops[i, 1]))
-        if j is not None and j != i and np.dot(np.cross(dirs[i], dirs[j]), n) < -tol.parallel:
+        if j is not None and j != i and np.dot(_cross(dirs[i], dirs[j]), n) < -tol.parallel:
             reflex.append((int(i), int(j)))
     pieces = [set(int(k) for k in near)]
     for i, j in reflex[:3]:  # more than three reflex corners within reach: keep the first three
@@ -448,7 +457,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
         return np.array(out, dtype=int)
 
     def sliding(x, n):
-        vel = twist[:3] + np.cross(twist[3:], x - p)
+        vel = twist[:3] + _cross(twist[3:], x - p)
         tangential = vel - np.dot(vel, n) * n
         norm = np.linalg.norm(tangential)
         if norm <= 1e-9 * max(np.linalg.norm(vel), 1e-300):
@@ -457,7 +466,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
 
     def make(pair, x, n, g0, pieces, app):
         contacts.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, sliding(x, n), float(g0),
-                                np.concatenate([n, np.cross(x - p, n)]), tuple(pieces), app))
+                                np.concatenate([n, _cross(x - p, n)]), tuple(pieces), app))
 
     edge_edge = []
     for pair in critical_point.pairs:
@@ -471,7 +480,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                 excluded.append(Excluded(pair, "the vertex is off the face by more than the perturbation's reach"))
                 continue
             e = PI[neighbours(fi, slot_i, v)] - x
-            app = (np.hstack([np.zeros_like(e), np.cross(e, n)]), e @ n)
+            app = (np.hstack([np.zeros_like(e), _cross(e, n)]), e @ n)
             make(pair, x, n, g0, pieces, app)
         elif pair.kind == "face-vertex":
             F, w = pair.insertor, pair.container
@@ -486,7 +495,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                 excluded.append(Excluded(pair, "the vertex is off the insertor face by more than the perturbation's reach"))
                 continue
             e = CV[neighbours(fc, slot_c, w)] - x
-            app = (np.hstack([np.zeros_like(e), np.cross(e, n)]), -(e @ n))
+            app = (np.hstack([np.zeros_like(e), _cross(e, n)]), -(e @ n))
             make(pair, x, n, g0, pieces, app)
         else:
             E, G = pair.insertor, pair.container
@@ -496,7 +505,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             a1, b1 = PI[fi.edges[E]]
             a2, b2 = CV[fc.edges[G]]
             e, f = b1 - a1, b2 - a2
-            if np.linalg.norm(np.cross(_unit(e), _unit(f))) < tol.parallel:
+            if np.linalg.norm(_cross(_unit(e), _unit(f))) < tol.parallel:
                 excluded.append(Excluded(pair, "parallel edges: a line contact, not a point-contact candidate; "
                                                "guarded against penetration by points along the edge"))
                 # A slight rotation makes the edges cross, with the crossing anywhere along them
@@ -511,7 +520,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                         pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol)
                         if pieces is not None:
                             guards.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, None, float(n @ x - fc.face_offsets[F]),
-                                                  np.concatenate([n, np.cross(x - p, n)]), tuple(pieces),
+                                                  np.concatenate([n, _cross(x - p, n)]), tuple(pieces),
                                                   (np.zeros((0, 6)), np.zeros(0))))
                 continue
             edge_edge.append((pair, a1, e, a2, f))
@@ -556,7 +565,7 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
     nc = fc.face_normals[fc.edge_faces[G]]
     ti = np.stack([_interior_direction(ni[:, 0], ni[:, 1], ed), _interior_direction(ni[:, 1], ni[:, 0], ed)], axis=1)
     sc = np.stack([_interior_direction(nc[:, 0], nc[:, 1], fd), _interior_direction(nc[:, 1], nc[:, 0], fd)], axis=1)
-    n0 = _unit(np.cross(e, f))
+    n0 = _unit(_cross(e, f))
     score = -np.einsum("ki,ki->k", n0, sc.sum(axis=1)) + np.einsum("ki,ki->k", n0, ti.sum(axis=1))
     sign = np.where(score >= 0, 1.0, -1.0)
 
@@ -565,16 +574,16 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
     def fun(dq):
         dp, dw = dq[:, :3], dq[:, 3:]
-        A1 = a1 + dp + np.cross(dw, a1 - p)
-        Ee = e + np.cross(dw, e)
+        A1 = a1 + dp + _cross(dw, a1 - p)
+        Ee = e + _cross(dw, e)
         r = A1 - a2
         AA, BB, CC, DD, EE = dot(Ee, Ee), dot(Ee, f), dot(f, f), dot(r, Ee), dot(r, f)
         den = AA * CC - BB * BB
         u = (BB * EE - CC * DD) / den
         v = (AA * EE - BB * DD) / den
-        nv = np.cross(Ee, f)
+        nv = _cross(Ee, f)
         nn = sign[:, None] * nv / np.sqrt(dot(nv, nv))[:, None]
-        T = ti + np.cross(dw[:, None, :], ti)
+        T = ti + _cross(dw[:, None, :], ti)
         return np.concatenate([
             np.stack([u * le, (1 - u) * le, v * lf, (1 - v) * lf], axis=1),
             le[:, None] * np.einsum("ki,kji->kj", nn, T),
@@ -598,7 +607,13 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
 NODE_LIMIT = 1000
 DIVE = True
-DIVE_MISSES = 3
+"""Depth-first searches dive (:meth:`_Problem.best_margin`)."""
+DIVE_MISSES = 2
+"""Failed nodes inside a dive's subtree after which the search gives the dive up."""
+BATCH_PENALTY = 1e3
+"""Cost per unit of a gap equality's slack in :meth:`_Problem.batch_roots` (scaled units)."""
+BATCH_SIZE = 256
+"""Sets per program of :meth:`_Problem.batch_roots`."""
 """Branch-and-bound nodes per set; a set that reaches it is reported as undecided."""
 
 
@@ -809,6 +824,80 @@ class _Problem:
         a, b = self._unscale_ab
         return a + b * np.asarray(z, dtype=float)
 
+    def batch_roots(self, sets) -> np.ndarray:
+        """Root margins of many sets (their members closed, non-members ignored), scaled by
+        ``1 / self.scale``, from one program: the sets' root programs side by side, each in
+        columns of its own, so the joint maximum of their sum is each one's maximum.
+
+        A set whose members cannot close (an infeasible root) would make the joint program
+        infeasible, so each gap equality gets two nonnegative slack columns costing
+        ``BATCH_PENALTY`` per unit, and ``t`` has no lower bound. A block that ends with its
+        slacks at zero is at its own maximum: any feasible point of its program is a point of
+        the relaxed one with zero slack, so it cannot have a larger ``t``. Blocks with nonzero
+        slack are returned as NaN (undecided: their set is searched on its own), as is every
+        set with a member of several patch pieces.
+
+        Parameters
+        ----------
+        sets : sequence of tuple of int
+
+        Returns
+        -------
+        (ndarray (len(sets),), ndarray (len(sets), 7))
+            The margins (scaled, NaN when undecided) and the maximisers ``(dq, t)`` (metres and
+            radians, NaN when undecided).
+        """
+        out = np.full(len(sets), np.nan)
+        X = np.full((len(sets), 7), np.nan)
+        blocks = [k for k, m in enumerate(sets) if all(len(self.contacts[j].pieces) == 1 for j in m)]
+        if not blocks:
+            return out, X
+        vals, lows, ups, rows_of = [], [], [], []
+        for k in blocks:
+            parts = [self.scaled_member(j, 0) for j in sets[k]]
+            vals.append(np.concatenate([q[0] for q in parts]))
+            lows.append(np.concatenate([q[1] for q in parts]))
+            ups.append(np.concatenate([q[2] for q in parts]))
+            rows_of.append(lows[-1].size)
+        nb = len(blocks)
+        rows_of = np.array(rows_of)
+        m = int(rows_of.sum())
+        lower, upper = np.concatenate(lows), np.concatenate(ups)
+        block_of_row = np.repeat(np.arange(nb), rows_of)
+        # The z columns: 7 per block, row-major entries as in scaled_member.
+        z_cols = (7 * block_of_row)[:, None] + np.arange(7)[None, :]
+        eq = np.flatnonzero(np.isfinite(lower))
+        n_eq = eq.size
+        ncol = 7 * nb + 2 * n_eq
+        from scipy.sparse import coo_matrix
+
+        r = np.concatenate([np.repeat(np.arange(m), 7), eq, eq])
+        c = np.concatenate([z_cols.ravel(), 7 * nb + np.arange(n_eq), 7 * nb + n_eq + np.arange(n_eq)])
+        v = np.concatenate([np.concatenate(vals), np.ones(n_eq), -np.ones(n_eq)])
+        A = coo_matrix((v, (r, c)), shape=(m, ncol)).tocsc()
+        cost0, lo0, hi0 = self.model_columns()
+        cost = np.concatenate([np.tile(cost0, nb), np.full(2 * n_eq, BATCH_PENALTY)])
+        lo = np.concatenate([np.tile(np.concatenate([lo0[:6], [-np.inf]]), nb), np.zeros(2 * n_eq)])
+        hi = np.concatenate([np.tile(hi0, nb), np.full(2 * n_eq, np.inf)])
+        highspy, h = self.incremental_solver()
+        h.clearSolver()
+        h.passModel(int(ncol), int(m), int(A.nnz), int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize),
+                    0.0, cost, lo, hi, lower, upper, A.indptr[:-1].astype(np.int32), A.indices.astype(np.int32),
+                    A.data.astype(float), np.zeros(ncol, dtype=np.int32))
+        self.lps += 1
+        h.run()
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return out, X
+        x = np.asarray(h.getSolution().col_value, dtype=float)
+        z = x[:7 * nb].reshape(nb, 7)
+        slack = np.zeros(nb)
+        np.add.at(slack, block_of_row[eq], x[7 * nb:7 * nb + n_eq] + x[7 * nb + n_eq:])
+        ok = slack <= 1e-9
+        idx = np.array(blocks)[ok]
+        out[idx] = z[ok, 6]
+        X[idx] = self._unscale(z[ok])
+        return out, X
+
     def model_columns(self):
         """Cost, lower and upper bounds of the scaled variables z = (dq, t), for highspy, cached."""
         if getattr(self, "_columns", None) is None:
@@ -837,7 +926,7 @@ class _Problem:
         return LPResult("optimal", x, -x[6]), set(int(j) for j in owners[keep])
 
 
-    def best_margin(self, members, node_limit: int = NODE_LIMIT, *, maximise: bool = False, hint=None):
+    def best_margin(self, members, node_limit: int = NODE_LIMIT, *, maximise: bool = False, hint=None, root=None):
         """Branch and bound over member pieces and the open-by-margin disjunctions.
 
         Nodes whose bound is not above ``self.tol`` are never branched, so a set is possible
@@ -860,7 +949,10 @@ class _Problem:
 
         ``hint``: the choices of a leaf of a subset (``self.leaf`` after its search), tried as a
         dive from the root (depth first only). The leaf found is kept in ``self.leaf``.
+        ``root``: the root program's maximiser ``(dq, t)``, shape (7,), when it is known (from
+        :meth:`batch_roots`; members of one patch piece each), so that it is not solved again.
         """
+        known_root = root
         members = tuple(members)
         best_t, best_x = -np.inf, None
         self.leaf = None
@@ -868,7 +960,7 @@ class _Problem:
         # Heap keys: best first, nodes ordered by their parent's margin (an upper bound on theirs),
         # so the first node whose solution keeps every disjunction is optimal; depth first, by
         # the push counter alone (last pushed, first popped).
-        heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}, False, False)
+        heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}, False, False, k)
                 for k, ps in enumerate(piece_sets)]
         counter = len(heap)
         diving, misses = DIVE and not maximise, 0
@@ -877,35 +969,97 @@ class _Problem:
         skip = is_member[self.piece_owner] | self.always_open
         nodes, root, branched = 0, -np.inf, set()
         model_key, model = None, None  # one incremental model at a time, per member-piece choice
+        # Conflict-directed backjumping. A node's items are its (piece, option item) pairs. A
+        # *nogood* of a member-piece choice is a set of items such that no node of that choice
+        # whose items include it has a leaf with a margin above the threshold: the items of the
+        # rows that certify a failed program (nonzero multipliers; every row when infeasible),
+        # and, when every child of a node has failed, the union of the children's nogoods less
+        # each child's own new items (every leaf below a node keeps the branched piece's
+        # disjunction, so it lies in one child's cell). Popped nodes that include a nogood are
+        # failed without a program, and failures propagate to the parents.
+        tree = {}  # node id -> [parent id or None, pending children, reason (set), own items]
+        nogoods = {}  # member-piece choice -> {item: [nogoods filed under it]}; () -> the empty one
+
+        def abandon_dives():
+            nonlocal diving, heap
+            diving = False
+            heap = [e for e in heap if not e[4]]
+            heapq.heapify(heap)
+
+        def fail(nid, reason, mkey):
+            """Record that node ``nid`` has no leaf above the threshold, for ``reason``."""
+            nonlocal heap
+            while nid is not None:
+                index = nogoods.setdefault(mkey, {})
+                if not reason:
+                    # The members' own rows fail: no node of this member-piece choice can succeed.
+                    index[()] = True
+                    heap = [e for e in heap if tuple(e[2][j] for j in members) != mkey]
+                    heapq.heapify(heap)
+                    return
+                index.setdefault(max(reason), []).append(reason)
+                parent, _, _, own = tree.pop(nid, (None, 0, None, frozenset()))
+                if parent is None or parent not in tree:
+                    return
+                rec = tree[parent]
+                rec[2] |= reason - own
+                rec[1] -= 1
+                if rec[1] > 0:
+                    return
+                nid, reason = parent, frozenset(rec[2])
+
         while heap and nodes < node_limit:
-            bound, _, member_piece, choices, dived, is_dive = heapq.heappop(heap)
+            bound, _, member_piece, choices, dived, is_dive, nid = heapq.heappop(heap)
             if maximise and -bound <= self.enough(best_t):
                 heap = []
                 break
+            mkey = tuple(member_piece[j] for j in members)
+            if choices:
+                index = nogoods.get(mkey)
+                if index:
+                    items = {(q, item) for q, c in choices.items() for item in c}
+                    hit = next((ng for it in items for ng in index.get(it, ()) if ng <= items), None)
+                    if hit is not None:
+                        if dived:
+                            misses += 1
+                            if is_dive or misses > DIVE_MISSES:
+                                abandon_dives()
+                        else:
+                            fail(nid, hit, mkey)
+                        continue
             nodes += 1
-            if self.backend == "highspy":
-                key = tuple(member_piece[j] for j in members)
-                if key != model_key:
-                    model_key, model = key, _IncrementalLP(self, members, member_piece)
+            certificate = None  # the items of the rows that certify a failure, when known
+            if known_root is not None and not choices:
+                res, active = LPResult("optimal", known_root, -known_root[6]), set()
+                certificate = frozenset()
+            elif self.backend == "highspy":
+                if mkey != model_key:
+                    model_key, model = mkey, _IncrementalLP(self, members, member_piece)
                 res, active = model.solve(choices.items())
             else:
                 res, active = self.solve(members, member_piece, choices.items())
-            if dived and (not res.optimal or res.x[6] <= self.tol):
-                misses += 1
-                if is_dive or misses > DIVE_MISSES:
-                    # A failed dive: back to the plain search, which never dives again here.
-                    diving = False
-                    heap = [e for e in heap if not e[4]]
-                    heapq.heapify(heap)
+            failed = not res.optimal or res.x[6] <= max(self.tol, self.enough(best_t))
+            if dived:
+                if failed:
+                    misses += 1
+                    if is_dive or misses > DIVE_MISSES:
+                        # A failed dive: back to the plain search, which never dives again here.
+                        abandon_dives()
                     continue
-            if not dived:
+            else:
                 branched |= active
+                if failed:
+                    if certificate is None and model is not None and self.backend == "highspy":
+                        certificate = model.certificate_items()
+                    if certificate is None:
+                        certificate = frozenset((q, item) for q, c in choices.items() for item in c)
+                    fail(nid, certificate, mkey)
             if not res.optimal:
                 continue
             t, dq = float(res.x[6]), res.x[:6]
             if not choices:
                 root = max(root, t)
-            if t <= max(self.tol, self.enough(best_t)):
+            if failed:
                 continue
             # Branch first on the relaxation (open, or beside the patch at all: few options);
             # at its leaves, on the exact condition of a piece that is beside its patch by less
@@ -931,16 +1085,24 @@ class _Problem:
                 continue
             if not dived:
                 branched.add(int(self.piece_owner[q]))
-            for option in reversed(self._options(q, dq, t, refine)):  # the most promising pops first
+            # The branched piece's choice goes last (a refined one moves there), so the
+            # incremental model keeps every other row of this node.
+            rest = {k: c for k, c in choices.items() if k != q}
+            options = self._options(q, dq, t, refine)
+            if not dived:
+                tree.setdefault(nid, [None, 0, set(), frozenset()])[1] = len(options)
+            for option in reversed(options):  # the most promising pops first
                 counter += 1
+                if not dived:
+                    tree[counter] = [nid, 0, set(), frozenset((q, item) for item in option)]
                 heapq.heappush(heap, (-t if maximise else 0.0, -counter, member_piece,
-                                      {**choices, q: choices.get(q, ()) + option}, dived, False))
+                                      {**rest, q: choices.get(q, ()) + option}, dived, False, counter))
             many = np.flatnonzero((violation > 0) & (self.piece_group == self.piece_group[q])) if diving else ()
             if diving and hint and not choices:
                 dive = {k: c for k, c in hint.items() if not skip[k]}
                 if dive:
                     counter += 1
-                    heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True))
+                    heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True, counter))
             elif len(many) > 1:
                 # Dive: one node that takes the most promising option of every violated piece
                 # at once, popped first. It restricts the first child above, so the plain
@@ -950,7 +1112,7 @@ class _Problem:
                 for k in many.tolist():
                     dive[k] = choices.get(k, ()) + self._options(k, dq, t, refine)[0]
                 counter += 1
-                heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True))
+                heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True, counter))
         return best_t, best_x, root, branched, bool(heap)
 
 
@@ -993,15 +1155,23 @@ class _IncrementalLP:
             h.deleteRows(total - keep_rows, np.arange(keep_rows, total, dtype=np.int32))
             del self.owners[counts[k]:]
         del applied[k:], counts[k + 1:]
-        for key in choices[k:]:
-            A, lower, b, starts, index, owners = prob.scaled_choice(*key)
+        new = [prob.scaled_choice(*key) for key in choices[k:]]
+        if len(new) == 1:
+            A, lower, b, starts, index, owners = new[0]
             h.addRows(b.size, lower, b, A.size, starts, index, A)
-            applied.append((key, owners))
-            counts.append(counts[-1] + len(owners))
-            self.owners += owners
+        elif new:  # one call for all of them
+            A, lower, b = (np.concatenate([q[i] for q in new]) for i in range(3))
+            starts, index = prob.rowwise_index(b.size)
+            h.addRows(b.size, lower, b, A.size, starts[:-1], index, A)
+        for key, q in zip(choices[k:], new):
+            applied.append((key, q[5]))
+            counts.append(counts[-1] + len(q[5]))
+            self.owners += q[5]
         prob.lps += 1
         h.run()
         status = h.getModelStatus()
+        # The items of the choice rows that certify this program's optimum (None: all of them).
+        self.certificate = None
         if status != self.highspy.HighsModelStatus.kOptimal:
             if status == self.highspy.HighsModelStatus.kInfeasible:
                 return LPResult("infeasible", None, np.inf), set(self.owners)
@@ -1010,11 +1180,26 @@ class _IncrementalLP:
         sol = h.getSolution()
         x = prob._unscale(sol.col_value)
         if not self.owners:
+            self.certificate = frozenset()
             return LPResult("optimal", x, -x[6]), set()
         duals = np.asarray(sol.row_dual, dtype=float)[self.base:]
         if duals.size != len(self.owners):
             return LPResult("optimal", x, -x[6]), set(self.owners)
-        return LPResult("optimal", x, -x[6]), {self.owners[i] for i in np.flatnonzero(np.abs(duals) > 1e-12).tolist()}
+        rows = np.flatnonzero(np.abs(duals) > 1e-12)
+        self.certificate = rows
+        return LPResult("optimal", x, -x[6]), {self.owners[i] for i in rows.tolist()}
+
+    def certificate_items(self):
+        """The ``(piece, option item)`` pairs of the choice rows that certify the last
+        program's optimum, or None (every choice row) when there are none to hand. Rows with
+        zero multipliers can go without changing the optimum: the member rows and these alone
+        bound the margin as tightly."""
+        rows = self.certificate
+        if rows is None or isinstance(rows, frozenset):
+            return rows
+        applied = self.applied
+        keys = set((np.searchsorted(self.counts, rows, side="right") - 1).tolist())
+        return frozenset((applied[k][0][0], item) for k in keys for item in applied[k][0][1])
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
@@ -1065,7 +1250,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     dead = set()  # sets whose margin is not positive even without non-member constraints
     level = {(j,) for j in range(K)}
     hints = {}  # set -> the leaf choices of a possible subset, tried first
-    examined = closable = cut = 0
+    examined = closable = cut = batches = batched_dead = 0
+    batch = backend == "highspy" and BATCH_SIZE > 0
     undecided_sets = []
     for size in range(1, int(max_size) + 2):
         if size > max_size:
@@ -1073,18 +1259,32 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             break
         children = set()
         nxt_hints = {}
-        todo = sorted(level)
+        # Sets with a subset that cannot close are never examined (the dead sets of this
+        # size, added below, are no subsets of others of this size).
+        todo = [m for m in sorted(level) if not (dead and any(frozenset(sub) in dead for r in range(1, len(m))
+                                                               for sub in itertools.combinations(m, r)))]
+        roots = {}
         for n_done, members in enumerate(todo):
             if time_limit is not None and time.perf_counter() - start > time_limit:
                 unexamined = len(todo) - n_done + len(children)
                 stopped = (f"time limit of {time_limit:g} s reached at size {size}, after {examined} sets; "
                            f"{len(todo) - n_done} sets of that size and every larger one not examined")
                 break
-            if dead and any(frozenset(sub) in dead for r in range(1, len(members))
-                            for sub in itertools.combinations(members, r)):
-                continue
+            if batch and members not in roots:
+                chunk = todo[n_done:n_done + BATCH_SIZE]
+                margins, maximisers = prob.batch_roots(chunk)
+                roots.update(zip(chunk, zip(margins.tolist(), maximisers)))
+                batches += 1
             examined += 1
-            t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise, hint=hints.pop(members, None))
+            r, x = roots.pop(members, (np.nan, None))
+            if r <= 0.5 * prob.tol / prob.scale:  # NaN: undecided, searched below
+                # The members cannot close with a positive margin even ignoring every other
+                # candidate (decided in a batch, with room for the solver's tolerance).
+                dead.add(frozenset(members))
+                batched_dead += 1
+                continue
+            t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise, hint=hints.pop(members, None),
+                                                              root=None if np.isnan(r) else x)
             if limited and t <= prob.tol:
                 undecided_sets.append(members)
             if root <= prob.tol:  # no superset can do better than the members alone
@@ -1111,7 +1311,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     found.sort(key=lambda c: (c.size, c.contacts))
     stats = {"candidates": K, "guards": len(guards), "examined": examined, "closable": closable, "possible": len(found),
              "cut": cut, "undecided": len(undecided_sets), "undecided_sets": [list(u) for u in undecided_sets],
-             "lps": prob.lps, "reach": prob.reach, "complete": stopped is None, "stopped": stopped,
+             "lps": prob.lps, "batches": batches, "batched_dead": batched_dead, "reach": prob.reach, "complete": stopped is None, "stopped": stopped,
              "unexamined": unexamined, "seconds": time.perf_counter() - start}
     return tuple(found), stats
 
