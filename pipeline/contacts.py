@@ -342,42 +342,53 @@ def _interior_direction(normal, other_normal, edge_dir):
     return np.where((np.einsum("...i,...i->...", t, other_normal) > 0)[..., None], -t, t)
 
 
-def _pieces(y, n, coords, loops, radius, p, moving: bool, tol: Tolerances):
-    """Local convex pieces of a polygon face's patch around point ``y``.
-
-    ``loops``: (B, 2) vertex-index pairs of the face boundary (interior on the left seen from
-    ``n``), ``coords``: the vertex coordinates (container frame). ``moving``: the polygon belongs to
-    the insertor (face-vertex), else the point does (vertex-face). Returns a list of (rows,
-    offsets) or None when no edge is within ``radius`` and the point is outside.
-    """
+def _boundary(n, coords, loops, tol: Tolerances):
+    """A polygon face's boundary edges for :func:`_pieces`: ``(a, dirs, length, m, reflex)``,
+    the edges' start points, unit directions and lengths, their in-plane normals pointing into
+    the face, and the reflex corners as ``{i: j}`` (edge i ends where edge j starts and turns
+    clockwise seen from ``n``). ``loops``: (B, 2) vertex-index pairs (interior on the left
+    seen from ``n``), ``coords``: the vertex coordinates (container frame)."""
     a, b = coords[loops[:, 0]], coords[loops[:, 1]]
     d = b - a
     length = np.linalg.norm(d, axis=1)
     keep = length > 0
-    a, b, d, length, loops = a[keep], b[keep], d[keep], length[keep], loops[keep]
+    a, d, length, loops = a[keep], d[keep], length[keep], loops[keep]
     dirs = d / length[:, None]
-    m = _cross(n, dirs)  # in-plane, pointing into the face
+    m = _cross(n, dirs)
+    starts = {int(v): j for j, v in enumerate(loops[:, 0].tolist())}
+    reflex = {}
+    for i, v in enumerate(loops[:, 1].tolist()):
+        j = starts.get(v)
+        if j is not None and j != i and np.dot(_cross(dirs[i], dirs[j]), n) < -tol.parallel:
+            reflex[i] = j
+    return a, dirs, length, m, reflex
+
+
+def _pieces(y, n, boundary, radius, p, moving: bool):
+    """Local convex pieces of a polygon face's patch around point ``y``.
+
+    ``boundary``: :func:`_boundary` of the face. ``moving``: the polygon belongs to the insertor
+    (face-vertex), else the point does (vertex-face). Returns a list of (rows, offsets) or None
+    when no edge is within ``radius`` and the point is outside.
+    """
+    a, dirs, length, m, reflex = boundary
     yp = y - np.dot(y - a[0], n) * n  # projection on the face plane
     # Distance from the projected point to each boundary segment.
     u = np.clip(np.einsum("ij,ij->i", yp - a, dirs), 0, length)
     dist = np.linalg.norm(a + u[:, None] * dirs - yp, axis=1)
     near = np.flatnonzero(dist <= radius)
+    if near.size == 0:
+        return None
     value = np.einsum("ij,ij->i", m, y - a)
     if moving:
         grad = np.hstack([-m, _cross(m, y - p)])
     else:
         grad = np.hstack([m, _cross(y - p, m)])
-    if near.size == 0:
-        return None
-    # Reflex corners among the near edges: edge i ends where edge j starts and turns clockwise.
-    starts = {int(loops[j, 0]): j for j in near}
-    reflex = []
-    for i in near:
-        j = starts.get(int(loops[i, 1]))
-        if j is not None and j != i and np.dot(_cross(dirs[i], dirs[j]), n) < -tol.parallel:
-            reflex.append((int(i), int(j)))
-    pieces = [set(int(k) for k in near)]
-    for i, j in reflex[:3]:  # more than three reflex corners within reach: keep the first three
+    # Reflex corners among the near edges: at one, the patch is the union of two half-planes.
+    near_set = set(near.tolist())
+    corners = [(i, j) for i, j in reflex.items() if i in near_set and j in near_set]
+    pieces = [near_set]
+    for i, j in corners[:3]:  # more than three reflex corners within reach: keep the first three
         pieces = [q - {j} for q in pieces] + [q - {i} for q in pieces]
     out, seen = [], set()
     for q in pieces:
@@ -512,12 +523,12 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                 # (the linearisation is singular there), so the insertor edge could sink through
                 # the container edge's faces unseen: points along it stand guard, as vertex-face
                 # obstacles of both faces (never members of a combination).
+                xs = a1 + np.linspace(0.0, 1.0, GUARD_POINTS + 2)[1:-1, None] * e  # the ends are vertices with their own candidates
                 for F in fc.edge_faces[G]:
                     n = fc.face_normals[F]
                     tris = CV[container.faces[fc.triangle_face == F]]
-                    for lam in np.linspace(0.0, 1.0, GUARD_POINTS + 2)[1:-1]:  # the ends are vertices with their own candidates
-                        x = a1 + lam * e
-                        pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol)
+                    reach = [_reach(x, p, perturbation) for x in xs]
+                    for x, pieces in zip(xs, _patches(xs, n, CV, fc.face_boundaries[F], tris, reach, p, False, tol)):
                         if pieces is not None:
                             guards.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, None, float(n @ x - fc.face_offsets[F]),
                                                   np.concatenate([n, _cross(x - p, n)]), tuple(pieces),
@@ -537,18 +548,30 @@ spacing: 2e-3 rad x 1/64 of a 2 mm edge is 6e-8 m)."""
 
 def _patch(y, n, coords, loops, triangles, reach, p, moving, tol):
     """Pieces of a polygon patch, or None when the point's projection is off the polygon by more
-    than the perturbation's reach."""
+    than the perturbation's reach (a patch with no rows when no boundary is within reach: the
+    point is well inside, always valid)."""
+    return _patches(np.asarray(y, dtype=float)[None], n, coords, loops, triangles, [reach], p, moving, tol)[0]
+
+
+def _patches(ys, n, coords, loops, triangles, reach, p, moving, tol):
+    """:func:`_patch` for several points ``ys`` (shape (k, 3)) of one polygon, with the
+    distances to the polygon computed together; ``reach``: one per point."""
     from .distance import point_triangle_distance
 
-    radius = 2.0 * reach + 1e-15
-    yp = y - np.dot(y - triangles[0, 0], n) * n
-    off = float(point_triangle_distance(yp, triangles[:, 0], triangles[:, 1], triangles[:, 2]).min())
-    if off > radius:
-        return None
-    pieces = _pieces(y, n, coords, loops, radius, p, moving, tol)
-    if pieces is None:  # well inside: no boundary within reach, the patch is always valid
-        return [(np.zeros((0, 6)), np.zeros(0))]
-    return pieces
+    radius = 2.0 * np.asarray(reach, dtype=float) + 1e-15
+    yp = ys - ((ys - triangles[0, 0]) @ n)[:, None] * n
+    off = point_triangle_distance(yp[:, None, :], triangles[None, :, 0], triangles[None, :, 1],
+                                  triangles[None, :, 2]).min(axis=1)
+    out, boundary = [], None
+    for y, o, rad in zip(ys, off, radius):
+        if o > rad:
+            out.append(None)
+            continue
+        if boundary is None:
+            boundary = _boundary(n, coords, loops, tol)
+        pieces = _pieces(y, n, boundary, rad, p, moving)
+        out.append([(np.zeros((0, 6)), np.zeros(0))] if pieces is None else pieces)
+    return out
 
 
 def _edge_edge(items, fi, fc, R, p, make, tol):
@@ -612,7 +635,7 @@ DIVE_MISSES = 2
 """Failed nodes inside a dive's subtree after which the search gives the dive up."""
 BATCH_PENALTY = 1e3
 """Cost per unit of a gap equality's slack in :meth:`_Problem.batch_roots` (scaled units)."""
-BATCH_SIZE = 256
+BATCH_SIZE = 32
 """Sets per program of :meth:`_Problem.batch_roots`."""
 """Branch-and-bound nodes per set; a set that reaches it is reported as undecided."""
 
@@ -657,12 +680,19 @@ class _Problem:
         owner_group = np.array([groups.setdefault((c.pair.kind, c.pair.insertor, c.pair.container,
                                                    tuple(np.round(c.normal, 9))), j)
                                 for j, c in enumerate(contacts)], dtype=int)
-        self.piece_group = owner_group[self.piece_owner] if self.n_pieces else np.zeros(0, dtype=int)
+        piece_group = owner_group[self.piece_owner] if self.n_pieces else np.zeros(0, dtype=int)
+        # Per piece: the pieces of its group when there are several, else None.
+        members_of = {}
+        for q, grp in enumerate(piece_group.tolist()):
+            members_of.setdefault(grp, []).append(q)
+        self.group_of_piece = [np.array(members_of[grp]) if len(members_of[grp]) > 1 else None
+                               for grp in piece_group.tolist()]
         # The rows are grouped by piece (pown is sorted): per-piece maxima by reduceat.
         self._row_pieces, self._row_starts = np.unique(self.pown, return_index=True)
         bounds = np.searchsorted(self.pown, np.arange(self.n_pieces + 1))
         self._piece_rows = [np.arange(bounds[q], bounds[q + 1]) for q in range(self.n_pieces)]
         self._index_rows: dict = {}
+        self._option_lists: dict = {}
         # Pieces that can never be within the margin cap: their gap stays above it over the box.
         gmin = self.g0 - np.abs(self.G) @ half + self.G @ center
         self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
@@ -759,17 +789,27 @@ class _Problem:
         others holds).
         """
         j = self.piece_owner[q]
-        g = self.g0[j] + self.G[j] @ dq
-        options, slack = [(("open", -1),)], [g - t]
-        for r in self._piece_rows[q]:
-            outside = -(self.pv0[r] + self.PV[r] @ dq)
+        g = float(self.g0[j] + self.G[j] @ dq)
+        rows = self._piece_rows[q]
+        outside = -(self.pv0[rows] + self.PV[rows] @ dq)
+        options = self._option_lists.get((q, exact))
+        if options is None:
+            rs = rows.tolist()
             if exact:
-                options += [(("off", int(r)),), (("under", int(r)),)]
-                slack += [outside - t, min(-g - t, outside)]
+                options = [(("open", -1),)] + [o for r in rs for o in ((("off", r),), (("under", r),))]
             else:
-                options.append((("beside", int(r)),))
-                slack.append(outside)
-        return [options[k] for k in np.argsort(slack)[::-1]]
+                options = [(("open", -1),)] + [(("beside", r),) for r in rs]
+            self._option_lists[(q, exact)] = options
+        if exact:
+            slack = np.empty(1 + 2 * rows.size)
+            slack[1::2] = outside - t
+            slack[2::2] = np.minimum(-g - t, outside)
+        else:
+            slack = np.empty(1 + rows.size)
+            slack[1:] = outside
+        slack[0] = g - t
+        # Stable, so that ties keep the order above (open first, then by row), as before.
+        return [options[k] for k in np.argsort(-slack, kind="stable")]
 
     def scaled_member(self, j, piece):
         """Candidate ``j``'s rows as a member closed on patch piece ``piece``, scaled
@@ -824,18 +864,18 @@ class _Problem:
         a, b = self._unscale_ab
         return a + b * np.asarray(z, dtype=float)
 
-    def batch_roots(self, sets) -> np.ndarray:
-        """Root margins of many sets (their members closed, non-members ignored), scaled by
-        ``1 / self.scale``, from one program: the sets' root programs side by side, each in
-        columns of its own, so the joint maximum of their sum is each one's maximum.
+    def batch_roots(self, sets) -> list:
+        """Root margins of many sets (their members closed, non-members ignored), from one
+        program: the root programs of the sets (one per choice of the members' patch pieces)
+        side by side, each in columns of its own, so the joint maximum of their sum is each
+        one's maximum.
 
         A set whose members cannot close (an infeasible root) would make the joint program
         infeasible, so each gap equality gets two nonnegative slack columns costing
         ``BATCH_PENALTY`` per unit, and ``t`` has no lower bound. A block that ends with its
         slacks at zero is at its own maximum: any feasible point of its program is a point of
-        the relaxed one with zero slack, so it cannot have a larger ``t``. Blocks with nonzero
-        slack are returned as NaN (undecided: their set is searched on its own), as is every
-        set with a member of several patch pieces.
+        the relaxed one with zero slack, so it cannot have a larger ``t``. A set with a block
+        of nonzero slack is undecided (searched on its own).
 
         Parameters
         ----------
@@ -843,28 +883,30 @@ class _Problem:
 
         Returns
         -------
-        (ndarray (len(sets),), ndarray (len(sets), 7))
-            The margins (scaled, NaN when undecided) and the maximisers ``(dq, t)`` (metres and
-            radians, NaN when undecided).
+        list of (float, dict or None)
+            Per set: its root margin scaled by ``1 / self.scale`` (the largest over its piece
+            choices) and the maximisers ``(dq, t)`` (shape (7,), metres and radians) by piece
+            choice (a tuple, one piece index per member); ``(nan, None)`` when undecided.
         """
-        out = np.full(len(sets), np.nan)
-        X = np.full((len(sets), 7), np.nan)
-        blocks = [k for k, m in enumerate(sets) if all(len(self.contacts[j].pieces) == 1 for j in m)]
-        if not blocks:
-            return out, X
-        vals, lows, ups, rows_of = [], [], [], []
-        for k in blocks:
-            parts = [self.scaled_member(j, 0) for j in sets[k]]
-            vals.append(np.concatenate([q[0] for q in parts]))
-            lows.append(np.concatenate([q[1] for q in parts]))
-            ups.append(np.concatenate([q[2] for q in parts]))
-            rows_of.append(lows[-1].size)
-        nb = len(blocks)
+        out = [(np.nan, None)] * len(sets)
+        owner, combos, vals, lows, ups, rows_of = [], [], [], [], [], []
+        for k, members in enumerate(sets):
+            for combo in itertools.product(*(range(len(self.contacts[j].pieces)) for j in members)):
+                parts = [self.scaled_member(j, q) for j, q in zip(members, combo)]
+                owner.append(k)
+                combos.append(combo)
+                vals.append(np.concatenate([q[0] for q in parts]))
+                lows.append(np.concatenate([q[1] for q in parts]))
+                ups.append(np.concatenate([q[2] for q in parts]))
+                rows_of.append(lows[-1].size)
+        nb = len(owner)
+        if not nb:
+            return out
         rows_of = np.array(rows_of)
         m = int(rows_of.sum())
         lower, upper = np.concatenate(lows), np.concatenate(ups)
         block_of_row = np.repeat(np.arange(nb), rows_of)
-        # The z columns: 7 per block, row-major entries as in scaled_member.
+        # The z columns: 7 per block, row-major entries as in scaled_member; then the slacks.
         z_cols = (7 * block_of_row)[:, None] + np.arange(7)[None, :]
         eq = np.flatnonzero(np.isfinite(lower))
         n_eq = eq.size
@@ -887,16 +929,22 @@ class _Problem:
         self.lps += 1
         h.run()
         if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-            return out, X
+            return out
         x = np.asarray(h.getSolution().col_value, dtype=float)
         z = x[:7 * nb].reshape(nb, 7)
         slack = np.zeros(nb)
         np.add.at(slack, block_of_row[eq], x[7 * nb:7 * nb + n_eq] + x[7 * nb + n_eq:])
-        ok = slack <= 1e-9
-        idx = np.array(blocks)[ok]
-        out[idx] = z[ok, 6]
-        X[idx] = self._unscale(z[ok])
-        return out, X
+        X = self._unscale(z)
+        decided = {}
+        for b, k in enumerate(owner):
+            if slack[b] > 1e-9:
+                decided[k] = None
+            elif decided.get(k, {}) is not None:
+                decided.setdefault(k, {})[combos[b]] = b
+        for k, blocks in decided.items():
+            if blocks is not None:
+                out[k] = (max(z[b, 6] for b in blocks.values()), {combo: X[b] for combo, b in blocks.items()})
+        return out
 
     def model_columns(self):
         """Cost, lower and upper bounds of the scaled variables z = (dq, t), for highspy, cached."""
@@ -949,10 +997,12 @@ class _Problem:
 
         ``hint``: the choices of a leaf of a subset (``self.leaf`` after its search), tried as a
         dive from the root (depth first only). The leaf found is kept in ``self.leaf``.
-        ``root``: the root program's maximiser ``(dq, t)``, shape (7,), when it is known (from
-        :meth:`batch_roots`; members of one patch piece each), so that it is not solved again.
+        ``root``: the root programs' maximisers ``(dq, t)``, shape (7,), by choice of the
+        members' pieces, when they are known (from :meth:`batch_roots`), so that they are not
+        solved again.
         """
         known_root = root
+        order = hint if hint else getattr(self, "last_leaf", None)
         members = tuple(members)
         best_t, best_x = -np.inf, None
         self.leaf = None
@@ -1030,7 +1080,8 @@ class _Problem:
             nodes += 1
             certificate = None  # the items of the rows that certify a failure, when known
             if known_root is not None and not choices:
-                res, active = LPResult("optimal", known_root, -known_root[6]), set()
+                xr = known_root[mkey]
+                res, active = LPResult("optimal", xr, -xr[6]), set()
                 certificate = frozenset()
             elif self.backend == "highspy":
                 if mkey != model_key:
@@ -1078,7 +1129,7 @@ class _Problem:
                     break
             if q < 0:
                 best_t, best_x = t, dq
-                self.leaf = choices
+                self.leaf = self.last_leaf = choices
                 if not maximise:
                     heap = []
                     break
@@ -1089,6 +1140,13 @@ class _Problem:
             # incremental model keeps every other row of this node.
             rest = {k: c for k, c in choices.items() if k != q}
             options = self._options(q, dq, t, refine)
+            if order and q in order:
+                # The subset's leaf took an option here: try it first.
+                have = choices.get(q, ())
+                prefer = order[q][len(have):len(have) + 1] if order[q][:len(have)] == have else ()
+                if prefer in options:
+                    options.remove(prefer)
+                    options.insert(0, prefer)
             if not dived:
                 tree.setdefault(nid, [None, 0, set(), frozenset()])[1] = len(options)
             for option in reversed(options):  # the most promising pops first
@@ -1097,7 +1155,8 @@ class _Problem:
                     tree[counter] = [nid, 0, set(), frozenset((q, item) for item in option)]
                 heapq.heappush(heap, (-t if maximise else 0.0, -counter, member_piece,
                                       {**rest, q: choices.get(q, ()) + option}, dived, False, counter))
-            many = np.flatnonzero((violation > 0) & (self.piece_group == self.piece_group[q])) if diving else ()
+            group = self.group_of_piece[q] if diving else None
+            many = group[violation[group] > 0] if group is not None else ()
             if diving and hint and not choices:
                 dive = {k: c for k, c in hint.items() if not skip[k]}
                 if dive:
@@ -1139,6 +1198,7 @@ class _IncrementalLP:
                          0.0, cost, col_lower, col_upper, lower, upper, starts[:m], index, values,
                          _CONTINUOUS)
         self.base = m
+        self.base_rows = (values, lower, upper)
         self.applied = []  # [(key, owners)] of the choice rows in the model, in order
         self.counts = [0]  # cumulative numbers of choice rows in the model, per applied key
         self.owners = []  # the owners of those rows
@@ -1174,6 +1234,7 @@ class _IncrementalLP:
         self.certificate = None
         if status != self.highspy.HighsModelStatus.kOptimal:
             if status == self.highspy.HighsModelStatus.kInfeasible:
+                self.certificate = self._farkas()
                 return LPResult("infeasible", None, np.inf), set(self.owners)
             # Anything else: solve this node from scratch through the checked path.
             return prob.solve(self.members, self.member_piece, choices)
@@ -1185,9 +1246,41 @@ class _IncrementalLP:
         duals = np.asarray(sol.row_dual, dtype=float)[self.base:]
         if duals.size != len(self.owners):
             return LPResult("optimal", x, -x[6]), set(self.owners)
-        rows = np.flatnonzero(np.abs(duals) > 1e-12)
+        rows = np.nonzero(np.abs(duals) > 1e-12)[0]
         self.certificate = rows
         return LPResult("optimal", x, -x[6]), {self.owners[i] for i in rows.tolist()}
+
+    def _farkas(self):
+        """The choice rows (indices among them) of HiGHS's dual ray, when those rows with the
+        member rows are infeasible by themselves, checked here by Farkas' lemma: multipliers
+        ``y`` (entries below ``1e-9`` of the largest dropped) with ``sum_i y_i b_i`` (each row's
+        lower bound where ``y_i > 0``, its upper one where ``y_i < 0``) above the largest value
+        of ``(A^T y) . z`` over the variables' bounds, by a margin. None when the check fails
+        or there is no ray."""
+        status, has_ray, ray = self.h.getDualRay()
+        if not has_ray:
+            return None
+        y = np.asarray(ray, dtype=float)
+        values, lower, upper = self.base_rows
+        choice = [self.prob.scaled_choice(*key) for key, _ in self.applied]
+        A = np.concatenate([values] + [q[0] for q in choice]).reshape(-1, 7)
+        lo = np.concatenate([lower] + [q[1] for q in choice])
+        hi = np.concatenate([upper] + [q[2] for q in choice])
+        if y.size != lo.size:
+            return None
+        _, col_lower, col_upper = self.prob.model_columns()
+        for sign in (1.0, -1.0):
+            w = sign * y
+            w[np.abs(w) <= 1e-9 * np.abs(w).max()] = 0.0
+            bound = np.where(w > 0, lo, np.where(w < 0, hi, 0.0))
+            if not np.all(np.isfinite(bound[w != 0])):
+                continue
+            low = float(w[w != 0] @ bound[w != 0])
+            d = A.T @ w
+            high = float(np.sum(np.where(d > 0, d * col_upper, d * col_lower)))
+            if low - high > 1e-9 * max(1.0, float(np.abs(w).sum())):
+                return np.flatnonzero(w[self.base:] != 0)
+        return None
 
     def certificate_items(self):
         """The ``(piece, option item)`` pairs of the choice rows that certify the last
@@ -1261,7 +1354,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         nxt_hints = {}
         # Sets with a subset that cannot close are never examined (the dead sets of this
         # size, added below, are no subsets of others of this size).
-        todo = [m for m in sorted(level) if not (dead and any(frozenset(sub) in dead for r in range(1, len(m))
+        todo = [m for m in sorted(level) if not (dead and any(sub in dead for r in range(1, len(m))
                                                                for sub in itertools.combinations(m, r)))]
         roots = {}
         for n_done, members in enumerate(todo):
@@ -1272,23 +1365,22 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                 break
             if batch and members not in roots:
                 chunk = todo[n_done:n_done + BATCH_SIZE]
-                margins, maximisers = prob.batch_roots(chunk)
-                roots.update(zip(chunk, zip(margins.tolist(), maximisers)))
+                roots.update(zip(chunk, prob.batch_roots(chunk)))
                 batches += 1
             examined += 1
             r, x = roots.pop(members, (np.nan, None))
             if r <= 0.5 * prob.tol / prob.scale:  # NaN: undecided, searched below
                 # The members cannot close with a positive margin even ignoring every other
                 # candidate (decided in a batch, with room for the solver's tolerance).
-                dead.add(frozenset(members))
+                dead.add(members)
                 batched_dead += 1
                 continue
             t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise, hint=hints.pop(members, None),
-                                                              root=None if np.isnan(r) else x)
+                                                              root=x)
             if limited and t <= prob.tol:
                 undecided_sets.append(members)
             if root <= prob.tol:  # no superset can do better than the members alone
-                dead.add(frozenset(members))
+                dead.add(members)
                 continue
             closable += 1
             if t > prob.tol:
