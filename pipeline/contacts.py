@@ -1010,7 +1010,7 @@ class _Problem:
         # Heap keys: best first, nodes ordered by their parent's margin (an upper bound on theirs),
         # so the first node whose solution keeps every disjunction is optimal; depth first, by
         # the push counter alone (last pushed, first popped).
-        heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}, False, False, k)
+        heap = [(-np.inf if maximise else 0.0, k, dict(zip(members, ps)), {}, False, False)
                 for k, ps in enumerate(piece_sets)]
         counter = len(heap)
         diving, misses = DIVE and not maximise, 0
@@ -1019,70 +1019,22 @@ class _Problem:
         skip = is_member[self.piece_owner] | self.always_open
         nodes, root, branched = 0, -np.inf, set()
         model_key, model = None, None  # one incremental model at a time, per member-piece choice
-        # Conflict-directed backjumping. A node's items are its (piece, option item) pairs. A
-        # *nogood* of a member-piece choice is a set of items such that no node of that choice
-        # whose items include it has a leaf with a margin above the threshold: the items of the
-        # rows that certify a failed program (nonzero multipliers; every row when infeasible),
-        # and, when every child of a node has failed, the union of the children's nogoods less
-        # each child's own new items (every leaf below a node keeps the branched piece's
-        # disjunction, so it lies in one child's cell). Popped nodes that include a nogood are
-        # failed without a program, and failures propagate to the parents.
-        tree = {}  # node id -> [parent id or None, pending children, reason (set), own items]
-        nogoods = {}  # member-piece choice -> {item: [nogoods filed under it]}; () -> the empty one
-
         def abandon_dives():
             nonlocal diving, heap
             diving = False
             heap = [e for e in heap if not e[4]]
             heapq.heapify(heap)
 
-        def fail(nid, reason, mkey):
-            """Record that node ``nid`` has no leaf above the threshold, for ``reason``."""
-            nonlocal heap
-            while nid is not None:
-                index = nogoods.setdefault(mkey, {})
-                if not reason:
-                    # The members' own rows fail: no node of this member-piece choice can succeed.
-                    index[()] = True
-                    heap = [e for e in heap if tuple(e[2][j] for j in members) != mkey]
-                    heapq.heapify(heap)
-                    return
-                index.setdefault(max(reason), []).append(reason)
-                parent, _, _, own = tree.pop(nid, (None, 0, None, frozenset()))
-                if parent is None or parent not in tree:
-                    return
-                rec = tree[parent]
-                rec[2] |= reason - own
-                rec[1] -= 1
-                if rec[1] > 0:
-                    return
-                nid, reason = parent, frozenset(rec[2])
-
         while heap and nodes < node_limit:
-            bound, _, member_piece, choices, dived, is_dive, nid = heapq.heappop(heap)
+            bound, _, member_piece, choices, dived, is_dive = heapq.heappop(heap)
             if maximise and -bound <= self.enough(best_t):
                 heap = []
                 break
             mkey = tuple(member_piece[j] for j in members)
-            if choices:
-                index = nogoods.get(mkey)
-                if index:
-                    items = {(q, item) for q, c in choices.items() for item in c}
-                    hit = next((ng for it in items for ng in index.get(it, ()) if ng <= items), None)
-                    if hit is not None:
-                        if dived:
-                            misses += 1
-                            if is_dive or misses > DIVE_MISSES:
-                                abandon_dives()
-                        else:
-                            fail(nid, hit, mkey)
-                        continue
             nodes += 1
-            certificate = None  # the items of the rows that certify a failure, when known
             if known_root is not None and not choices:
                 xr = known_root[mkey]
                 res, active = LPResult("optimal", xr, -xr[6]), set()
-                certificate = frozenset()
             elif self.backend == "highspy":
                 if mkey != model_key:
                     model_key, model = mkey, _IncrementalLP(self, members, member_piece)
@@ -1099,12 +1051,6 @@ class _Problem:
                     continue
             else:
                 branched |= active
-                if failed:
-                    if certificate is None and model is not None and self.backend == "highspy":
-                        certificate = model.certificate_items()
-                    if certificate is None:
-                        certificate = frozenset((q, item) for q, c in choices.items() for item in c)
-                    fail(nid, certificate, mkey)
             if not res.optimal:
                 continue
             t, dq = float(res.x[6]), res.x[:6]
@@ -1147,21 +1093,17 @@ class _Problem:
                 if prefer in options:
                     options.remove(prefer)
                     options.insert(0, prefer)
-            if not dived:
-                tree.setdefault(nid, [None, 0, set(), frozenset()])[1] = len(options)
             for option in reversed(options):  # the most promising pops first
                 counter += 1
-                if not dived:
-                    tree[counter] = [nid, 0, set(), frozenset((q, item) for item in option)]
                 heapq.heappush(heap, (-t if maximise else 0.0, -counter, member_piece,
-                                      {**rest, q: choices.get(q, ()) + option}, dived, False, counter))
+                                      {**rest, q: choices.get(q, ()) + option}, dived, False))
             group = self.group_of_piece[q] if diving else None
             many = group[violation[group] > 0] if group is not None else ()
             if diving and hint and not choices:
                 dive = {k: c for k, c in hint.items() if not skip[k]}
                 if dive:
                     counter += 1
-                    heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True, counter))
+                    heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True))
             elif len(many) > 1:
                 # Dive: one node that takes the most promising option of every violated piece
                 # at once, popped first. It restricts the first child above, so the plain
@@ -1171,7 +1113,7 @@ class _Problem:
                 for k in many.tolist():
                     dive[k] = choices.get(k, ()) + self._options(k, dq, t, refine)[0]
                 counter += 1
-                heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True, counter))
+                heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True))
         return best_t, best_x, root, branched, bool(heap)
 
 
@@ -1198,7 +1140,6 @@ class _IncrementalLP:
                          0.0, cost, col_lower, col_upper, lower, upper, starts[:m], index, values,
                          _CONTINUOUS)
         self.base = m
-        self.base_rows = (values, lower, upper)
         self.applied = []  # [(key, owners)] of the choice rows in the model, in order
         self.counts = [0]  # cumulative numbers of choice rows in the model, per applied key
         self.owners = []  # the owners of those rows
@@ -1230,69 +1171,20 @@ class _IncrementalLP:
         prob.lps += 1
         h.run()
         status = h.getModelStatus()
-        # The items of the choice rows that certify this program's optimum (None: all of them).
-        self.certificate = None
         if status != self.highspy.HighsModelStatus.kOptimal:
             if status == self.highspy.HighsModelStatus.kInfeasible:
-                self.certificate = self._farkas()
                 return LPResult("infeasible", None, np.inf), set(self.owners)
             # Anything else: solve this node from scratch through the checked path.
             return prob.solve(self.members, self.member_piece, choices)
         sol = h.getSolution()
         x = prob._unscale(sol.col_value)
         if not self.owners:
-            self.certificate = frozenset()
             return LPResult("optimal", x, -x[6]), set()
         duals = np.asarray(sol.row_dual, dtype=float)[self.base:]
         if duals.size != len(self.owners):
             return LPResult("optimal", x, -x[6]), set(self.owners)
         rows = np.nonzero(np.abs(duals) > 1e-12)[0]
-        self.certificate = rows
         return LPResult("optimal", x, -x[6]), {self.owners[i] for i in rows.tolist()}
-
-    def _farkas(self):
-        """The choice rows (indices among them) of HiGHS's dual ray, when those rows with the
-        member rows are infeasible by themselves, checked here by Farkas' lemma: multipliers
-        ``y`` (entries below ``1e-9`` of the largest dropped) with ``sum_i y_i b_i`` (each row's
-        lower bound where ``y_i > 0``, its upper one where ``y_i < 0``) above the largest value
-        of ``(A^T y) . z`` over the variables' bounds, by a margin. None when the check fails
-        or there is no ray."""
-        status, has_ray, ray = self.h.getDualRay()
-        if not has_ray:
-            return None
-        y = np.asarray(ray, dtype=float)
-        values, lower, upper = self.base_rows
-        choice = [self.prob.scaled_choice(*key) for key, _ in self.applied]
-        A = np.concatenate([values] + [q[0] for q in choice]).reshape(-1, 7)
-        lo = np.concatenate([lower] + [q[1] for q in choice])
-        hi = np.concatenate([upper] + [q[2] for q in choice])
-        if y.size != lo.size:
-            return None
-        _, col_lower, col_upper = self.prob.model_columns()
-        for sign in (1.0, -1.0):
-            w = sign * y
-            w[np.abs(w) <= 1e-9 * np.abs(w).max()] = 0.0
-            bound = np.where(w > 0, lo, np.where(w < 0, hi, 0.0))
-            if not np.all(np.isfinite(bound[w != 0])):
-                continue
-            low = float(w[w != 0] @ bound[w != 0])
-            d = A.T @ w
-            high = float(np.sum(np.where(d > 0, d * col_upper, d * col_lower)))
-            if low - high > 1e-9 * max(1.0, float(np.abs(w).sum())):
-                return np.flatnonzero(w[self.base:] != 0)
-        return None
-
-    def certificate_items(self):
-        """The ``(piece, option item)`` pairs of the choice rows that certify the last
-        program's optimum, or None (every choice row) when there are none to hand. Rows with
-        zero multipliers can go without changing the optimum: the member rows and these alone
-        bound the margin as tightly."""
-        rows = self.certificate
-        if rows is None or isinstance(rows, frozenset):
-            return rows
-        applied = self.applied
-        keys = set((np.searchsorted(self.counts, rows, side="right") - 1).tolist())
-        return frozenset((applied[k][0][0], item) for k in keys for item in applied[k][0][1])
 
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
