@@ -889,43 +889,48 @@ class _Problem:
             choice (a tuple, one piece index per member); ``(nan, None)`` when undecided.
         """
         out = [(np.nan, None)] * len(sets)
-        owner, combos, vals, lows, ups, rows_of = [], [], [], [], [], []
+        owner, combos, parts, rows_of = [], [], [], []
         for k, members in enumerate(sets):
-            for combo in itertools.product(*(range(len(self.contacts[j].pieces)) for j in members)):
-                parts = [self.scaled_member(j, q) for j, q in zip(members, combo)]
+            pieces = [len(self.contacts[j].pieces) for j in members]
+            for combo in (itertools.product(*map(range, pieces)) if max(pieces) > 1 else ((0,) * len(members),)):
+                block = [self.scaled_member(j, q) for j, q in zip(members, combo)]
                 owner.append(k)
                 combos.append(combo)
-                vals.append(np.concatenate([q[0] for q in parts]))
-                lows.append(np.concatenate([q[1] for q in parts]))
-                ups.append(np.concatenate([q[2] for q in parts]))
-                rows_of.append(lows[-1].size)
+                parts += block
+                rows_of.append(sum(q[1].size for q in block))
         nb = len(owner)
         if not nb:
             return out
         rows_of = np.array(rows_of)
         m = int(rows_of.sum())
-        lower, upper = np.concatenate(lows), np.concatenate(ups)
+        values = np.concatenate([q[0] for q in parts]).reshape(m, 7)
+        lower, upper = np.concatenate([q[1] for q in parts]), np.concatenate([q[2] for q in parts])
         block_of_row = np.repeat(np.arange(nb), rows_of)
-        # The z columns: 7 per block, row-major entries as in scaled_member; then the slacks.
-        z_cols = (7 * block_of_row)[:, None] + np.arange(7)[None, :]
-        eq = np.flatnonzero(np.isfinite(lower))
-        n_eq = eq.size
+        # Row-wise: each row's 7 entries in its block's z columns, then for a gap equality its
+        # two slack columns (after all the z columns).
+        eq = np.isfinite(lower)
+        n_eq = int(eq.sum())
         ncol = 7 * nb + 2 * n_eq
-        from scipy.sparse import coo_matrix
-
-        r = np.concatenate([np.repeat(np.arange(m), 7), eq, eq])
-        c = np.concatenate([z_cols.ravel(), 7 * nb + np.arange(n_eq), 7 * nb + n_eq + np.arange(n_eq)])
-        v = np.concatenate([np.concatenate(vals), np.ones(n_eq), -np.ones(n_eq)])
-        A = coo_matrix((v, (r, c)), shape=(m, ncol)).tocsc()
+        slack_col = np.full(m, -1)
+        slack_col[eq] = 7 * nb + np.arange(n_eq)
+        index = np.empty((m, 9), dtype=np.int32)
+        index[:, :7] = (7 * block_of_row)[:, None] + np.arange(7)[None, :]
+        index[:, 7], index[:, 8] = slack_col, slack_col + n_eq
+        entries = np.empty((m, 9))
+        entries[:, :7], entries[:, 7], entries[:, 8] = values, 1.0, -1.0
+        used = np.ones((m, 9), dtype=bool)
+        used[:, 7:] = eq[:, None]
+        starts = np.concatenate([[0], np.cumsum(7 + 2 * eq)[:-1]]).astype(np.int32)
+        index, entries = index[used], entries[used]
         cost0, lo0, hi0 = self.model_columns()
         cost = np.concatenate([np.tile(cost0, nb), np.full(2 * n_eq, BATCH_PENALTY)])
         lo = np.concatenate([np.tile(np.concatenate([lo0[:6], [-np.inf]]), nb), np.zeros(2 * n_eq)])
         hi = np.concatenate([np.tile(hi0, nb), np.full(2 * n_eq, np.inf)])
         highspy, h = self.incremental_solver()
         h.clearSolver()
-        h.passModel(int(ncol), int(m), int(A.nnz), int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize),
-                    0.0, cost, lo, hi, lower, upper, A.indptr[:-1].astype(np.int32), A.indices.astype(np.int32),
-                    A.data.astype(float), np.zeros(ncol, dtype=np.int32))
+        h.passModel(int(ncol), int(m), int(entries.size), int(highspy.MatrixFormat.kRowwise),
+                    int(highspy.ObjSense.kMinimize), 0.0, cost, lo, hi, lower, upper, starts, index, entries,
+                    np.zeros(ncol, dtype=np.int32))
         self.lps += 1
         h.run()
         if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
@@ -933,7 +938,7 @@ class _Problem:
         x = np.asarray(h.getSolution().col_value, dtype=float)
         z = x[:7 * nb].reshape(nb, 7)
         slack = np.zeros(nb)
-        np.add.at(slack, block_of_row[eq], x[7 * nb:7 * nb + n_eq] + x[7 * nb + n_eq:])
+        np.add.at(slack, block_of_row[eq], x[7 * nb:7 * nb + n_eq] + x[7 * nb + n_eq:])  # per block
         X = self._unscale(z)
         decided = {}
         for b, k in enumerate(owner):
