@@ -447,7 +447,8 @@ def polyhedron_from_reduced(G: np.ndarray, b: np.ndarray, B: np.ndarray, x0: np.
         Nn, dn = merge_duplicates(Nn, dn, tol)
     E, e = canonical_equalities(eq_space, eq_space @ x0, n, tol)
     order = np.lexsort(np.round(Nn, 9).T[::-1]) if Nn.shape[0] else np.zeros(0, dtype=int)
-    return Polyhedron(Nn[order] if Nn.shape[0] else np.zeros((0, n)), dn[order] if Nn.shape[0] else np.zeros(0), E, e)
+    return Polyhedron.trusted(Nn[order] if Nn.shape[0] else np.zeros((0, n)), dn[order] if Nn.shape[0] else np.zeros(0),
+                              E, e)
 
 
 def _complement(M: np.ndarray, n: int, tol: Tolerances) -> np.ndarray:

@@ -152,11 +152,23 @@ def combination_force_constraints(normals, slidings, params: ForceParameters = F
         raise InputError(f"slidings must have one entry per contact ({normals.shape[0]}); got {len(slidings)}")
     d = normals.shape[1]
     make = contact_force_constraints if d == 3 else planar_contact_force_constraints
-    blocks, rhs = [], []
-    for i, (n, m) in enumerate(zip(normals, slidings)):
-        G, h = make(n, m, params)
-        row = np.zeros((G.shape[0], d * normals.shape[0]))
-        row[:, d * i:d * i + d] = G
-        blocks.append(row)
-        rhs.append(h)
-    return Polyhedron(np.vstack(blocks), np.concatenate(rhs))
+    per_contact = []
+    for n, m in zip(normals, slidings):
+        key = (d, n.tobytes(), None if m is None else np.asarray(m, dtype=float).tobytes(), params)
+        rows = _CONTACT_ROWS.get(key)
+        if rows is None:
+            if len(_CONTACT_ROWS) > 4096:
+                _CONTACT_ROWS.clear()
+            rows = _CONTACT_ROWS[key] = make(n, m, params)
+        per_contact.append(rows)
+    N = np.zeros((sum(G.shape[0] for G, _ in per_contact), d * normals.shape[0]))
+    r = 0
+    for i, (G, _) in enumerate(per_contact):
+        N[r:r + G.shape[0], d * i:d * i + d] = G
+        r += G.shape[0]
+    # The rows were checked when they were made (unit normals, finite parameters).
+    return Polyhedron.trusted(N, np.concatenate([h for _, h in per_contact]), np.zeros((0, N.shape[1])), np.zeros(0))
+
+
+#: Rows of single contacts, keyed by their data: a contact appears in many combinations.
+_CONTACT_ROWS: dict = {}

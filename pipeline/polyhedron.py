@@ -149,6 +149,18 @@ class Polyhedron:
         return cls(np.zeros((0, dim)), np.zeros(0))
 
     @classmethod
+    def trusted(cls, normals, offsets, eq_normals, eq_offsets) -> "Polyhedron":
+        """A nonempty polyhedron from arrays the project computed itself and knows to be valid
+        (finite, shapes that agree, no zero rows), without the checks of the constructor: the
+        wrench-schedule stages build thousands. Arrays are copied and made read-only as usual."""
+        obj = object.__new__(cls)
+        for name, arr in (("normals", normals), ("offsets", offsets), ("eq_normals", eq_normals),
+                          ("eq_offsets", eq_offsets)):
+            object.__setattr__(obj, name, _frozen(np.array(arr, dtype=float)))
+        object.__setattr__(obj, "empty", False)
+        return obj
+
+    @classmethod
     def empty_set(cls, dim: int) -> "Polyhedron":
         """The empty subset of R^dim, in canonical form."""
         return cls(np.zeros((0, dim)), np.zeros(0), empty=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import html
 import io
 
+import matplotlib
 import numpy as np
 
 from .polyhedron import Polyhedron
@@ -46,94 +47,116 @@ def region_slice(region: Polyhedron, center, i: int, j: int, half_width) -> np.n
 
 
 def _svg(fig) -> str:
-    import matplotlib.pyplot as plt
-
     buf = io.StringIO()
     # Text as SVG text, not glyph paths (smaller, faster); no bbox_inches="tight", which draws
     # the figure twice (the figures set their own layout).
-    with plt.rc_context({"svg.fonttype": "none"}):
+    with matplotlib.rc_context({"svg.fonttype": "none"}):
         fig.savefig(buf, format="svg")
-    plt.close(fig)
     text = buf.getvalue()
     return text[text.index("<svg"):]
 
 
-def _parts_figure(point: dict, insertor, container) -> str:
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+class _Figures:
+    """The report's two figures, made once and redrawn for every critical point: matplotlib's
+    axes and ticks cost more to build than the data costs to draw (reusing them halves the
+    report's drawing time on the square peg)."""
 
-    R = np.array(point["pose"]["rotation"])
-    p = np.array(point["pose"]["translation"])
-    fig = plt.figure(figsize=(4.5, 4.5))  # no layout engine: a 3-D tight box costs more than the drawing
-    ax = fig.add_axes((0.02, 0.02, 0.9, 0.9), projection="3d")
-    tri_i = (insertor.vertices @ R.T + p)[insertor.faces]
-    tri_c = container.vertices[container.faces]
-    ax.add_collection3d(Poly3DCollection(tri_c * 1e3, alpha=0.12, facecolor="tab:gray", edgecolor="0.6", linewidth=0.2))
-    ax.add_collection3d(Poly3DCollection(tri_i * 1e3, alpha=0.25, facecolor="tab:blue", edgecolor="tab:blue", linewidth=0.2))
-    contacts = [c for combo in point["combinations"] for c in combo["contacts"]]
-    lo = np.minimum(tri_i.reshape(-1, 3).min(axis=0), tri_c.reshape(-1, 3).min(axis=0))
-    hi = np.maximum(tri_i.reshape(-1, 3).max(axis=0), tri_c.reshape(-1, 3).max(axis=0))
-    if contacts:  # contact data is in the insertor frame: pose it into the container frame
-        # Combinations share contacts: draw each (point, normal) once.
-        data = np.unique(np.round(np.array([c["point"] + c["normal"] for c in contacts], dtype=float), 12), axis=0)
-        pts_all = data[:, :3] @ R.T + p
-        nrm_all = data[:, 3:] @ R.T
-        size = float(np.max(hi - lo)) * 1e3
-        L = 0.12 * size
-        ax.scatter(*(pts_all * 1e3).T, color="tab:red", s=8)
-        ax.quiver(*(pts_all * 1e3).T, *(nrm_all * L).T, color="tab:red", linewidth=0.8)
-        mu = point.get("_mu", 0.25)
-        fans = []
-        for x, n in zip(pts_all, nrm_all):  # friction cone: a fan of 8 edges, one collection
-            a = np.cross(n, [1, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1, 0])
-            a /= np.linalg.norm(a)
-            b = np.cross(n, a)
-            for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False):
-                e = n + mu * (np.cos(phi) * a + np.sin(phi) * b)
-                fans.append(np.array([x, x + 0.6 * L * e / np.linalg.norm(e) * 1e-3]) * 1e3)
-        ax.add_collection3d(Line3DCollection(fans, colors="tab:orange", linewidths=0.4))
-        c0 = pts_all.mean(axis=0) * 1e3
-        ax.set_xlim(c0[0] - size / 2, c0[0] + size / 2)
-        ax.set_ylim(c0[1] - size / 2, c0[1] + size / 2)
-        ax.set_zlim(c0[2] - size / 2, c0[2] + size / 2)
-    else:
+    def __init__(self, container):
+        from matplotlib.figure import Figure
+        from matplotlib.ticker import MaxNLocator
+        from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+        self.parts = Figure(figsize=(4.5, 4.5))
+        # No layout engine: a 3-D tight box costs more than the drawing.
+        self.ax3 = self.parts.add_axes((0.02, 0.02, 0.9, 0.9), projection="3d")
+        self.tri_c = container.vertices[container.faces]
+        self.ax3.add_collection3d(Poly3DCollection(self.tri_c * 1e3, alpha=0.12, facecolor="tab:gray", edgecolor="0.6",
+                                                   linewidth=0.2))
+        # Few ticks: matplotlib builds every tick as artists, the largest share of drawing time.
+        for axis in (self.ax3.xaxis, self.ax3.yaxis, self.ax3.zaxis):
+            axis.set_major_locator(MaxNLocator(4))
+        self.ax3.set_xlabel("x (mm)")
+        self.ax3.set_ylabel("y (mm)")
+        self.ax3.set_zlabel("z (mm)")
+        self.ax3.set_title("contacts (red: normals, orange: friction cones)", fontsize=8)
+        self.drawn3 = []  # this critical point's artists
+        self.slices = Figure(figsize=(3.0 * len(SLICES), 3.0))
+        self.axes2 = self.slices.subplots(1, len(SLICES))
+        # Fixed margins: a layout engine's tight boxes cost more than drawing the four slices.
+        self.slices.subplots_adjust(left=0.06, right=0.99, bottom=0.17, top=0.86, wspace=0.42)
+        for ax, (i, j) in zip(self.axes2, SLICES):
+            ax.xaxis.set_major_locator(MaxNLocator(4))
+            ax.yaxis.set_major_locator(MaxNLocator(4))
+            ax.set_xlabel(LABELS[i])
+            ax.set_ylabel(LABELS[j])
+            ax.grid(alpha=0.3)
+        self.drawn2 = []
+
+    def parts_svg(self, point: dict, insertor) -> str:
+        """The insertor at the critical point's pose in the container, with every combination's
+        contact points, normals and friction cones."""
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+        for artist in self.drawn3:
+            artist.remove()
+        ax, tri_c = self.ax3, self.tri_c
+        R = np.array(point["pose"]["rotation"])
+        p = np.array(point["pose"]["translation"])
+        tri_i = (insertor.vertices @ R.T + p)[insertor.faces]
+        drawn = [ax.add_collection3d(Poly3DCollection(tri_i * 1e3, alpha=0.25, facecolor="tab:blue",
+                                                      edgecolor="tab:blue", linewidth=0.2))]
+        contacts = [c for combo in point["combinations"] for c in combo["contacts"]]
+        lo = np.minimum(tri_i.reshape(-1, 3).min(axis=0), tri_c.reshape(-1, 3).min(axis=0))
+        hi = np.maximum(tri_i.reshape(-1, 3).max(axis=0), tri_c.reshape(-1, 3).max(axis=0))
+        if contacts:  # contact data is in the insertor frame: pose it into the container frame
+            # Combinations share contacts: draw each (point, normal) once.
+            data = np.unique(np.round(np.array([c["point"] + c["normal"] for c in contacts], dtype=float), 12), axis=0)
+            pts_all = data[:, :3] @ R.T + p
+            nrm_all = data[:, 3:] @ R.T
+            size = float(np.max(hi - lo)) * 1e3
+            L = 0.12 * size
+            drawn.append(ax.scatter(*(pts_all * 1e3).T, color="tab:red", s=8))
+            drawn.append(ax.quiver(*(pts_all * 1e3).T, *(nrm_all * L).T, color="tab:red", linewidth=0.8))
+            mu = point.get("_mu", 0.25)
+            fans = []
+            for x, n in zip(pts_all, nrm_all):  # friction cone: a fan of 8 edges, one collection
+                a = np.cross(n, [1, 0, 0]) if abs(n[0]) < 0.9 else np.cross(n, [0, 1, 0])
+                a /= np.linalg.norm(a)
+                b = np.cross(n, a)
+                for phi in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+                    e = n + mu * (np.cos(phi) * a + np.sin(phi) * b)
+                    fans.append(np.array([x, x + 0.6 * L * e / np.linalg.norm(e) * 1e-3]) * 1e3)
+            drawn.append(ax.add_collection3d(Line3DCollection(fans, colors="tab:orange", linewidths=0.4)))
+            c0 = pts_all.mean(axis=0) * 1e3
+            lo, hi = (c0 - size / 2) * 1e-3, (c0 + size / 2) * 1e-3
         ax.set_xlim(lo[0] * 1e3, hi[0] * 1e3)
         ax.set_ylim(lo[1] * 1e3, hi[1] * 1e3)
         ax.set_zlim(lo[2] * 1e3, hi[2] * 1e3)
-    # Few ticks: matplotlib builds every tick as artists, the largest share of drawing time.
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(4))
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
-    ax.set_title("contacts (red: normals, orange: friction cones)", fontsize=8)
-    return _svg(fig)
+        self.drawn3 = drawn
+        return _svg(self.parts)
 
-
-def _slices_figure(region: Polyhedron, center, options: dict, title: str) -> str:
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-
-    fig, axes = plt.subplots(1, len(SLICES), figsize=(3.0 * len(SLICES), 3.0))
-    # Fixed margins: a layout engine's tight boxes cost more than drawing the four slices.
-    fig.subplots_adjust(left=0.06, right=0.99, bottom=0.17, top=0.86, wspace=0.42)
-    scale = [options["force_bound"]] * 3 + [options["torque_bound"]] * 3
-    for ax, (i, j) in zip(axes, SLICES):
-        poly = region_slice(region, center, i, j, [scale[i], scale[j]])
-        if poly is not None:
-            ax.fill(center[i] + poly[:, 0], center[j] + poly[:, 1], color="tab:green", alpha=0.35, label="region")
-        else:
-            ax.text(0.5, 0.5, "no interior in this slice", ha="center", va="center", transform=ax.transAxes, fontsize=7)
-        ax.plot([center[i]], [center[j]], marker="*", color="tab:red", markersize=10, label="command wrench")
-        ax.xaxis.set_major_locator(MaxNLocator(4))
-        ax.yaxis.set_major_locator(MaxNLocator(4))
-        ax.set_xlabel(LABELS[i])
-        ax.set_ylabel(LABELS[j])
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=6, loc="upper left")
-    fig.suptitle(title, fontsize=9)
-    return _svg(fig)
+    def slices_svg(self, region: Polyhedron, center, options: dict, title: str) -> str:
+        """The region in 2-D slices through ``center`` (SLICES), the centre marked."""
+        for artist in self.drawn2:
+            artist.remove()
+        drawn = []
+        scale = [options["force_bound"]] * 3 + [options["torque_bound"]] * 3
+        for ax, (i, j) in zip(self.axes2, SLICES):
+            poly = region_slice(region, center, i, j, [scale[i], scale[j]])
+            if poly is not None:
+                drawn += ax.fill(center[i] + poly[:, 0], center[j] + poly[:, 1], color="tab:green", alpha=0.35,
+                                 label="region")
+            else:
+                drawn.append(ax.text(0.5, 0.5, "no interior in this slice", ha="center", va="center",
+                                     transform=ax.transAxes, fontsize=7))
+            drawn += ax.plot([center[i]], [center[j]], marker="*", color="tab:red", markersize=10,
+                             label="command wrench")
+            ax.relim()
+            ax.autoscale_view()
+        drawn.append(self.axes2[0].legend(fontsize=6, loc="upper left"))
+        self.slices.suptitle(title, fontsize=9)  # replaces the last one's text
+        self.drawn2 = drawn
+        return _svg(self.slices)
 
 
 def render_report(schedule: dict, insertor, container, *, name: str = "") -> str:
@@ -146,10 +169,8 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
     insertor, container : Part
         For the pictures (the container with its clearance, if any).
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
     esc = html.escape
+    figures = _Figures(container)
     opts = schedule["options"]
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Wrench schedule: {esc(name)}</title>",
              "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
@@ -182,14 +203,14 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
         else:
             parts.append(f"<p class='verdict'>Command wrench {np.round(wrench, 4).tolist() if wrench else None}: "
                          f"{esc(verdict)} (robustness {cp['robustness']:.4g}).</p>")
-        parts.append("<div class='figure parts'>" + _parts_figure(cp, insertor, container) + "</div>")
+        parts.append("<div class='figure parts'>" + figures.parts_svg(cp, insertor) + "</div>")
         region = Polyhedron.from_dict(cp["region"]) if not cp["region"]["empty"] else None
         center, title = wrench, "merged region, slices through the command wrench"
         if region is None and partial and partial["command_wrench"] is not None:  # the consistent subset instead
             region, center = Polyhedron.from_dict(partial["region"]), partial["command_wrench"]
             title = "partial command wrench's region, slices through it"
         if region is not None and center is not None:
-            parts.append("<div class='figure slices'>" + _slices_figure(region, np.asarray(center), opts, title) + "</div>")
+            parts.append("<div class='figure slices'>" + figures.slices_svg(region, np.asarray(center), opts, title) + "</div>")
         parts.append("<table class='combinations'><tr><th>#</th><th>type</th><th>merged</th><th>dim</th>"
                      "<th>margin (m)</th><th>witness dq</th><th>facets</th><th>guarantee</th></tr>")
         verdicts = {g["index"]: g["verdict"] for g in cp["guarantee"].get("combinations", [])}

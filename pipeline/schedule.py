@@ -155,13 +155,17 @@ def wrench_scaling(options: ScheduleOptions) -> np.ndarray:
 
 
 def unscale_region(region: Polyhedron, s) -> Polyhedron:
-    """The region ``{w : s * w in region}``, rows renormalised."""
+    """The region ``{w : s * w in region}``, rows renormalised; ``s`` shape (dim,), finite and
+    nonzero."""
+    s = np.asarray(s, dtype=float)
+    if s.shape != (region.dim,) or not np.all(np.isfinite(s)) or np.any(s == 0):
+        raise InputError(f"the scaling must be {region.dim} finite nonzero numbers; got {s.tolist()}")
     if region.empty:
         return Polyhedron.empty_set(region.dim)
     N, E = region.normals * s, region.eq_normals * s
     nn = np.linalg.norm(N, axis=1) if N.shape[0] else np.ones(0)
     ne = np.linalg.norm(E, axis=1) if E.shape[0] else np.ones(0)
-    return Polyhedron(N / nn[:, None], region.offsets / nn, E / ne[:, None], region.eq_offsets / ne)
+    return Polyhedron.trusted(N / nn[:, None], region.offsets / nn, E / ne[:, None], region.eq_offsets / ne)
 
 
 def _snap(points, distance: float) -> np.ndarray:
@@ -169,13 +173,15 @@ def _snap(points, distance: float) -> np.ndarray:
     critical point reported a horizon away from touching, a vertex-face and an edge-edge contact
     at one corner lie nanometres apart; kept apart, they make the quasi-statics map nearly
     rank-deficient and the projection ill-conditioned.)"""
-    from scipy.cluster.hierarchy import fcluster, linkage
-
     if points.shape[0] < 2 or distance <= 0:
         return points
-    gaps = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
-    if gaps[np.triu_indices(points.shape[0], 1)].min() > distance:
+    diff = points[:, None, :] - points[None, :, :]
+    gaps = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    np.fill_diagonal(gaps, np.inf)
+    if gaps.min() > distance:
         return points  # the usual case: nothing to merge
+    from scipy.cluster.hierarchy import fcluster, linkage
+
     labels = fcluster(linkage(points, method="single"), t=distance, criterion="distance")
     out = points.copy()
     for k in np.unique(labels):
