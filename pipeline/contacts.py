@@ -631,6 +631,8 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 NODE_LIMIT = 1000
 DIVE = True
 """Depth-first searches dive (:meth:`_Problem.best_margin`)."""
+ORDER_BY_LEAVES = True
+"""Branches try first the option that a subset's leaf (or else the last leaf found) took."""
 DIVE_MISSES = 2
 """Failed nodes inside a dive's subtree after which the search gives the dive up."""
 BATCH_PENALTY = 1e3
@@ -693,6 +695,7 @@ class _Problem:
         self._piece_rows = [np.arange(bounds[q], bounds[q + 1]) for q in range(self.n_pieces)]
         self._index_rows: dict = {}
         self._option_lists: dict = {}
+        self.leaf = self.last_leaf = None  # choices of the last set's leaf, and of the last leaf found
         # Pieces that can never be within the margin cap: their gap stays above it over the box.
         gmin = self.g0 - np.abs(self.G) @ half + self.G @ center
         self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
@@ -1007,7 +1010,7 @@ class _Problem:
         solved again.
         """
         known_root = root
-        order = hint if hint else getattr(self, "last_leaf", None)
+        order = (hint or self.last_leaf) if ORDER_BY_LEAVES else None
         members = tuple(members)
         best_t, best_x = -np.inf, None
         self.leaf = None

@@ -51,7 +51,7 @@ def _svg(fig) -> str:
     # Text as SVG text, not glyph paths (smaller, faster); no bbox_inches="tight", which draws
     # the figure twice (the figures set their own layout).
     with matplotlib.rc_context({"svg.fonttype": "none"}):
-        fig.savefig(buf, format="svg")
+        fig.savefig(buf, format="svg", metadata={"Date": None})  # the same schedule, the same report
     text = buf.getvalue()
     return text[text.index("<svg"):]
 

@@ -367,3 +367,61 @@ def test_contact_states_along_and_cli(tmp_path, capsys):
     bad.write_text(text.replace("max_size: 6", "").replace("rotation: 0.002", "rotation: -1"))
     assert main(["contacts", str(bad)]) == 2
     assert "contacts.rotation must be nonnegative" in capsys.readouterr().err
+
+
+def test_batched_roots_match_each_sets_own_root_programs(square):
+    """One joint program for many sets' roots gives each set's own root margin: checked against
+    scipy's programs of every piece choice, one at a time. Sets whose members cannot close come
+    out undecided (NaN) or below the dead threshold, never as closable."""
+    import pipeline.contacts as C
+
+    st = square["states"][0]
+    prob = _Problem(list(st.candidates), square["pert"], DEFAULT, "highspy")
+    ref = _Problem(list(st.candidates), square["pert"], DEFAULT, "scipy")
+    K = len(st.candidates)
+    multi = [j for j in range(K) if len(st.candidates[j].pieces) > 1]
+    assert multi, "the test needs members of several patch pieces"
+    sets = [(j,) for j in range(K)] + list(itertools.combinations(range(K), 2))[::7] + \
+        [tuple(sorted((multi[0], j))) for j in range(K) if j != multi[0]]
+    got = []
+    for k in range(0, len(sets), C.BATCH_SIZE):
+        got += prob.batch_roots(sets[k:k + C.BATCH_SIZE])
+    scale, dead = prob.scale, 0.5 * prob.tol / prob.scale
+    compared = infeasible = 0
+    for members, (t, maximisers) in zip(sets, got):
+        combos = list(itertools.product(*(range(len(st.candidates[j].pieces)) for j in members)))
+        roots = [ref.solve(members, dict(zip(members, combo)), [])[0] for combo in combos]
+        best = max((r.x[6] / scale for r in roots if r.optimal), default=-np.inf)
+        if np.isnan(t):
+            continue
+        assert set(maximisers) == set(combos)
+        if best == -np.inf:  # no piece choice closes inside the bounds
+            assert t <= dead
+            infeasible += 1
+            continue
+        assert t == pytest.approx(best, abs=1e-8)
+        for combo, x in maximisers.items():  # each maximiser is feasible for its own program
+            A_ub, b_ub, _, A_eq, b_eq = ref._rows(members, dict(zip(members, combo)), [])
+            if x[6] / scale > -1.0:  # above the individual programs' lower bound on t
+                assert np.all(A_ub @ x <= b_ub + 1e-9 * scale) and np.allclose(A_eq @ x, b_eq, atol=1e-9 * scale)
+        compared += 1
+    assert compared > 100 and infeasible > 0
+
+
+def test_dives_and_batched_roots_do_not_change_the_combinations(square, monkeypatch):
+    """The shortcuts (dives through a parallel edge's guards and from a subset's leaf, batched
+    root programs, options ordered by earlier leaves) find exactly the sets that the plain search
+    finds with scipy's from-scratch programs. (The plain search with warm-started highspy models
+    is not the referee: on this fixture's degenerate programs, margins of 6e-12 m, it misses
+    the three-contact set (13, 23, 31) that scipy and the default search both find.)"""
+    import pipeline.contacts as C
+
+    st = square["states"][0]
+    fast, stats_fast = enumerate_combinations(st.candidates, square["pert"], max_size=3)
+    monkeypatch.setattr(C, "DIVE", False)
+    monkeypatch.setattr(C, "ORDER_BY_LEAVES", False)
+    plain, stats_plain = enumerate_combinations(st.candidates, square["pert"], max_size=3, backend="scipy")
+    assert stats_plain["batches"] == 0 and stats_fast["batches"] > 0
+    assert stats_fast["undecided"] == stats_plain["undecided"] == 0
+    assert {c.contacts for c in fast} == {c.contacts for c in plain}
+    assert any(c.size == 3 for c in fast)

@@ -208,3 +208,26 @@ def test_support_where_every_presolving_highs_solver_stopped():
     row = int(np.argmin(np.abs(region.normals - c).max(axis=1)))
     assert np.abs(region.normals[row] - c).max() < 1e-12
     assert region.support(c) == pytest.approx(region.offsets[row], abs=1e-6)
+
+
+def test_trusted_construction_is_the_checked_one_without_the_checks():
+    """Polyhedron.trusted (the stages' own results) gives what the constructor gives, read-only
+    and copied, and the force rows built with it equal rows built the checked way."""
+    from pipeline.forceconstraints import combination_force_constraints, contact_force_constraints
+
+    rng = np.random.default_rng(3)
+    N, d, E, e = rng.normal(size=(5, 3)), rng.random(5), rng.normal(size=(1, 3)), rng.random(1)
+    a, b = Polyhedron(N, d, E, e), Polyhedron.trusted(N, d, E, e)
+    for name in ("normals", "offsets", "eq_normals", "eq_offsets"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+        assert not getattr(b, name).flags.writeable
+    N[0, 0] = 99.0  # copied, not a view of the caller's array
+    assert b.normals[0, 0] != 99.0 and not b.empty and b.dim == 3
+    n = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    m = [np.array([1.0, 0.0, 0.0]), None]
+    P = combination_force_constraints(n, m)
+    G0, h0 = contact_force_constraints(n[0], m[0])
+    G1, h1 = contact_force_constraints(n[1], m[1])
+    checked = Polyhedron(np.block([[G0, np.zeros_like(G0)], [np.zeros_like(G1), G1]]), np.concatenate([h0, h1]))
+    assert np.array_equal(P.normals, checked.normals) and np.array_equal(P.offsets, checked.offsets)
+    assert combination_force_constraints(n, m).normals.tobytes() == P.normals.tobytes()  # from the cache

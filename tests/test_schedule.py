@@ -285,3 +285,42 @@ def test_witness_lies_in_the_set_and_holds_at_checks_every_row():
     assert flat.holds_at(np.r_[5.0, np.zeros(5)]) and not flat.holds_at(np.zeros(6))
     empty = Polyhedron(np.array([[1.0, 0, 0, 0, 0, 0], [-1.0, 0, 0, 0, 0, 0]]), np.array([-1.0, -1.0]))
     assert empty.witness() is None and empty.is_empty()
+
+
+def test_unscale_region_rejects_a_bad_scaling():
+    from pipeline.schedule import unscale_region
+
+    box = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.ones(12))
+    scaled = unscale_region(box, [1, 1, 1, 10, 10, 10])
+    assert scaled.contains(np.array([0, 0, 0, 0.1, 0, 0])) and not scaled.contains(np.array([0, 0, 0, 0.11, 0, 0]))
+    for bad in ([1, 1, 1, 0, 1, 1], [1, 1, 1, np.inf, 1, 1], [1, 1, 1]):
+        with pytest.raises(InputError, match="scaling"):
+            unscale_region(box, bad)
+
+
+def test_report_figures_reused_across_critical_points_draw_what_fresh_ones_draw(tmp_path):
+    """The report redraws one pair of figures per critical point: what it draws for the second
+    point must equal what new figures draw for it alone (no artist of the first left over)."""
+    import matplotlib
+
+    from pipeline.cli import main
+    from pipeline.config import build_parts, load_config
+    from pipeline.report import _Figures
+
+    out = tmp_path / "out"
+    assert main(["run", str(SMALL_CONFIG), "-o", str(out), "--max-size", "2", "-q"]) == 0
+    data = json.loads((out / "schedule.json").read_text())
+    points = [dict(cp, _mu=data["options"]["mu"]) for cp in data["critical_points"]]
+    assert len(points) >= 2
+    insertor, container = build_parts(load_config(SMALL_CONFIG))
+    opts = data["options"]
+    box = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.r_[[20.0] * 3, [0.5] * 3, [20.0] * 3, [0.5] * 3])
+    with matplotlib.rc_context({"svg.hashsalt": "test"}):
+        reused = _Figures(container)
+        reused.parts_svg(points[0], insertor)
+        reused.slices_svg(box, np.zeros(6), opts, "first")
+        second = (reused.parts_svg(points[1], insertor), reused.slices_svg(box, np.full(6, 0.1), opts, "second"))
+        fresh = _Figures(container)
+        alone = (fresh.parts_svg(points[1], insertor), fresh.slices_svg(box, np.full(6, 0.1), opts, "second"))
+    assert second == alone
+    assert "first" not in second[1] and "second" in second[1]
