@@ -459,6 +459,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     slot_c = np.full(CV.shape[0], -1)
     slot_c[fc.feature_vertices] = np.arange(fc.feature_vertices.size)
     contacts, excluded, guards = [], [], []
+    boundaries = {}  # face boundaries (for the patches) by polygon, at this pose
 
     def neighbours(features, slot, v):
         out = []
@@ -486,7 +487,8 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             x, n = PI[v], fc.face_normals[F]
             g0 = float(n @ x - fc.face_offsets[F])
             tris = CV[container.faces[fc.triangle_face == F]]
-            pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol)
+            pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol,
+                            boundaries)
             if pieces is None:
                 excluded.append(Excluded(pair, "the vertex is off the face by more than the perturbation's reach"))
                 continue
@@ -501,7 +503,8 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             x = CV[w]
             g0 = float(nf @ (x - a0))
             tris = PI[insertor.faces[fi.triangle_face == F]]
-            pieces = _patch(x, nf, PI, fi.face_boundaries[F], tris, _reach(x, p, perturbation), p, True, tol)
+            pieces = _patch(x, nf, PI, fi.face_boundaries[F], tris, _reach(x, p, perturbation), p, True, tol,
+                            boundaries)
             if pieces is None:
                 excluded.append(Excluded(pair, "the vertex is off the insertor face by more than the perturbation's reach"))
                 continue
@@ -528,7 +531,8 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                     n = fc.face_normals[F]
                     tris = CV[container.faces[fc.triangle_face == F]]
                     reach = [_reach(x, p, perturbation) for x in xs]
-                    for x, pieces in zip(xs, _patches(xs, n, CV, fc.face_boundaries[F], tris, reach, p, False, tol)):
+                    for x, pieces in zip(xs, _patches(xs, n, CV, fc.face_boundaries[F], tris, reach, p, False, tol,
+                                                                 boundaries)):
                         if pieces is not None:
                             guards.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, None, float(n @ x - fc.face_offsets[F]),
                                                   np.concatenate([n, _cross(x - p, n)]), tuple(pieces),
@@ -546,16 +550,18 @@ the container edge's faces (the depth between two points is below the edge's til
 spacing: 2e-3 rad x 1/64 of a 2 mm edge is 6e-8 m)."""
 
 
-def _patch(y, n, coords, loops, triangles, reach, p, moving, tol):
+def _patch(y, n, coords, loops, triangles, reach, p, moving, tol, boundaries=None):
     """Pieces of a polygon patch, or None when the point's projection is off the polygon by more
     than the perturbation's reach (a patch with no rows when no boundary is within reach: the
     point is well inside, always valid)."""
-    return _patches(np.asarray(y, dtype=float)[None], n, coords, loops, triangles, [reach], p, moving, tol)[0]
+    return _patches(np.asarray(y, dtype=float)[None], n, coords, loops, triangles, [reach], p, moving, tol,
+                    boundaries)[0]
 
 
-def _patches(ys, n, coords, loops, triangles, reach, p, moving, tol):
+def _patches(ys, n, coords, loops, triangles, reach, p, moving, tol, boundaries=None):
     """:func:`_patch` for several points ``ys`` (shape (k, 3)) of one polygon, with the
-    distances to the polygon computed together; ``reach``: one per point."""
+    distances to the polygon computed together; ``reach``: one per point. ``boundaries``: a dict
+    in which :func:`_boundary` results are kept for one posed pair of parts, by polygon."""
     from .distance import point_triangle_distance
 
     radius = 2.0 * np.asarray(reach, dtype=float) + 1e-15
@@ -568,7 +574,14 @@ def _patches(ys, n, coords, loops, triangles, reach, p, moving, tol):
             out.append(None)
             continue
         if boundary is None:
-            boundary = _boundary(n, coords, loops, tol)
+            key = (moving, id(loops))
+            entry = None if boundaries is None else boundaries.get(key)
+            if entry is not None and entry[0] is loops:  # the same polygon (an id can be reused)
+                boundary = entry[1]
+            else:
+                boundary = _boundary(n, coords, loops, tol)
+                if boundaries is not None:
+                    boundaries[key] = (loops, boundary)
         pieces = _pieces(y, n, boundary, rad, p, moving)
         out.append([(np.zeros((0, 6)), np.zeros(0))] if pieces is None else pieces)
     return out
