@@ -1142,8 +1142,15 @@ _CONTINUOUS = np.zeros(7, dtype=np.int32)  # highspy's integrality codes of the 
 
 
 class _IncrementalLP:
-    """One set's margin LP in highspy, modified row by row between branch-and-bound nodes so
-    that HiGHS restarts from the previous basis (depth-first nodes differ by one or two rows)."""
+    """One set's margin LP in highspy, modified row by row between branch-and-bound nodes
+    (depth-first nodes differ by a few rows) instead of built anew.
+
+    Each node is solved from a fresh start (``clearSolver``), not from the last basis: on these
+    seven-column programs HiGHS's fixed cost per run dominates, so warm starts saved nothing
+    (3,933 cold against 4,028 warm programs on the square peg, in the same time), and on
+    degenerate programs a warm start returned optima that were not (a margin of 8e-13 where the
+    program's is 2e-7): the plain search then missed a three-contact set of the small square
+    peg that scipy's from-scratch programs find."""
 
     def __init__(self, prob: "_Problem", members, member_piece):
         self.highspy, self.h = prob.incremental_solver()
@@ -1190,6 +1197,7 @@ class _IncrementalLP:
             counts.append(counts[-1] + len(q[5]))
             self.owners += q[5]
         prob.lps += 1
+        h.clearSolver()  # a fresh start: see the class docstring
         h.run()
         status = h.getModelStatus()
         if status != self.highspy.HighsModelStatus.kOptimal:
