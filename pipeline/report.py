@@ -49,8 +49,10 @@ def region_slice(region: Polyhedron, center, i: int, j: int, half_width) -> np.n
 def _svg(fig) -> str:
     buf = io.StringIO()
     # Text as SVG text, not glyph paths (smaller, faster); no bbox_inches="tight", which draws
-    # the figure twice (the figures set their own layout).
-    with matplotlib.rc_context({"svg.fonttype": "none"}):
+    # the figure twice (the figures set their own layout). A fixed salt for the ids matplotlib
+    # derives from each element's content (a random one by default), and no date: the same
+    # schedule gives the same report. Equal ids in two inline SVGs come from equal content.
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "pipeline.report"}):
         fig.savefig(buf, format="svg", metadata={"Date": None})  # the same schedule, the same report
     text = buf.getvalue()
     return text[text.index("<svg"):]

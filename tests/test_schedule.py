@@ -301,8 +301,6 @@ def test_unscale_region_rejects_a_bad_scaling():
 def test_report_figures_reused_across_critical_points_draw_what_fresh_ones_draw(tmp_path):
     """The report redraws one pair of figures per critical point: what it draws for the second
     point must equal what new figures draw for it alone (no artist of the first left over)."""
-    import matplotlib
-
     from pipeline.cli import main
     from pipeline.config import build_parts, load_config
     from pipeline.report import _Figures
@@ -315,12 +313,15 @@ def test_report_figures_reused_across_critical_points_draw_what_fresh_ones_draw(
     insertor, container = build_parts(load_config(SMALL_CONFIG))
     opts = data["options"]
     box = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.r_[[20.0] * 3, [0.5] * 3, [20.0] * 3, [0.5] * 3])
-    with matplotlib.rc_context({"svg.hashsalt": "test"}):
-        reused = _Figures(container)
-        reused.parts_svg(points[0], insertor)
-        reused.slices_svg(box, np.zeros(6), opts, "first")
-        second = (reused.parts_svg(points[1], insertor), reused.slices_svg(box, np.full(6, 0.1), opts, "second"))
-        fresh = _Figures(container)
-        alone = (fresh.parts_svg(points[1], insertor), fresh.slices_svg(box, np.full(6, 0.1), opts, "second"))
+    reused = _Figures(container)
+    reused.parts_svg(points[0], insertor)
+    reused.slices_svg(box, np.zeros(6), opts, "first")
+    second = (reused.parts_svg(points[1], insertor), reused.slices_svg(box, np.full(6, 0.1), opts, "second"))
+    fresh = _Figures(container)
+    alone = (fresh.parts_svg(points[1], insertor), fresh.slices_svg(box, np.full(6, 0.1), opts, "second"))
     assert second == alone
     assert "first" not in second[1] and "second" in second[1]
+    # The whole report is reproducible: the same schedule, the same bytes.
+    from pipeline.report import render_report
+
+    assert render_report(data, insertor, container) == render_report(data, insertor, container)
