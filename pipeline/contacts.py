@@ -55,7 +55,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -225,9 +225,13 @@ class ContactStates:
         branch and bound reached ``NODE_LIMIT`` nodes without finding a positive margin: they
         may be possible; their supersets are still examined), ``complete`` (False when a time
         limit stopped the enumeration; ``stopped`` says where and ``unexamined`` counts at
-        least the sets left), ``lps``, ``seconds``, ``by_type``.
+        least the sets left), ``lps`` (programs solved, a batch of root programs counting as
+        one), ``batches`` and ``batched_dead`` (sets found dead in them), ``seconds``,
+        ``by_type``.
     reason : str or None
         Why there are no combinations, when there are none.
+    graph : networkx.Graph
+        The contact-state graph (:func:`contact_graph`), built when first asked for.
     """
 
     s: float
@@ -238,7 +242,15 @@ class ContactStates:
     combinations: tuple
     stats: dict
     reason: str | None = None
-    graph: object = field(default=None, repr=False)
+
+    @property
+    def graph(self):
+        """The contact-state graph (:func:`contact_graph`), built on first use."""
+        g = self.__dict__.get("_graph")
+        if g is None:
+            g = contact_graph(self.combinations)
+            object.__setattr__(self, "_graph", g)
+        return g
 
     def contacts_of(self, combination: Combination) -> list:
         return [self.candidates[i] for i in combination.contacts]
@@ -1275,8 +1287,9 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         nxt_hints = {}
         # Sets with a subset that cannot close are never examined (the dead sets of this
         # size, added below, are no subsets of others of this size).
-        todo = [m for m in sorted(level) if not (dead and any(sub in dead for r in range(1, len(m))
-                                                               for sub in itertools.combinations(m, r)))]
+        sizes = sorted({len(d) for d in dead})  # only subsets of sizes some dead set has
+        todo = [m for m in sorted(level) if not any(sub in dead for r in sizes if r < len(m)
+                                                    for sub in itertools.combinations(m, r))]
         roots = {}
         for n_done, members in enumerate(todo):
             if time_limit is not None and time.perf_counter() - start > time_limit:
@@ -1374,7 +1387,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                    "lps": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
-                             graph=contact_graph(()), **base)
+                             **base)
     contacts, excluded, guards = linearise_contacts(insertor, container, critical_point, trajectory, perturbation,
                                             insertor_features=insertor_features,
                                             container_features=container_features, tol=tol)
@@ -1382,7 +1395,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         why = "no candidate contacts: no feature pair within the contact horizon" if not excluded else \
             f"no candidate contacts: all {len(excluded)} feature pairs were excluded (see excluded)"
         return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
-                             graph=contact_graph(()), **base)
+                             **base)
     combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
                                            guards=guards, maximise=maximise, time_limit=time_limit)
     by_type = {}
@@ -1395,7 +1408,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         reason = ("no combination closes inside the perturbation bounds with a positive margin "
                   f"(largest gap change over the bounds {stats['reach']:.3g} m)")
     return ContactStates(candidates=contacts, excluded=excluded, combinations=combos, stats=stats, reason=reason,
-                         graph=contact_graph(combos), **base)
+                         **base)
 
 
 def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory, points, perturbation: Perturbation, *,
