@@ -655,6 +655,11 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
 NODE_LIMIT = 1000
 DIVE = True
+FAIL_FIRST_AFTER = 30
+"""After this many nodes of one set's search, branch on the violated piece whose best option is
+furthest from holding (fail first) rather than the most violated one: long searches (the
+Factory peg's singletons) otherwise branch on far-away pieces whose choice does not matter and
+backtrack through them all when a neighbour of the members fails."""
 """Depth-first searches dive (:meth:`_Problem.best_margin`)."""
 ORDER_BY_LEAVES = True
 """Branches try first the option that a subset's leaf (or else the last leaf found) took."""
@@ -746,6 +751,16 @@ class _Problem:
                 per_row = np.where(outside >= 0, np.inf, -np.inf)
             pieces = self._row_pieces
             out[pieces] = np.maximum(out[pieces], np.maximum.reduceat(per_row, self._row_starts))
+        return out
+
+    def best_slack(self, dq, t):
+        """Per piece: the largest slack at ``(dq, t)`` of its relaxed options (open: gap - t;
+        beside across a row: the distance outside it)."""
+        out = self.g0[self.piece_owner] + self.G[self.piece_owner] @ dq - t
+        if self.PV.shape[0]:
+            outside = -(self.pv0 + self.PV @ dq)
+            pieces = self._row_pieces
+            out[pieces] = np.maximum(out[pieces], np.maximum.reduceat(outside, self._row_starts))
         return out
 
     def enough(self, best_t):
@@ -1104,6 +1119,10 @@ class _Problem:
                     violation[done] = -np.inf
                 k = int(np.argmax(violation)) if violation.size else -1
                 if k >= 0 and violation[k] > 0:
+                    if nodes > FAIL_FIRST_AFTER and not exact:  # see FAIL_FIRST_AFTER
+                        best = self.best_slack(dq, t)
+                        cand = np.flatnonzero(violation > 0)
+                        k = int(cand[np.argmin(best[cand])])
                     q, refine = k, exact
                     break
             if q < 0:

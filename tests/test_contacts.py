@@ -410,14 +410,17 @@ def test_batched_roots_match_each_sets_own_root_programs(square):
 
 def test_dives_and_batched_roots_do_not_change_the_combinations(square, monkeypatch):
     """The shortcuts (dives through a parallel edge's guards and from a subset's leaf, batched
-    root programs, options ordered by earlier leaves) find exactly the sets that the plain search
-    finds, with highspy's programs and with scipy's. (With warm-started highspy programs the
+    root programs, options ordered by earlier leaves, fail-first branching) find exactly the
+    sets that the plain search finds, with highspy's programs and with scipy's. (With warm-started highspy programs the
     plain search missed the three-contact set (13, 23, 31) of this fixture, margin 6e-12 m,
     that scipy finds: the programs are now solved from a fresh start.)"""
     import pipeline.contacts as C
 
     st = square["states"][0]
     fast, stats_fast = enumerate_combinations(st.candidates, square["pert"], max_size=3)
+    monkeypatch.setattr(C, "FAIL_FIRST_AFTER", 0)  # every search branches fail first
+    fail_first, _ = enumerate_combinations(st.candidates, square["pert"], max_size=3)
+    monkeypatch.setattr(C, "FAIL_FIRST_AFTER", 10 ** 9)  # and none does
     monkeypatch.setattr(C, "DIVE", False)
     monkeypatch.setattr(C, "ORDER_BY_LEAVES", False)
     monkeypatch.setattr(C, "BATCH_SIZE", 0)
@@ -425,6 +428,7 @@ def test_dives_and_batched_roots_do_not_change_the_combinations(square, monkeypa
     cold, stats_cold = enumerate_combinations(st.candidates, square["pert"], max_size=3, backend="scipy")
     assert stats_plain["batches"] == stats_cold["batches"] == 0 and stats_fast["batches"] > 0
     assert stats_fast["undecided"] == stats_plain["undecided"] == stats_cold["undecided"] == 0
-    assert {c.contacts for c in fast} == {c.contacts for c in plain} == {c.contacts for c in cold}
+    assert {c.contacts for c in fast} == {c.contacts for c in plain} == {c.contacts for c in cold} == \
+        {c.contacts for c in fail_first}
     assert (13, 23, 31) in {c.contacts for c in fast}
     assert stats_fast["lps"] < stats_plain["lps"]  # not vacuous: the shortcuts were taken
