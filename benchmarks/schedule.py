@@ -4,12 +4,18 @@ Run: ``python benchmarks/schedule.py [CONFIG ...]`` (default: configs/square_peg
 configs/agh_square.yaml; configs/factory_round.yaml takes about 75 s, its contact states cut by
 its time limit and labelled INCOMPLETE). Prints one table row per configuration: parts and
 features, critical points, contact states, combination regions, merge + command wrench +
-guarantee, report.
+guarantee, report; then the contact states to the guarantee again with the critical points
+shared among processes as ``pipeline run`` does (two per core, at most one per point), the
+total with that instead, and the wall time of ``pipeline run CONFIG`` itself in a new process
+(imports included).
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -19,7 +25,7 @@ from pipeline.contacts import contact_states_along, enlarge_cavity
 from pipeline.criticalpoints import critical_points
 from pipeline.parts import extract_features
 from pipeline.report import render_report
-from pipeline.schedule import combination_regions, schedule_regions, schedule_to_dict
+from pipeline.schedule import combination_regions, schedule_along, schedule_regions, schedule_to_dict
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -53,18 +59,43 @@ def run(path):
     wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
     render_report(data, ins, wide, name=cfg.name)
     t["report"] = time.perf_counter() - t0
-    return t, sum(len(r) for r in regions), all(st.stats.get("complete", True) for st in states)
+    # The same contact states and schedule with the critical points shared among processes, as
+    # `pipeline run` does by default (two per core, at most one per point).
+    workers = min(len(points), 2 * (os.cpu_count() or 1))
+    # Forked workers would inherit the caches the serial run filled: empty them first.
+    import pipeline.forceconstraints
+    import pipeline.projection
+
+    pipeline.projection._BLOCK_GENERATORS.clear()
+    pipeline.forceconstraints._CONTACT_ROWS.clear()
+    t0 = time.perf_counter()
+    schedule_along(ins, con, traj, points, build_perturbation(cfg, ins, con), options=cfg.schedule,
+                   contacts=dict(clearance=cfg.contacts.clearance, max_size=cfg.contacts.max_size,
+                                 maximise=cfg.contacts.maximise_margins, time_limit=cfg.contacts.time_limit),
+                   insertor_features=fi, container_features=fc, workers=workers)
+    parallel = time.perf_counter() - t0
+    # And the command itself, in a new process: wall time, imports included.
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import sys; from pipeline.cli import main; sys.exit(main(sys.argv[1:]))",
+                        "run", str(path), "-o", out, "-q"], check=True, capture_output=True)
+        command = time.perf_counter() - t0
+    return (t, sum(len(r) for r in regions), all(st.stats.get("complete", True) for st in states), workers, parallel,
+            command)
 
 
 def main():
     paths = sys.argv[1:] or [ROOT / "configs" / "square_peg.yaml", ROOT / "configs" / "agh_square.yaml"]
     cols = ["parts", "critical points", "contact states", "regions", "merge + wrench + guarantee", "report"]
-    print("| configuration | combinations | " + " | ".join(cols) + " | total |")
-    print("|---|---|" + "---|" * len(cols) + "---|")
+    print("| configuration | combinations | " + " | ".join(cols) + " | total | workers | contact states to guarantee, "
+          "in workers | total with workers | `pipeline run` (wall) |")
+    print("|---|---|" + "---|" * len(cols) + "---|---|---|---|---|")
     for path in paths:
-        t, n, complete = run(Path(path))
+        t, n, complete, workers, parallel, command = run(Path(path))
         name = Path(path).stem + ("" if complete else " (INCOMPLETE: time limit)")
-        print(f"| {name} | {n} | " + " | ".join(f"{t[c]:.2f} s" for c in cols) + f" | {sum(t.values()):.2f} s |")
+        serial = t["contact states"] + t["regions"] + t["merge + wrench + guarantee"]
+        print(f"| {name} | {n} | " + " | ".join(f"{t[c]:.2f} s" for c in cols) + f" | {sum(t.values()):.2f} s | "
+              f"{workers} | {parallel:.2f} s | {sum(t.values()) - serial + parallel:.2f} s | {command:.2f} s |")
 
 
 if __name__ == "__main__":

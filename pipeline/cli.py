@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
@@ -189,6 +190,16 @@ def _contact_options(args, spec) -> dict:
                 time_limit=given(args.time_limit, spec.time_limit))
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
 def _add_contact_arguments(parser) -> None:
     parser.add_argument("--max-size", type=int, default=None,
                         help="largest combination (default: the configuration's, 6)")
@@ -243,24 +254,30 @@ def _cmd_run(args) -> int:
     from tqdm import tqdm
 
     from .config import build_perturbation
-    from .contacts import contact_states_along
     from .output import write_json
-    from .schedule import schedule_point, schedule_to_dict
+    from .schedule import schedule_along, schedule_to_dict
 
     path = args.config or _default_config()
     config, insertor, container, traj = _load_setup(path)
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
     pert = build_perturbation(config, insertor, container)
     spec = config.contacts
-    states = []
-    for p in tqdm(points, desc="contact states", unit="critical point", disable=args.quiet, file=sys.stderr):
-        states += contact_states_along(insertor, container, traj, [p], pert, insertor_features=fi,
-                                       container_features=fc, **_contact_options(args, spec))
-    total = sum(len(st.combinations) for st in states)
-    scheduled = []
-    with tqdm(total=total, desc="wrench regions", unit="combination", disable=args.quiet, file=sys.stderr) as bar:
-        for p, st in zip(points, states):
-            scheduled.append(schedule_point(st, p.event, config.schedule, progress=bar.update))
+    # Default: two processes per core, at most one per point (the points' costs differ; running
+    # them all at once balances the cores better than a queue of one per core).
+    workers = args.workers if args.workers is not None else min(len(points), 2 * (os.cpu_count() or 1))
+    with tqdm(total=len(points), desc="critical points", unit="point", disable=args.quiet, file=sys.stderr) as bar:
+        done = [0]
+
+        def progress(event, k=None):
+            if event == "combination":
+                done[0] += 1
+                bar.set_postfix(combinations=done[0], refresh=False)
+            else:
+                bar.update()
+
+        scheduled = schedule_along(insertor, container, traj, points, pert, options=config.schedule,
+                                   contacts=_contact_options(args, spec), insertor_features=fi,
+                                   container_features=fc, workers=max(workers, 1), progress=progress)
     out = Path(args.output)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -324,6 +341,9 @@ def _parser() -> argparse.ArgumentParser:
     pr.add_argument("-o", "--output", default="out", help="output directory (default ./out)")
     _add_contact_arguments(pr)
     pr.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    pr.add_argument("--workers", type=_positive_int, default=None,
+                    help="processes sharing the critical points (default: two per core, at most one per point; "
+                         "1: all in this process)")
     pr.set_defaults(func=_cmd_run)
     return p
 

@@ -77,6 +77,12 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+def _rebuild(normals, offsets, eq_normals, eq_offsets, empty) -> "Polyhedron":
+    if empty:
+        return Polyhedron.empty_set(normals.shape[1])
+    return Polyhedron.trusted(normals, offsets, eq_normals, eq_offsets)
+
+
 #: Emptiness is decided within this many times the largest offset of the origin (see
 #: :meth:`Polyhedron.is_empty`).
 EMPTINESS_RADIUS = 1e6
@@ -147,6 +153,10 @@ class Polyhedron:
     def whole_space(cls, dim: int) -> "Polyhedron":
         """R^dim."""
         return cls(np.zeros((0, dim)), np.zeros(0))
+
+    def __reduce__(self):
+        # Unpickled (from a worker process, say) through the read-only copies again.
+        return (_rebuild, (self.normals, self.offsets, self.eq_normals, self.eq_offsets, self.empty))
 
     @classmethod
     def trusted(cls, normals, offsets, eq_normals, eq_offsets) -> "Polyhedron":

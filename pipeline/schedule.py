@@ -47,7 +47,7 @@ from .tolerances import DEFAULT, Tolerances
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
            "wrench_scaling", "unscale_region", "intersect_regions",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
-           "schedule_regions", "schedule_point", "partial_command", "canonical_or_stacked",
+           "schedule_regions", "schedule_point", "schedule_along", "partial_command", "canonical_or_stacked",
            "schedule_to_dict"]
 
 SCHEMA_VERSION = "1.1"
@@ -454,6 +454,99 @@ def schedule_point(states, event: str = "", options: ScheduleOptions = ScheduleO
                    tol: Tolerances = DEFAULT) -> ScheduledPoint:
     """Regions, merge, command wrench and guarantee for one critical point's contact states."""
     return schedule_regions(states, combination_regions(states, options, progress, tol), event, options, tol)
+
+
+def schedule_along(insertor, container, trajectory, points, perturbation, *, options: ScheduleOptions = ScheduleOptions(),
+                   contacts: dict | None = None, insertor_features=None, container_features=None, workers: int = 1,
+                   progress=None, tol: Tolerances = DEFAULT) -> list:
+    """Contact states and :func:`schedule_point` for every critical point, in ``workers``
+    processes.
+
+    The critical points are independent, so with ``workers > 1`` (and more than one point) they
+    are shared among that many forked processes (one per core is the useful number), each
+    computing whole points; the results are the serial ones (a test compares them). Where the
+    operating system cannot fork, or with one worker, everything runs in this process.
+
+    Parameters
+    ----------
+    insertor, container : Part
+        The parts (the container without its clearance: ``contacts["clearance"]`` widens it).
+    trajectory : Trajectory
+    points : sequence of CriticalPoint
+    perturbation : Perturbation
+    options : ScheduleOptions
+    contacts : dict, optional
+        Keyword arguments of :func:`pipeline.contacts.contact_states_along` (``clearance``,
+        ``max_size``, ``maximise``, ``time_limit``, ...).
+    insertor_features, container_features : Features, optional
+    workers : int
+        Processes, at least 1 (default 1: serial).
+    progress : callable, optional
+        Called as ``progress("combination")`` after each combination's region and
+        ``progress("point", k)`` when point ``k`` is done (from this process in both cases).
+
+    Returns
+    -------
+    list of ScheduledPoint, in the order of ``points``
+    """
+    import multiprocessing
+
+    from .parts import extract_features
+
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise InputError(f"workers must be a positive integer; got {workers!r}")
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
+    job = dict(insertor=insertor, container=container, trajectory=trajectory, points=list(points),
+               perturbation=perturbation, options=options, contacts=dict(contacts or {}), fi=fi, fc=fc, tol=tol)
+    workers = min(workers, len(job["points"]))
+    if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        out = []
+        for k in range(len(job["points"])):
+            out.append(_schedule_one(job, k, None if progress is None else (lambda: progress("combination"))))
+            if progress is not None:
+                progress("point", k)
+        return out
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.SimpleQueue() if progress is not None else None
+    global _ALONG
+    _ALONG = (job, queue)  # forked workers inherit it: nothing is pickled on the way in
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(_schedule_forked, k): k for k in range(len(job["points"]))}
+            pending, results = set(futures), {}
+            while pending:
+                done, pending = wait(pending, timeout=0.05, return_when=FIRST_COMPLETED)
+                while queue is not None and not queue.empty():
+                    queue.get()
+                    progress("combination")
+                for f in done:
+                    results[futures[f]] = f.result()
+                    if progress is not None:
+                        progress("point", futures[f])
+    finally:
+        _ALONG = None
+    return [results[k] for k in range(len(job["points"]))]
+
+
+_ALONG = None  # (job, progress queue) of the schedule_along call whose workers are being forked
+
+
+def _schedule_one(job, k, combination_done=None):
+    from .contacts import contact_states_along
+
+    c = job["contacts"]
+    states = contact_states_along(job["insertor"], job["container"], job["trajectory"], [job["points"][k]],
+                                  job["perturbation"], insertor_features=job["fi"], container_features=job["fc"],
+                                  tol=job["tol"], **c)[0]
+    return schedule_point(states, job["points"][k].event, job["options"], progress=combination_done, tol=job["tol"])
+
+
+def _schedule_forked(k):
+    job, queue = _ALONG
+    return _schedule_one(job, k, None if queue is None else (lambda: queue.put(1)))
 
 
 def _partial_dict(partial):

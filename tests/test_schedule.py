@@ -325,3 +325,44 @@ def test_report_figures_reused_across_critical_points_draw_what_fresh_ones_draw(
     from pipeline.report import render_report
 
     assert render_report(data, insertor, container) == render_report(data, insertor, container)
+
+
+def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys):
+    """Critical points shared among forked workers give the schedule computed in this process,
+    and the progress callback hears of every combination and point either way."""
+    import pickle
+
+    from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config
+    from pipeline.cli import main
+    from pipeline.criticalpoints import critical_points
+    from pipeline.schedule import schedule_along, schedule_to_dict
+
+    cfg = load_config(SMALL_CONFIG)
+    ins, con = build_parts(cfg)
+    traj = build_trajectory(cfg, ins, con)
+    points = critical_points(ins, con, traj, contact_horizon(cfg, con))
+    assert len(points) >= 2
+    pert = build_perturbation(cfg, ins, con)
+    contacts = dict(clearance=cfg.contacts.clearance, max_size=2)
+    runs, heard = {}, {}
+    for workers in (1, 2):
+        events = []
+        out = schedule_along(ins, con, traj, points, pert, options=cfg.schedule, contacts=contacts, workers=workers,
+                             progress=lambda *e: events.append(e))
+        data = schedule_to_dict(out, options=cfg.schedule)
+        for cp in data["critical_points"]:
+            cp["contact_stats"].pop("seconds")
+        runs[workers], heard[workers] = data, events
+    assert runs[1] == runs[2]
+    n = sum(len(cp["combinations"]) for cp in runs[1]["critical_points"])
+    for events in heard.values():
+        assert events.count(("combination",)) == n > 0
+        assert sorted(e[1] for e in events if e[0] == "point") == list(range(len(points)))
+    # Polyhedra come back from a worker read-only, as they were made.
+    region = pickle.loads(pickle.dumps(out[0].regions[0].region))
+    assert not region.normals.flags.writeable and region.empty == out[0].regions[0].region.empty
+    with pytest.raises(InputError, match="workers"):
+        schedule_along(ins, con, traj, points, pert, workers=0)
+    with pytest.raises(SystemExit):
+        main(["run", str(SMALL_CONFIG), "--workers", "0"])
+    assert "--workers: expected a positive integer" in capsys.readouterr().err
