@@ -265,15 +265,26 @@ def _cmd_run(args) -> int:
     # Default: two processes per core, at most one per point (the points' costs differ; running
     # them all at once balances the cores better than a queue of one per core).
     workers = args.workers if args.workers is not None else min(len(points), 2 * (os.cpu_count() or 1))
+    from .contacts import enlarge_cavity
+    from .output import write_atomic
+
+    widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
+    report = []  # built a point at a time as the workers finish, while the others compute
     with tqdm(total=len(points), desc="critical points", unit="point", disable=args.quiet, file=sys.stderr) as bar:
         done = [0]
 
-        def progress(event, k=None):
+        def progress(event, k=None, scheduled=None):
             if event == "combination":
                 done[0] += 1
                 bar.set_postfix(combinations=done[0], refresh=False)
-            else:
-                bar.update()
+                return
+            point = schedule_to_dict([scheduled], options=config.schedule)
+            if not report:
+                from .report import Report
+
+                report.append(Report(point, insertor, widened, name=config.name))
+            report[0].add(k, point["critical_points"][0])
+            bar.update()
 
         scheduled = schedule_along(insertor, container, traj, points, pert, options=config.schedule,
                                    contacts=_contact_options(args, spec), insertor_features=fi,
@@ -285,12 +296,12 @@ def _cmd_run(args) -> int:
         raise InputError(f"{out}: cannot create the output directory ({exc.strerror})") from exc
     data = schedule_to_dict(scheduled, config=str(config.source), options=config.schedule)
     write_json(out / "schedule.json", data)
-    from .contacts import enlarge_cavity
-    from .output import write_atomic
-    from .report import render_report
+    if not report:  # no critical points
+        from .report import render_report
 
-    widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
-    write_atomic(out / "report.html", render_report(data, insertor, widened, name=config.name))
+        write_atomic(out / "report.html", render_report(data, insertor, widened, name=config.name))
+    else:
+        write_atomic(out / "report.html", report[0].html())
     print(f"{config.name}: {len(points)} critical points -> {out / 'schedule.json'}, {out / 'report.html'}")
     for p in scheduled:
         w = "none" if p.command_wrench is None else np.round(p.command_wrench, 4).tolist()

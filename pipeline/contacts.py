@@ -538,7 +538,8 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                 # (the linearisation is singular there), so the insertor edge could sink through
                 # the container edge's faces unseen: points along it stand guard, as vertex-face
                 # obstacles of both faces (never members of a combination).
-                xs = a1 + np.linspace(0.0, 1.0, GUARD_POINTS + 2)[1:-1, None] * e  # the ends are vertices with their own candidates
+                # Interior points only: the ends are vertices with candidates of their own.
+                xs = a1 + np.linspace(0.0, 1.0, GUARD_POINTS + 2)[1:-1, None] * e
                 for F in fc.edge_faces[G]:
                     n = fc.face_normals[F]
                     tris = CV[container.faces[fc.triangle_face == F]]

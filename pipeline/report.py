@@ -171,19 +171,46 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
     insertor, container : Part
         For the pictures (the container with its clearance, if any).
     """
-    esc = html.escape
-    figures = _Figures(container)
-    opts = schedule["options"]
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Wrench schedule: {esc(name)}</title>",
-             "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
-             "font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}th{background:#eee}"
-             ".verdict{font-weight:bold}section{border-top:2px solid #888;margin-top:2em}</style></head><body>",
-             f"<h1>Wrench schedule: {esc(name)}</h1>",
-             f"<p>Schema {esc(schedule['schema'])} {esc(schedule['version'])}. Wrenches "
-             f"{esc(schedule['conventions']['wrench'])}, {esc(schedule['conventions']['frame'])} "
-             f"{schedule['conventions']['reference']}. Friction mu = {opts['mu']}, f_min = {opts['f_min']} N, "
-             f"f_max = {opts['f_max']} N; merge policy: {esc(opts['merge'])}.</p>"]
+    report = Report(schedule, insertor, container, name=name)
     for k, cp in enumerate(schedule["critical_points"]):
+        report.add(k, cp)
+    return report.html()
+
+
+class Report:
+    """The report built one critical point at a time, in any order (``pipeline run`` adds each
+    point as its worker finishes, while the others still compute); :meth:`html` gives what
+    :func:`render_report` gives for the whole schedule.
+
+    Parameters
+    ----------
+    schedule : dict
+        :func:`pipeline.schedule.schedule_to_dict` output; only its header fields (schema,
+        version, conventions, options) are read here, the points come through :meth:`add`.
+    insertor, container : Part
+    name : str
+    """
+
+    def __init__(self, schedule: dict, insertor, container, *, name: str = ""):
+        esc = html.escape
+        self.insertor, self.figures, self.opts = insertor, _Figures(container), schedule["options"]
+        opts = self.opts
+        self.head = [
+            f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Wrench schedule: {esc(name)}</title>",
+            "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;"
+            "font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}th{background:#eee}"
+            ".verdict{font-weight:bold}section{border-top:2px solid #888;margin-top:2em}</style></head><body>",
+            f"<h1>Wrench schedule: {esc(name)}</h1>",
+            f"<p>Schema {esc(schedule['schema'])} {esc(schedule['version'])}. Wrenches "
+            f"{esc(schedule['conventions']['wrench'])}, {esc(schedule['conventions']['frame'])} "
+            f"{schedule['conventions']['reference']}. Friction mu = {opts['mu']}, f_min = {opts['f_min']} N, "
+            f"f_max = {opts['f_max']} N; merge policy: {esc(opts['merge'])}.</p>"]
+        self.sections = {}
+
+    def add(self, k: int, cp: dict) -> None:
+        """Critical point ``k`` (an entry of the schedule's ``critical_points``)."""
+        esc, opts, figures, insertor = html.escape, self.opts, self.figures, self.insertor
+        parts = []
         cp = dict(cp, _mu=opts["mu"])
         wrench = cp["command_wrench"]
         verdict = cp["guarantee"].get("verdict", "none")
@@ -222,5 +249,10 @@ def render_report(schedule: dict, insertor, container, *, name: str = "") -> str
                          f"<td>{c['margin']:.3g}</td><td>{np.round(c['witness'], 7).tolist()}</td>"
                          f"<td>{len(c['region']['normals'])}</td><td>{esc(verdicts.get(c['index'], ''))}</td></tr>")
         parts.append("</table></section>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
+        self.sections[k] = parts
+
+    def html(self) -> str:
+        """The page, the points in order."""
+        return "\n".join(self.head + [x for k in sorted(self.sections) for x in self.sections[k]]
+                         + ["</body></html>"])
+

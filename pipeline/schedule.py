@@ -483,7 +483,9 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
         Processes, at least 1 (default 1: serial).
     progress : callable, optional
         Called as ``progress("combination")`` after each combination's region and
-        ``progress("point", k)`` when point ``k`` is done (from this process in both cases).
+        ``progress("point", k, scheduled)`` when point ``k`` is done, with its ScheduledPoint
+        (from this process in both cases, so it may start on a finished point's output while
+        the workers go on).
 
     Returns
     -------
@@ -505,7 +507,7 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
         for k in range(len(job["points"])):
             out.append(_schedule_one(job, k, None if progress is None else (lambda: progress("combination"))))
             if progress is not None:
-                progress("point", k)
+                progress("point", k, out[-1])
         return out
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -525,7 +527,7 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
                 for f in done:
                     results[futures[f]] = f.result()
                     if progress is not None:
-                        progress("point", futures[f])
+                        progress("point", futures[f], results[futures[f]])
     finally:
         _ALONG = None
     return [results[k] for k in range(len(job["points"]))]

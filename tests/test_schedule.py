@@ -321,10 +321,18 @@ def test_report_figures_reused_across_critical_points_draw_what_fresh_ones_draw(
     alone = (fresh.parts_svg(points[1], insertor), fresh.slices_svg(box, np.full(6, 0.1), opts, "second"))
     assert second == alone
     assert "first" not in second[1] and "second" in second[1]
-    # The whole report is reproducible: the same schedule, the same bytes.
+    # The whole report is reproducible: the same schedule, the same bytes; and the report that
+    # `pipeline run` builds a point at a time, as its workers finish, is the one-shot report.
+    from pipeline.config import build_trajectory
+    from pipeline.contacts import enlarge_cavity
+    from pipeline.parts import extract_features
     from pipeline.report import render_report
 
     assert render_report(data, insertor, container) == render_report(data, insertor, container)
+    cfg = load_config(SMALL_CONFIG)
+    axis = build_trajectory(cfg, insertor, container).twist()[:3]
+    widened, _ = enlarge_cavity(container, extract_features(container), axis, cfg.contacts.clearance)
+    assert (out / "report.html").read_text() == render_report(data, insertor, widened, name=cfg.name)
 
 
 def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys):
