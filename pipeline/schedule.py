@@ -465,7 +465,11 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
     The critical points are independent, so with ``workers > 1`` (and more than one point) they
     are shared among that many forked processes (one per core is the useful number), each
     computing whole points; the results are the serial ones (a test compares them). Where the
-    operating system cannot fork, or with one worker, everything runs in this process.
+    operating system cannot fork, or with one worker, everything runs in this process. Forking
+    copies this process as it is: its only threads should be ones that survive a fork, like
+    OpenBLAS's (numpy's and scipy's pools re-form in the child). The project's HiGHS solvers run
+    with one thread and start none; a caller that has run HiGHS with several threads in this
+    process should pass ``workers=1``.
 
     Parameters
     ----------
