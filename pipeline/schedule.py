@@ -464,8 +464,8 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
 
     The critical points are independent, so with ``workers > 1`` (and more than one point) they
     are shared among that many forked processes (one per core is the useful number), each
-    computing whole points; the results are the serial ones (a test compares them). Where the
-    operating system cannot fork, or with one worker, everything runs in this process. Forking
+    computing whole points; the results are the serial ones (a test compares them). Except on
+    Linux, or with one worker, everything runs in this process. Forking
     copies this process as it is: its only threads should be ones that survive a fork, like
     OpenBLAS's (numpy's and scipy's pools re-form in the child). The project's HiGHS solvers run
     with one thread and start none; a caller that has run HiGHS with several threads in this
@@ -496,6 +496,7 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
     list of ScheduledPoint, in the order of ``points``
     """
     import multiprocessing
+    import sys
 
     from .parts import extract_features
 
@@ -506,7 +507,9 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
     job = dict(insertor=insertor, container=container, trajectory=trajectory, points=list(points),
                perturbation=perturbation, options=options, contacts=dict(contacts or {}), fi=fi, fc=fc, tol=tol)
     workers = min(workers, len(job["points"]))
-    if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+    # Forking only on Linux: macOS offers fork, but its system libraries are not safe to fork
+    # (Python itself spawns there by default), and spawning re-imports everything per worker.
+    if workers <= 1 or not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods():
         out = []
         for k in range(len(job["points"])):
             out.append(_schedule_one(job, k, None if progress is None else (lambda: progress("combination"))))

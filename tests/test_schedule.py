@@ -335,7 +335,7 @@ def test_report_figures_reused_across_critical_points_draw_what_fresh_ones_draw(
     assert (out / "report.html").read_text() == render_report(data, insertor, widened, name=cfg.name)
 
 
-def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys):
+def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys, monkeypatch):
     """Critical points shared among forked workers give the schedule computed in this process,
     and the progress callback hears of every combination and point either way."""
     import pickle
@@ -352,6 +352,10 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys):
     assert len(points) >= 2
     pert = build_perturbation(cfg, ins, con)
     contacts = dict(clearance=cfg.contacts.clearance, max_size=2)
+    import multiprocessing
+
+    contexts, get_context = [], multiprocessing.get_context
+    monkeypatch.setattr(multiprocessing, "get_context", lambda method=None: contexts.append(method) or get_context(method))
     runs, heard = {}, {}
     for workers in (1, 2):
         events = []
@@ -361,6 +365,9 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys):
         for cp in data["critical_points"]:
             cp["contact_stats"].pop("seconds")
         runs[workers], heard[workers] = data, events
+    import sys
+
+    assert contexts == (["fork"] if sys.platform.startswith("linux") else [])  # the second run forked (Linux)
     assert runs[1] == runs[2]
     n = sum(len(cp["combinations"]) for cp in runs[1]["critical_points"])
     for events in heard.values():
