@@ -262,9 +262,9 @@ def _cmd_run(args) -> int:
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
     pert = build_perturbation(config, insertor, container)
     spec = config.contacts
-    # Default: two processes per core, at most one per point (the points' costs differ; running
-    # them all at once balances the cores better than a queue of one per core).
-    workers = args.workers if args.workers is not None else min(len(points), 2 * (os.cpu_count() or 1))
+    # Default: two processes per core (schedule_along uses at most one per point; the points'
+    # costs differ, and running them all at once balances the cores better than a queue).
+    workers = args.workers or 2 * (os.cpu_count() or 1)
     from .contacts import enlarge_cavity
     from .output import write_atomic
 
@@ -288,7 +288,7 @@ def _cmd_run(args) -> int:
 
         scheduled = schedule_along(insertor, container, traj, points, pert, options=config.schedule,
                                    contacts=_contact_options(args, spec), insertor_features=fi,
-                                   container_features=fc, workers=max(workers, 1), progress=progress)
+                                   container_features=fc, workers=workers, progress=progress)
     out = Path(args.output)
     try:
         out.mkdir(parents=True, exist_ok=True)

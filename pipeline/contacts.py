@@ -655,13 +655,14 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
 
 NODE_LIMIT = 1000
+"""Branch-and-bound nodes per set; a set that reaches it is reported as undecided."""
 DIVE = True
+"""Depth-first searches dive (:meth:`_Problem.best_margin`)."""
 FAIL_FIRST_AFTER = 30
 """After this many nodes of one set's search, branch on the violated piece whose best option is
 furthest from holding (fail first) rather than the most violated one: long searches (the
 Factory peg's singletons) otherwise branch on far-away pieces whose choice does not matter and
 backtrack through them all when a neighbour of the members fails."""
-"""Depth-first searches dive (:meth:`_Problem.best_margin`)."""
 ORDER_BY_LEAVES = True
 """Branches try first the option that a subset's leaf (or else the last leaf found) took."""
 DIVE_MISSES = 2
@@ -670,7 +671,6 @@ BATCH_PENALTY = 1e3
 """Cost per unit of a gap equality's slack in :meth:`_Problem.batch_roots` (scaled units)."""
 BATCH_SIZE = 32
 """Sets per program of :meth:`_Problem.batch_roots`."""
-"""Branch-and-bound nodes per set; a set that reaches it is reported as undecided."""
 
 
 class _Problem:
@@ -732,6 +732,12 @@ class _Problem:
         self.always_open = gmin[self.piece_owner] >= self.cap if self.n_pieces else np.zeros(0, dtype=bool)
         self.lps = 0
         self._scaled_choices, self._scaled_members = {}, {}
+        # z = (dq, t) scaled (see _scaled): dq = center + half z[:6], t = scale z[6].
+        self._unscale_ab = (np.concatenate([center, [0.0]]), np.concatenate([half, [self.scale]]))
+        bounds = np.array(self._bounds())
+        cost = np.zeros(7)
+        cost[6] = -1.0
+        self._columns = (cost, np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(bounds[:, 1]))
 
     def openness(self, dq, exact: bool = True):
         """Per piece, at dq: by how much (metres) it is open, so that it is open by ``t`` when
@@ -741,10 +747,8 @@ class _Problem:
         most outside), and its depth under the plane when it is beside the patch. Otherwise the
         relaxation the search branches on first: the gap, or ``inf`` when beside the patch at all.
         """
-        g = self.g0 + self.G @ dq
-        out = g[self.piece_owner]
-        if self.PV.shape[0]:
-            outside = -(self.pv0 + self.PV @ dq)
+        out, outside = self._piece_values(dq)
+        if outside is not None:
             if exact:
                 under = np.where(outside >= 0, -out[self.pown], -np.inf)
                 per_row = np.maximum(outside, under)
@@ -754,12 +758,18 @@ class _Problem:
             out[pieces] = np.maximum(out[pieces], np.maximum.reduceat(per_row, self._row_starts))
         return out
 
+    def _piece_values(self, dq):
+        """Each piece's gap at dq (metres, shape (pieces,)) and each patch row's distance outside
+        its patch (shape (rows,), None when there are no rows)."""
+        gap = (self.g0 + self.G @ dq)[self.piece_owner]
+        return gap, (-(self.pv0 + self.PV @ dq) if self.PV.shape[0] else None)
+
     def best_slack(self, dq, t):
         """Per piece: the largest slack at ``(dq, t)`` of its relaxed options (open: gap - t;
         beside across a row: the distance outside it)."""
-        out = self.g0[self.piece_owner] + self.G[self.piece_owner] @ dq - t
-        if self.PV.shape[0]:
-            outside = -(self.pv0 + self.PV @ dq)
+        out, outside = self._piece_values(dq)
+        out -= t
+        if outside is not None:
             pieces = self._row_pieces
             out[pieces] = np.maximum(out[pieces], np.maximum.reduceat(outside, self._row_starts))
         return out
@@ -903,8 +913,6 @@ class _Problem:
         return [(-1.0, 1.0) if h > 0 else (0.0, 0.0) for h in self.half] + [(-self.cap / self.scale, self.cap / self.scale)]
 
     def _unscale(self, z):
-        if getattr(self, "_unscale_ab", None) is None:
-            self._unscale_ab = (np.concatenate([self.center, [0.0]]), np.concatenate([self.half, [self.scale]]))
         a, b = self._unscale_ab
         return a + b * np.asarray(z, dtype=float)
 
@@ -996,12 +1004,7 @@ class _Problem:
         return out
 
     def model_columns(self):
-        """Cost, lower and upper bounds of the scaled variables z = (dq, t), for highspy, cached."""
-        if getattr(self, "_columns", None) is None:
-            bounds = np.array(self._bounds())
-            cost = np.zeros(7)
-            cost[6] = -1.0
-            self._columns = (cost, np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(bounds[:, 1]))
+        """Cost, lower and upper bounds of the scaled variables z = (dq, t), for highspy."""
         return self._columns
 
     def solve(self, members, member_piece, choices):
@@ -1023,7 +1026,7 @@ class _Problem:
         return LPResult("optimal", x, -x[6]), set(int(j) for j in owners[keep])
 
 
-    def best_margin(self, members, node_limit: int = NODE_LIMIT, *, maximise: bool = False, hint=None, root=None):
+    def best_margin(self, members, node_limit: int = NODE_LIMIT, *, maximise: bool = False, hint=None, roots=None):
         """Branch and bound over member pieces and the open-by-margin disjunctions.
 
         Nodes whose bound is not above ``self.tol`` are never branched, so a set is possible
@@ -1046,11 +1049,10 @@ class _Problem:
 
         ``hint``: the choices of a leaf of a subset (``self.leaf`` after its search), tried as a
         dive from the root (depth first only). The leaf found is kept in ``self.leaf``.
-        ``root``: the root programs' maximisers ``(dq, t)``, shape (7,), by choice of the
+        ``roots``: the root programs' maximisers ``(dq, t)``, shape (7,), by choice of the
         members' pieces, when they are known (from :meth:`batch_roots`), so that they are not
         solved again.
         """
-        known_root = root
         order = (hint or self.last_leaf) if ORDER_BY_LEAVES else None
         members = tuple(members)
         best_t, best_x = -np.inf, None
@@ -1068,6 +1070,7 @@ class _Problem:
         skip = is_member[self.piece_owner] | self.always_open
         nodes, root, branched = 0, -np.inf, set()
         model_key, model = None, None  # one incremental model at a time, per member-piece choice
+
         def abandon_dives():
             nonlocal diving, heap
             diving = False
@@ -1081,8 +1084,8 @@ class _Problem:
                 break
             mkey = tuple(member_piece[j] for j in members)
             nodes += 1
-            if known_root is not None and not choices:
-                xr = known_root[mkey]
+            if roots is not None and not choices:
+                xr = roots[mkey]
                 res, active = LPResult("optimal", xr, -xr[6]), set()
             elif self.backend == "highspy":
                 if mkey != model_key:
@@ -1330,7 +1333,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                 batched_dead += 1
                 continue
             t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise, hint=hints.pop(members, None),
-                                                              root=x)
+                                                              roots=x)
             if limited and t <= prob.tol:
                 undecided_sets.append(members)
             if root <= prob.tol:  # no superset can do better than the members alone
@@ -1357,8 +1360,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     found.sort(key=lambda c: (c.size, c.contacts))
     stats = {"candidates": K, "guards": len(guards), "examined": examined, "closable": closable, "possible": len(found),
              "cut": cut, "undecided": len(undecided_sets), "undecided_sets": [list(u) for u in undecided_sets],
-             "lps": prob.lps, "batches": batches, "batched_dead": batched_dead, "reach": prob.reach, "complete": stopped is None, "stopped": stopped,
-             "unexamined": unexamined, "seconds": time.perf_counter() - start}
+             "lps": prob.lps, "batches": batches, "batched_dead": batched_dead, "reach": prob.reach,
+             "complete": stopped is None, "stopped": stopped, "unexamined": unexamined, "seconds": time.perf_counter() - start}
     return tuple(found), stats
 
 
@@ -1404,7 +1407,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     problem = perturbation.problem()
     empty_stats = {"candidates": 0, "guards": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
                    "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,
-                   "lps": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
+                   "lps": 0, "batches": 0, "batched_dead": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
                              **base)

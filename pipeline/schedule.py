@@ -463,8 +463,9 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
     processes.
 
     The critical points are independent, so with ``workers > 1`` (and more than one point) they
-    are shared among that many forked processes (one per core is the useful number), each
-    computing whole points; the results are the serial ones (a test compares them). Except on
+    are shared among that many forked processes (``pipeline run`` uses two per core: the
+    points' costs differ, and running them all at once balances the cores), each computing
+    whole points; the results are the serial ones (a test compares them). Except on
     Linux, or with one worker, everything runs in this process. Forking
     copies this process as it is: its only threads should be ones that survive a fork, like
     OpenBLAS's (numpy's and scipy's pools re-form in the child). The project's HiGHS solvers run
