@@ -187,7 +187,8 @@ def _contact_options(args, spec) -> dict:
 
     return dict(clearance=spec.clearance, max_size=given(args.max_size, spec.max_size),
                 maximise=args.maximise_margins or spec.maximise_margins,
-                time_limit=given(args.time_limit, spec.time_limit))
+                time_limit=given(args.time_limit, spec.time_limit),
+                symmetry=spec.symmetry and not args.no_symmetry)
 
 
 def _positive_int(text: str) -> int:
@@ -208,6 +209,9 @@ def _add_contact_arguments(parser) -> None:
     parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                         help="stop each critical point's enumeration after this long and say so "
                              "(default: the configuration's, no limit)")
+    parser.add_argument("--no-symmetry", action="store_true",
+                        help="search every set, not one per orbit of the problem's symmetries "
+                             "(same combinations, slower)")
 
 
 def _cmd_contacts(args) -> int:

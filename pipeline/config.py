@@ -34,6 +34,8 @@ container's size, i.e. contact, for zero-clearance nominal parts.
                             #   (same combinations, several times more LPs; default false)
       time_limit: null      # seconds per critical point after which the enumeration stops and
                             #   says it is incomplete (default null: no limit)
+      symmetry: true        # search one set per orbit of the problem's symmetries and map the
+                            #   answers (same combinations; default true)
 
 ``forces`` and ``schedule`` (optional): the wrench schedule (:mod:`pipeline.schedule`)::
 
@@ -130,6 +132,7 @@ class ContactsSpec:
     max_size: int = 6
     maximise_margins: bool = False
     time_limit: float | None = None
+    symmetry: bool = True
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -228,7 +231,7 @@ def _contacts(data, file: Path) -> ContactsSpec:
     if data is None:
         return ContactsSpec()
     d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size", "maximise_margins",
-                                         "time_limit"})
+                                         "time_limit", "symmetry"})
     size = d.get("max_size", 6)
     if isinstance(size, bool) or not isinstance(size, int) or size < 1:
         raise ConfigError(f"{file}: contacts.max_size must be a positive integer; got {size!r}")
@@ -236,9 +239,12 @@ def _contacts(data, file: Path) -> ContactsSpec:
     if not isinstance(maximise, bool):
         raise ConfigError(f"{file}: contacts.maximise_margins must be true or false; got {maximise!r}")
     limit = _number(d.get("time_limit"), "contacts.time_limit (seconds, or null for no limit)", file, positive=True)
+    symmetry = d.get("symmetry", True)
+    if not isinstance(symmetry, bool):
+        raise ConfigError(f"{file}: contacts.symmetry must be true or false; got {symmetry!r}")
     return ContactsSpec(_number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True),
                         _triple(d.get("translation"), "contacts.translation", file),
-                        _triple(d.get("rotation"), "contacts.rotation", file), size, maximise, limit)
+                        _triple(d.get("rotation"), "contacts.rotation", file), size, maximise, limit, symmetry)
 
 
 def _schedule(forces, sched, file: Path):

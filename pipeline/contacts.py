@@ -69,7 +69,7 @@ from .trajectory import Pose, Trajectory
 
 __all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates", "enlarge_cavity", "offset_faces",
            "linearise_contacts", "enumerate_combinations", "contact_states", "contact_states_along", "perturbed_pose",
-           "contact_graph"]
+           "contact_graph", "Symmetry", "problem_symmetries"]
 
 
 def _cross(a, b):
@@ -1253,7 +1253,7 @@ class _IncrementalLP:
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
                            backend: str = "highspy", guards=(), maximise: bool = False,
-                           time_limit: float | None = None) -> tuple:
+                           time_limit: float | None = None, symmetry: bool = True) -> tuple:
     """All possible combinations of the candidate contacts, up to ``max_size`` contacts.
 
     The search grows sets one contact at a time. Turning a non-member into a member only adds
@@ -1282,6 +1282,12 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         Seconds after which no further set is examined. The combinations found by then are
         returned and ``stats["complete"]`` is False, with ``stats["stopped"]`` saying where
         (sets not examined: ``stats["unexamined"]``). None (the default): no limit.
+    symmetry : bool
+        Search one set per orbit of the problem's symmetries (:func:`problem_symmetries`) and
+        map its answer onto the others: the image of a possible set is possible, with the
+        mapped witness and the same margin; the image of an impossible or undecided one is
+        too. The same sets as without (a test compares them); the counts in the stats are of
+        all sets, ``searched`` of those searched.
 
     Returns
     -------
@@ -1295,28 +1301,47 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     stopped, unexamined = None, 0
     K = len(contacts)
     prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend)
+    group = problem_symmetries(contacts, perturbation, guards, tol) if symmetry and K else ()
+    perms = [s.permutation[:K] for s in group[1:]]
+
+    def canonical(members):
+        """The orbit's representative (the least image) and whether it is ``members`` itself."""
+        best = members
+        for perm in perms:
+            image = tuple(sorted(perm[list(members)].tolist()))
+            if image < best:
+                best = image
+        return best, best == members
+
+    def orbit(members):
+        """The distinct images of a set, with the symmetry that maps ``members`` onto each."""
+        out = {members: None}
+        for s in group[1:]:
+            out.setdefault(tuple(sorted(s.permutation[list(members)].tolist())), s)
+        return out
+
     found = []
-    dead = set()  # sets whose margin is not positive even without non-member constraints
-    level = {(j,) for j in range(K)}
+    dead = set()  # sets whose margin is not positive even without non-member constraints (representatives)
+    level = {canonical((j,))[0] for j in range(K)}
     hints = {}  # set -> the leaf choices of a possible subset, tried first
-    examined = closable = cut = batches = batched_dead = 0
+    examined = closable = cut = batches = batched_dead = searched = 0
     batch = backend == "highspy" and BATCH_SIZE > 0
     undecided_sets = []
     for size in range(1, int(max_size) + 2):
         if size > max_size:
-            cut = len(level)
+            cut = sum(len(orbit(m)) for m in level)
             break
         children = set()
         nxt_hints = {}
         # Sets with a subset that cannot close are never examined (the dead sets of this
         # size, added below, are no subsets of others of this size).
         sizes = sorted({len(d) for d in dead})  # only subsets of sizes some dead set has
-        todo = [m for m in sorted(level) if not any(sub in dead for r in sizes if r < len(m)
+        todo = [m for m in sorted(level) if not any(canonical(sub)[0] in dead for r in sizes if r < len(m)
                                                     for sub in itertools.combinations(m, r))]
         roots = {}
         for n_done, members in enumerate(todo):
             if time_limit is not None and time.perf_counter() - start > time_limit:
-                unexamined = len(todo) - n_done + len(children)
+                unexamined = sum(len(orbit(m)) for m in todo[n_done:]) + sum(len(orbit(m)) for m in children)
                 stopped = (f"time limit of {time_limit:g} s reached at size {size}, after {examined} sets; "
                            f"{len(todo) - n_done} sets of that size and every larger one not examined")
                 break
@@ -1324,45 +1349,205 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                 chunk = todo[n_done:n_done + BATCH_SIZE]
                 roots.update(zip(chunk, prob.batch_roots(chunk)))
                 batches += 1
-            examined += 1
+            images = orbit(members) if perms else {members: None}
+            examined += len(images)
+            searched += 1
             r, x = roots.pop(members, (np.nan, None))
             if r <= 0.5 * prob.tol / prob.scale:  # NaN: undecided, searched below
                 # The members cannot close with a positive margin even ignoring every other
                 # candidate (decided in a batch, with room for the solver's tolerance).
                 dead.add(members)
-                batched_dead += 1
+                batched_dead += len(images)
                 continue
             t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise, hint=hints.pop(members, None),
                                                               roots=x)
             if limited and t <= prob.tol:
-                undecided_sets.append(members)
+                undecided_sets += list(images)
             if root <= prob.tol:  # no superset can do better than the members alone
                 dead.add(members)
                 continue
-            closable += 1
+            closable += len(images)
             if t > prob.tol:
-                found.append(Combination(members, dq, t))
+                for image, s in images.items():
+                    found.append(Combination(image, dq if s is None else s.twist @ dq, t))
                 allowed = range(K)
             elif limited:
                 allowed = range(K)
             else:
                 allowed = branched
-            new = [tuple(sorted(members + (j,))) for j in allowed if j < K and j not in members]
-            children.update(new)
+            # By the symmetry, the children of an image are the images of these children.
+            new = [canonical(tuple(sorted(members + (j,)))) for j in allowed if j < K and j not in members]
+            children.update(child for child, _ in new)
             if t > prob.tol and prob.leaf:
-                for child in new:
-                    nxt_hints.setdefault(child, prob.leaf)
+                for child, itself in new:
+                    if itself:  # the leaf's choices are this set's own, not an image's
+                        nxt_hints.setdefault(child, prob.leaf)
         if stopped:
             break
         level, hints = children, nxt_hints
         if not level:
             break
     found.sort(key=lambda c: (c.size, c.contacts))
-    stats = {"candidates": K, "guards": len(guards), "examined": examined, "closable": closable, "possible": len(found),
+    stats = {"candidates": K, "guards": len(guards), "symmetries": max(len(group), 1), "searched": searched,
+             "examined": examined, "closable": closable, "possible": len(found),
              "cut": cut, "undecided": len(undecided_sets), "undecided_sets": [list(u) for u in undecided_sets],
              "lps": prob.lps, "batches": batches, "batched_dead": batched_dead, "reach": prob.reach,
              "complete": stopped is None, "stopped": stopped, "unexamined": unexamined, "seconds": time.perf_counter() - start}
     return tuple(found), stats
+
+
+# ----------------------------------------------------------------------------------------------
+# Symmetry
+
+
+@dataclass(frozen=True, eq=False)
+class Symmetry:
+    """A symmetry of the linearised contact problem.
+
+    Attributes
+    ----------
+    matrix : ndarray, shape (3, 3)
+        An orthogonal matrix ``Q`` (a signed permutation of the container axes) acting about the
+        insertor frame origin: a point ``x`` maps to ``p + Q (x - p)``.
+    twist : ndarray, shape (6,6)
+        Its action on perturbations: ``dq -> T dq`` with ``T = diag(Q, det(Q) Q)`` (``dw`` is
+        an axial vector).
+    permutation : ndarray of int, shape (K + guards,)
+        Candidate ``i`` maps to candidate ``permutation[i]``; after the K candidates, the guards
+        (numbered on from K) map onto guards.
+    """
+
+    matrix: np.ndarray
+    twist: np.ndarray
+    permutation: np.ndarray
+
+
+def _signed_permutations():
+    """The 48 signed permutation matrices of three axes, identity first."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            Q = np.zeros((3, 3))
+            Q[np.arange(3), perm] = signs
+            out.append(Q)
+    return out
+
+
+_ROW_KEY = np.array([0.5377, 1.8339, -2.2588, 0.8622, 0.3188, -1.3077, -0.4336])
+"""Fixed generic weights: rows are put in a canonical order by their dot products with them."""
+
+
+def _canonical_rows(R, row_seg, seg_contact, seg_app):
+    """Rows grouped by contact, each contact's row sets (its patch pieces, then its applicability
+    rows) in a canonical order and each set's rows in one: so that two contacts with the same
+    sets in different orders give equal arrays. Returns (rows, set sizes), both in that order."""
+    n_seg = seg_contact.size
+    key = R @ _ROW_KEY
+    seg_len = np.bincount(row_seg, minlength=n_seg)
+    keysum = np.bincount(row_seg, weights=key, minlength=n_seg)
+    seg_order = np.lexsort((keysum, seg_len, seg_app, seg_contact))
+    rank = np.empty(n_seg, dtype=int)
+    rank[seg_order] = np.arange(n_seg)
+    return R[np.lexsort((key, rank[row_seg]))], seg_len[seg_order]
+
+
+def _gather(starts, lengths, order):
+    """Indices of the ranges ``[starts[k], starts[k] + lengths[k])`` for k in ``order``, concatenated."""
+    n = lengths[order]
+    return np.repeat(starts[order] - np.concatenate([[0], np.cumsum(n)[:-1]]), n) + np.arange(int(n.sum()))
+
+
+def problem_symmetries(contacts, perturbation: Perturbation, guards=(), tol: Tolerances = DEFAULT) -> tuple:
+    """The symmetries of the linearised problem: the signed permutations ``Q`` of the container
+    axes, acting about the insertor frame origin, that map the perturbation box onto itself and
+    every candidate's data (gap, gap row, patch pieces, applicability rows) onto another
+    candidate's of the same kind, to within ``tol.symmetry`` of their scales.
+
+    This checks the programs themselves, not the meshes: a set ``C`` is possible exactly when its
+    image is, with the witness ``T dq`` and the same margin. Parts symmetric about an axis
+    through the insertor frame origin, with a box of equal bounds on the permuted axes, have
+    the symmetries they share with the box (all 8 of a square peg about z; 4 of a hexagonal one).
+
+    Parameters
+    ----------
+    contacts : sequence of Contact
+        The candidates.
+    perturbation : Perturbation
+    guards : sequence of Contact
+        The guard points (obstacles only), which must map onto guards.
+
+    Returns
+    -------
+    tuple of Symmetry
+        The identity first; it alone when the problem has no other symmetry.
+    """
+    contacts = list(contacts) + list(guards)
+    K = len(contacts)
+    identity = Symmetry(np.eye(3), np.eye(6), np.arange(K))
+    if K == 0:
+        return (identity,)
+    G = np.array([c.gap_row for c in contacts])
+    g0 = np.array([c.gap for c in contacts])
+    kinds = np.array([c.kind for c in contacts[:K - len(guards)]] + ["guard"] * len(guards))
+    lever = max(float(np.abs(G[:, 3:]).max()), 1e-300)
+    metres = max(float(np.abs(g0).max()), lever * 1e-6, 1e-300)
+    eps = tol.symmetry
+    # Every row set (patch piece, applicability) of every contact, scaled to order one.
+    sets = [(j, app, V, v0) for j, c in enumerate(contacts)
+            for app, group in ((0, c.pieces), (1, (c.applicability,))) for V, v0 in group]
+    seg_contact = np.array([s[0] for s in sets])
+    seg_app = np.array([s[1] for s in sets])
+    row_seg = np.repeat(np.arange(len(sets)), [s[3].size for s in sets])
+    scale = np.concatenate([np.ones(3), np.full(3, lever), [metres]])
+    R = np.vstack([np.zeros((0, 7))] + [np.hstack([s[2], np.asarray(s[3], dtype=float)[:, None]]) for s in sets]) / scale
+    rows_of = np.bincount(seg_contact[row_seg], minlength=K) if row_seg.size else np.zeros(K, dtype=int)
+    row_start = np.concatenate([[0], np.cumsum(rows_of)[:-1]])
+    sets_of = np.bincount(seg_contact, minlength=K)
+    set_start = np.concatenate([[0], np.cumsum(sets_of)[:-1]])
+    base_rows, base_sizes = _canonical_rows(R, row_seg, seg_contact, seg_app)
+    # Candidates are matched on (gap, gap row), scaled to order one, within their kind.
+    weights = np.concatenate([[1.0 / metres], np.ones(3), np.full(3, 1.0 / lever)])
+    keys = np.hstack([g0[:, None], G]) * weights
+    from scipy.spatial import cKDTree
+
+    kind_index = {k: np.flatnonzero(kinds == k) for k in set(kinds.tolist())}
+    trees = {k: cKDTree(keys[idx]) for k, idx in kind_index.items()}
+    lo, hi = perturbation.lower, perturbation.upper
+    span = max(float(np.abs(np.concatenate([lo, hi])).max()), 1e-300)
+    out = [identity]
+    for Q in _signed_permutations()[1:]:
+        T = np.zeros((6, 6))
+        T[:3, :3], T[3:, 3:] = Q, np.linalg.det(Q) * Q
+        # The box onto itself: component i of T dq is sign * dq[k].
+        k = np.argmax(np.abs(T), axis=1)
+        s = T[np.arange(6), k]
+        img_lo, img_hi = np.where(s > 0, lo[k], -hi[k]), np.where(s > 0, hi[k], -lo[k])
+        if not (np.allclose(img_lo, lo, rtol=0, atol=eps * span) and np.allclose(img_hi, hi, rtol=0, atol=eps * span)):
+            continue
+        image = np.hstack([g0[:, None], G @ T.T]) * weights
+        perm = np.full(K, -1)
+        for kind, idx in kind_index.items():
+            dist, hit = trees[kind].query(image[idx], k=min(2, idx.size))
+            if idx.size > 1:
+                # A match, and only one (two candidates with equal gap rows: no symmetry taken).
+                if np.any(dist[:, 0] > eps) or np.any(dist[:, 1] <= eps):
+                    break
+                dist, hit = dist[:, 0], hit[:, 0]
+            elif np.any(dist > eps):
+                break
+            perm[idx] = idx[hit]
+        else:
+            if np.unique(perm).size != K or np.any(rows_of[perm] != rows_of) or np.any(sets_of[perm] != sets_of):
+                continue
+            mapped = R.copy()
+            mapped[:, :6] = R[:, :6] @ T.T
+            rows, sizes = _canonical_rows(mapped, row_seg, seg_contact, seg_app)
+            want_rows = base_rows[_gather(row_start, rows_of, perm)]
+            if not np.array_equal(sizes, base_sizes[_gather(set_start, sets_of, perm)]):
+                continue
+            if np.all(np.abs(rows - want_rows) <= eps * (1.0 + np.abs(want_rows))):
+                out.append(Symmetry(Q, T, perm))
+    return tuple(out)
 
 
 def contact_graph(combinations) -> "networkx.Graph":
@@ -1388,12 +1573,13 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                    perturbation: Perturbation, *, max_size: int = 6, insertor_features: Features | None = None,
                    container_features: Features | None = None, tol: Tolerances = DEFAULT,
                    backend: str = "highspy", maximise: bool = False,
-                   time_limit: float | None = None) -> ContactStates:
+                   time_limit: float | None = None, symmetry: bool = True) -> ContactStates:
     """The possible contact combinations at one critical point, with their contact-state graph.
 
     ``container`` (and ``container_features``) are the container with its clearance
-    (:func:`enlarge_cavity`); see the module docstring for the model. ``maximise`` and
-    ``time_limit`` (seconds, per critical point): see :func:`enumerate_combinations`.
+    (:func:`enlarge_cavity`); see the module docstring for the model. ``maximise``,
+    ``time_limit`` (seconds, per critical point) and ``symmetry``: see
+    :func:`enumerate_combinations`.
 
     Returns
     -------
@@ -1405,7 +1591,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         raise InputError(f"perturbation must be a Perturbation, got {type(perturbation).__name__}")
     base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation)
     problem = perturbation.problem()
-    empty_stats = {"candidates": 0, "guards": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
+    empty_stats = {"candidates": 0, "guards": 0, "symmetries": 1, "searched": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
                    "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,
                    "lps": 0, "batches": 0, "batched_dead": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
     if problem:
@@ -1420,7 +1606,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
                              **base)
     combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
-                                           guards=guards, maximise=maximise, time_limit=time_limit)
+                                           guards=guards, maximise=maximise, time_limit=time_limit,
+                                           symmetry=symmetry)
     by_type = {}
     for c in combos:
         key = _signature(contacts[i].kind for i in c.contacts)
@@ -1438,7 +1625,7 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
                          clearance: float = 0.0, max_size: int = 6, insertor_features: Features | None = None,
                          container_features: Features | None = None, tol: Tolerances = DEFAULT,
                          backend: str = "highspy", maximise: bool = False,
-                         time_limit: float | None = None) -> list:
+                         time_limit: float | None = None, symmetry: bool = True) -> list:
     """:func:`contact_states` at every critical point of ``points``, on the container widened by
     ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`).
 
@@ -1453,5 +1640,6 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
         raise InputError("a clearance needs a trajectory that moves (its direction is the insertion axis)")
     widened, fw = enlarge_cavity(container, fc, axis if np.linalg.norm(axis) else np.array([0.0, 0.0, 1.0]), clearance)
     return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
-                           container_features=fw, tol=tol, backend=backend, maximise=maximise, time_limit=time_limit)
+                           container_features=fw, tol=tol, backend=backend, maximise=maximise, time_limit=time_limit,
+                           symmetry=symmetry)
             for p in points]

@@ -49,6 +49,11 @@ class Tolerances:
     parallel : float
         Two edges whose unit directions have a cross product shorter than this are parallel (a
         line contact, not an edge-edge point contact).
+    symmetry : float
+        Contact states: a signed permutation of the axes is a symmetry of the linearised problem
+        when it maps every candidate's rows onto another's to within this, relative to their
+        scales (well below the programs' own tolerances, so an image's answer is as good as a
+        computed one).
     """
 
     rank: float = 1e-9
@@ -61,6 +66,7 @@ class Tolerances:
     margin: float = 1e-8
     margin_gap: float = 0.01
     parallel: float = 1e-6
+    symmetry: float = 1e-10
 
 
 DEFAULT = Tolerances()

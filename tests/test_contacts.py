@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.config import build_parts, build_trajectory, contact_horizon, load_config
 from pipeline.contacts import (Perturbation, _Problem, contact_states, enlarge_cavity, enumerate_combinations,
-                               offset_faces, perturbed_pose)
+                               offset_faces, perturbed_pose, problem_symmetries)
 from pipeline.criticalpoints import CriticalPoint, _bvh, critical_points
 from pipeline.distance import point_triangle_distance, segment_segment_distance
 from pipeline.errors import InputError
@@ -181,8 +181,9 @@ def test_combinations_are_invariant_under_the_parts_symmetry(config, order, kept
     cp = cps[0]
     h = contact_horizon(cfg, con)
     pert = Perturbation.box(1e-5 if h < 1e-6 else h, 2e-3)
-    st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw)
-    assert st.combinations
+    # Without the symmetry reduction, which would make the answer symmetric by construction.
+    st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=False)
+    assert st.combinations and st.stats["searched"] == st.stats["examined"]
     origin = cp.pose.translation * (np.arange(3) != axis_index)  # on the insertion axis
     found = _combos(st, [c.contacts for c in st.combinations], origin)
     # Sets the branch and bound could not decide may be possible: a symmetric image of a found
@@ -198,6 +199,91 @@ def test_combinations_are_invariant_under_the_parts_symmetry(config, order, kept
 
     odd = Rotation.from_rotvec(np.eye(3)[axis_index] * 2 * np.pi / (2 * order)).as_matrix()
     assert not _covered(_transform(odd, found), found + undecided)
+
+
+@pytest.mark.parametrize("config, kept", [("square_peg.yaml", 8), ("agh_hexagonal.yaml", 4)])
+def test_symmetry_reduction_finds_the_same_combinations_with_valid_witnesses(config, kept):
+    """One set per orbit is searched and its answer mapped: the same sets as searching them all,
+    and every mapped witness closes its members and keeps the others open on the actual rows."""
+    cfg, ins, con, wide, fi, fw, traj, cps = _setup(config)
+    from pipeline.config import build_perturbation
+
+    pert = build_perturbation(cfg, ins, con)
+    st = contact_states(ins, wide, cps[0], traj, pert, insertor_features=fi, container_features=fw, max_size=3)
+    plain, plain_stats = enumerate_combinations(st.candidates, pert, max_size=3, symmetry=False,
+                                                guards=_guards(ins, wide, cps[0], traj, pert, fi, fw))
+    assert st.stats["symmetries"] == kept and st.stats["searched"] < st.stats["examined"] / 2
+    assert {c.contacts for c in st.combinations} == {c.contacts for c in plain}
+    assert st.stats["undecided"] == plain_stats["undecided"] == 0 and len(plain) > 50
+    guards = _guards(ins, wide, cps[0], traj, pert, fi, fw)
+    prob = _Problem(list(st.candidates) + list(guards), pert, DEFAULT, "highspy")
+    group = problem_symmetries(st.candidates, pert, guards)
+    searched = mapped = 0
+    for c in st.combinations:
+        members = list(c.contacts)
+        assert np.abs(prob.g0[members] + prob.G[members] @ c.witness).max() <= 1e-9 * prob.reach
+        slack = 1e-3 * prob.tol
+        for j in members:  # inside one of its patch pieces and applicable, with the margin
+            cand = st.candidates[j]
+            assert max((v0 + V @ c.witness).min(initial=np.inf) for V, v0 in cand.pieces) >= c.margin - slack
+            A, a0 = cand.applicability
+            assert (a0 + A @ c.witness).min(initial=np.inf) >= c.margin - slack
+        others = ~np.isin(prob.piece_owner, members) & ~prob.always_open
+        assert _open_by(prob, c.witness, c.margin, slack)[others].all()
+        assert c.margin > prob.tol
+        # Searched sets are their orbits' least images; the others' witnesses were mapped.
+        least = min(tuple(sorted(s.permutation[members].tolist())) for s in group)
+        if least == c.contacts:
+            searched += 1
+        else:
+            mapped += 1
+    assert mapped > searched > 0  # not vacuous: most witnesses are images
+
+
+def _open_by(prob, dq, t, slack):
+    """Per patch piece: open by ``t`` at dq (up to ``slack`` metres), by the definition (its gap
+    ``>= t``, or outside its patch by ``t`` across a row, or ``t`` under its plane and outside
+    across a row), from the rows themselves."""
+    gap = (prob.g0 + prob.G @ dq)[prob.piece_owner]
+    ok = gap >= t - slack
+    outside = -(prob.pv0 + prob.PV @ dq)
+    row_ok = (outside >= t - slack) | ((gap[prob.pown] <= -t + slack) & (outside >= -slack))
+    ok[np.unique(prob.pown[row_ok])] = True
+    return ok
+
+
+def _guards(ins, wide, cp, traj, pert, fi, fw):
+    from pipeline.contacts import linearise_contacts
+
+    return linearise_contacts(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw)[2]
+
+
+def test_problem_symmetries_are_those_of_the_programs(square):
+    """The symmetries are checked on the candidates' rows and the box: moving one candidate's gap
+    keeps only the symmetries that fix it, and a box longer along one axis keeps only those
+    that do not swap it with another."""
+    from dataclasses import replace
+
+    st = square["states"][0]
+    group = problem_symmetries(st.candidates, square["pert"])
+    assert len(group) == 8 and np.array_equal(group[0].matrix, np.eye(3))
+    G = np.array([c.gap_row for c in st.candidates])
+    for s in group:
+        assert np.allclose(G[s.permutation], G @ s.twist.T, atol=1e-15)
+        assert np.isclose(abs(np.linalg.det(s.matrix)), 1.0) and np.allclose(s.matrix @ s.matrix.T, np.eye(3))
+    j = 0
+    moved = list(st.candidates)
+    moved[j] = replace(moved[j], gap=moved[j].gap + 1e-9)
+    fixing = [s for s in group if s.permutation[j] == j]
+    assert 1 < len(fixing) < len(group)
+    assert sorted(s.matrix.tobytes() for s in problem_symmetries(moved, square["pert"])) == \
+        sorted(s.matrix.tobytes() for s in fixing)
+    # An axis that some symmetry swaps with another (one across the insertion axis).
+    k = next(i for i in range(3) if any(abs(s.matrix[i, i]) != 1 for s in group))
+    lower, upper = square["pert"].lower.copy(), square["pert"].upper.copy()
+    lower[k], upper[k] = 2 * lower[k], 2 * upper[k]
+    kept = problem_symmetries(st.candidates, Perturbation(lower, upper))
+    assert len(kept) == 4 and all(abs(s.matrix[k, k]) == 1 for s in kept)
 
 
 def test_square_peg_entry_has_the_papers_three_point_kind(square):
