@@ -192,11 +192,16 @@ class Combination:
     margin : float
         Metres: every other candidate is open (or off its patch) and every closed contact inside
         its patch by at least this.
+    image : tuple or None
+        ``(contacts, symmetry)`` when the combination was not searched but mapped from the
+        searched one ``contacts`` by ``symmetry`` (:class:`Symmetry`; see
+        :func:`enumerate_combinations`), else None.
     """
 
     contacts: tuple
     witness: np.ndarray
     margin: float
+    image: tuple | None = None
 
     @property
     def size(self) -> int:
@@ -1369,7 +1374,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             closable += len(images)
             if t > prob.tol:
                 for image, s in images.items():
-                    found.append(Combination(image, dq if s is None else s.twist @ dq, t))
+                    found.append(Combination(image, dq, t) if s is None else
+                                 Combination(image, s.twist @ dq, t, (members, s)))
                 allowed = range(K)
             elif limited:
                 allowed = range(K)

@@ -47,7 +47,7 @@ from .tolerances import DEFAULT, Tolerances
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
            "wrench_scaling", "unscale_region", "intersect_regions",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
-           "schedule_regions", "schedule_point", "schedule_along", "partial_command", "canonical_or_stacked",
+           "schedule_regions", "schedule_point", "schedule_along", "partial_command", "canonical_or_stacked", "image_region",
            "schedule_to_dict"]
 
 SCHEMA_VERSION = "1.1"
@@ -147,6 +147,58 @@ def combination_region(points, normals, slidings, options: ScheduleOptions = Sch
     scaled = project(P, S[:, None] * A, method="auto", tol=tol).region
     return CombinationRegion(index, points, np.asarray(normals, dtype=float), tuple(slidings), P, A,
                              unscale_region(scaled, S))
+
+
+def image_region(source: CombinationRegion, points, normals, slidings, Q, order, options: ScheduleOptions = ScheduleOptions(),
+                 index: int = 0, tol: Tolerances = DEFAULT) -> CombinationRegion | None:
+    """:func:`combination_region` of a combination that is the image of ``source``'s under a
+    symmetry, without projecting again: the region is ``source``'s mapped by
+    ``W = diag(Q, det(Q) Q)`` (forces are vectors, torques about a fixed point axial vectors).
+
+    Parameters
+    ----------
+    source : CombinationRegion
+    points, normals, slidings
+        The image combination's contact data, as for :func:`combination_region`.
+    Q : ndarray, shape (3, 3)
+        The symmetry in the insertor frame (orthogonal).
+    order : sequence of int
+        Contact ``k`` of ``source`` maps to contact ``order[k]`` of the image.
+
+    Returns
+    -------
+    CombinationRegion, or None when the data do not map (contact data, sliding directions or
+    the reference point not carried onto the image's to within 1e-12 of their scale): then
+    the region must be projected (:func:`combination_region`).
+    """
+    Q = np.asarray(Q, dtype=float)
+    points = _snap(np.asarray(points, dtype=float).reshape(-1, 3), options.point_merge)
+    normals = np.asarray(normals, dtype=float)
+    order = np.asarray(order, dtype=int)
+    if points.shape != source.points.shape or normals.shape != source.normals.shape:
+        return None
+    ref = np.asarray(options.reference, dtype=float)
+    scale = max(1.0, float(np.abs(points).max()), float(np.abs(ref).max()))
+    eps = 1e-12 * scale
+
+    def close(a, b, tol_):
+        return bool(np.all(np.abs(a - b) <= tol_))
+
+    if not (close(Q @ ref, ref, eps) and close(points[order], source.points @ Q.T, eps)
+            and close(normals[order], source.normals @ Q.T, 1e-12)):
+        return None
+    for k, m in enumerate(source.slidings):
+        mine = slidings[order[k]]
+        if (m is None) != (mine is None) or (m is not None and not close(np.asarray(mine), Q @ np.asarray(m), 1e-12)):
+            return None
+    W = np.zeros((6, 6))
+    W[:3, :3], W[3:, 3:] = Q, np.linalg.det(Q) * Q
+    r = source.region
+    region = Polyhedron.empty_set(6) if r.empty else Polyhedron.trusted(r.normals @ W.T, r.offsets, r.eq_normals @ W.T,
+                                                                       r.eq_offsets)
+    P = combination_force_constraints(normals, list(slidings), options.forces)
+    A = quasi_statics_matrix(points, ref)
+    return CombinationRegion(index, points, normals, tuple(slidings), P, A, region)
 
 
 def wrench_scaling(options: ScheduleOptions) -> np.ndarray:
@@ -396,12 +448,26 @@ class ScheduledPoint:
 def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), progress=None,
                         tol: Tolerances = DEFAULT) -> list:
     """:func:`combination_region` for every combination of one critical point's contact states
-    (:class:`pipeline.contacts.ContactStates`). ``progress``: called once per combination."""
-    regions = []
+    (:class:`pipeline.contacts.ContactStates`). ``progress``: called once per combination.
+
+    A combination that the enumeration mapped from another by a symmetry (``image``) gets that
+    one's region mapped (:func:`image_region`) when its contact data map too; otherwise, and
+    for the others, the region is projected."""
+    regions, by_contacts = [], {}
+    R = states.pose.rotation
     for k, combo in enumerate(states.combinations):
         cs = states.contacts_of(combo)
-        regions.append(combination_region([c.point_insertor for c in cs], [c.normal_insertor for c in cs],
-                                          [c.sliding_direction for c in cs], options, index=k, tol=tol))
+        data = ([c.point_insertor for c in cs], [c.normal_insertor for c in cs], [c.sliding_direction for c in cs])
+        region = None
+        if combo.image is not None and combo.image[0] in by_contacts:
+            members, sym = combo.image
+            position = {j: i for i, j in enumerate(combo.contacts)}
+            order = [position[int(sym.permutation[j])] for j in members]
+            region = image_region(by_contacts[members], *data, R.T @ sym.matrix @ R, order, options, index=k, tol=tol)
+        if region is None:
+            region = combination_region(*data, options, index=k, tol=tol)
+        regions.append(region)
+        by_contacts[combo.contacts] = region
         if progress is not None:
             progress()
     return regions

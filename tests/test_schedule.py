@@ -381,3 +381,58 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys, mo
     with pytest.raises(SystemExit):
         main(["run", str(SMALL_CONFIG), "--workers", "0"])
     assert "--workers: expected a positive integer" in capsys.readouterr().err
+
+
+def _square_peg_states(symmetry):
+    import warnings
+
+    from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config
+    from pipeline.contacts import contact_states_along
+    from pipeline.criticalpoints import critical_points
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_config(CONFIGS / "square_peg.yaml")
+        ins, con = build_parts(cfg)
+    traj = build_trajectory(cfg, ins, con)
+    cps = critical_points(ins, con, traj, contact_horizon(cfg, con))
+    return contact_states_along(ins, con, traj, cps, build_perturbation(cfg, ins, con), clearance=cfg.contacts.clearance,
+                                symmetry=symmetry)
+
+
+def test_regions_mapped_by_the_symmetry_equal_projected_ones(monkeypatch):
+    """Combinations that the enumeration mapped from a searched one get its region mapped by the
+    symmetry instead of a projection: the same regions as projecting every one (on all three
+    critical points of the square peg), and projected again when the reference point is off
+    the symmetries' axis."""
+    import pipeline.schedule as schedule
+
+    with_sym, without = _square_peg_states(True), _square_peg_states(False)
+    projected = []
+    real = schedule.combination_region
+    monkeypatch.setattr(schedule, "combination_region", lambda *a, **k: projected.append(1) or real(*a, **k))
+    mapped_total = 0
+    for a, b in zip(with_sym, without):
+        assert [c.contacts for c in a.combinations] == [c.contacts for c in b.combinations]
+        projected.clear()
+        ra = schedule.combination_regions(a)
+        # Images whose contact data do not map are projected (the square peg's entry has pairs
+        # exactly the snapping distance apart, 1 um, snapped in one image and not in another).
+        images = sum(c.image is not None for c in a.combinations)
+        mapped = len(a.combinations) - len(projected)
+        assert 0 < mapped <= images and mapped > len(a.combinations) / 2
+        mapped_total += mapped
+        rb = schedule.combination_regions(b)
+        for x, y in zip(ra, rb):
+            assert_same_region(x.region, y.region)
+            assert np.allclose(x.A, y.A) and np.allclose(x.points, y.points)
+            assert_same_region(x.constraints, y.constraints)
+    assert mapped_total > 300
+    # A reference point that the symmetries move: nothing can be mapped, all are projected.
+    off = ScheduleOptions(reference=(0.003, 0.002, 0.001))
+    projected.clear()
+    regions = schedule.combination_regions(with_sym[2], off)
+    assert len(projected) == len(with_sym[2].combinations)
+    direct = [real(r.points, r.normals, r.slidings, off, index=r.index) for r in regions[:20]]
+    for x, y in zip(regions, direct):
+        assert_same_region(x.region, y.region)
