@@ -378,8 +378,8 @@ def test_time_limit_stops_early_and_says_so(square):
     st = square["states"][0]
     full = {c.contacts for c in st.combinations}
     assert st.stats["complete"] and st.stats["stopped"] is None
-    part, stats = enumerate_combinations(st.candidates, square["pert"], time_limit=0.05)
-    assert not stats["complete"] and "time limit of 0.05 s" in stats["stopped"] and stats["unexamined"] > 0
+    part, stats = enumerate_combinations(st.candidates, square["pert"], time_limit=0.01)
+    assert not stats["complete"] and "time limit of 0.01 s" in stats["stopped"] and stats["unexamined"] > 0
     assert {c.contacts for c in part} < full
     with pytest.raises(InputError, match="time_limit"):
         enumerate_combinations(st.candidates, square["pert"], time_limit=0)
