@@ -237,8 +237,10 @@ def _cmd_contacts(args) -> int:
     for p, st in zip(points, states):
         s = st.stats
         print(f"  s = {p.s:.6f} ({p.event})")
-        print(f"    {s['candidates']} candidates ({len(st.excluded)} pairs excluded), {s['examined']} sets examined, "
-              f"{s['possible']} possible, {s['cut']} cut by max_size; {s['lps']} LPs in {s['seconds']:.2f} s")
+        orbits = (f" ({s['searched']} searched, one per orbit of {s['symmetries']} symmetries)"
+                  if s.get("symmetries", 1) > 1 else "")
+        print(f"    {s['candidates']} candidates ({len(st.excluded)} pairs excluded), {s['examined']} sets examined"
+              f"{orbits}, {s['possible']} possible, {s['cut']} cut by max_size; {s['lps']} LPs in {s['seconds']:.2f} s")
         if st.reason:
             print(f"    {st.reason}")
         if not s.get("complete", True):

@@ -48,6 +48,11 @@ maximiser (the largest margin in that convex cell of the free space) is the comb
 witness; ``maximise=True`` searches every cell for the largest margin. When the members alone
 cannot close with a positive margin no superset can either (adding closed contacts only removes
 freedom), so the enumeration (apriori style) never examines them.
+
+Symmetry. The signed permutations of the container axes that map the box and every candidate's
+rows onto another candidate's (:func:`problem_symmetries`, checked on the programs) map possible
+sets onto possible sets, witnesses by ``diag(Q, det(Q) Q)``; by default the enumeration searches
+one set per orbit and maps the answers.
 """
 
 from __future__ import annotations
