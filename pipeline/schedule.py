@@ -47,8 +47,8 @@ from .tolerances import DEFAULT, Tolerances
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
            "wrench_scaling", "unscale_region", "intersect_regions",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
-           "schedule_regions", "schedule_point", "schedule_along", "partial_command", "canonical_or_stacked", "image_region",
-           "schedule_to_dict"]
+           "schedule_regions", "schedule_point", "schedule_along", "partial_command", "canonical_or_stacked",
+           "image_region", "schedule_to_dict"]
 
 SCHEMA_VERSION = "1.1"
 
@@ -137,9 +137,7 @@ def combination_region(points, normals, slidings, options: ScheduleOptions = Sch
     -------
     CombinationRegion
     """
-    points = _snap(np.asarray(points, dtype=float).reshape(-1, 3), options.point_merge)
-    P = combination_force_constraints(normals, list(slidings), options.forces)
-    A = quasi_statics_matrix(points, np.asarray(options.reference))
+    points, P, A = _contact_data(points, normals, slidings, options)
     # Project in dimensionless wrench coordinates (torques divided by the torque scale): with
     # millimetre lever arms in metres the torque rows are a thousandth of the force rows, and
     # the engine's absolute tolerances then leave loose facets (seen on the square peg).
@@ -149,8 +147,16 @@ def combination_region(points, normals, slidings, options: ScheduleOptions = Sch
                              unscale_region(scaled, S))
 
 
-def image_region(source: CombinationRegion, points, normals, slidings, Q, order, options: ScheduleOptions = ScheduleOptions(),
-                 index: int = 0, tol: Tolerances = DEFAULT) -> CombinationRegion | None:
+def _contact_data(points, normals, slidings, options: ScheduleOptions):
+    """A combination's merged contact points (shape (n, 3)), its force constraints and its
+    quasi-statics matrix about the reference point."""
+    points = _snap(np.asarray(points, dtype=float).reshape(-1, 3), options.point_merge)
+    P = combination_force_constraints(normals, list(slidings), options.forces)
+    return points, P, quasi_statics_matrix(points, np.asarray(options.reference))
+
+
+def image_region(source: CombinationRegion, points, normals, slidings, Q, order,
+                 options: ScheduleOptions = ScheduleOptions(), index: int = 0) -> CombinationRegion | None:
     """:func:`combination_region` of a combination that is the image of ``source``'s under a
     symmetry, without projecting again: the region is ``source``'s mapped by
     ``W = diag(Q, det(Q) Q)`` (forces are vectors, torques about a fixed point axial vectors).
@@ -172,7 +178,7 @@ def image_region(source: CombinationRegion, points, normals, slidings, Q, order,
     the region must be projected (:func:`combination_region`).
     """
     Q = np.asarray(Q, dtype=float)
-    points = _snap(np.asarray(points, dtype=float).reshape(-1, 3), options.point_merge)
+    points, P, A = _contact_data(points, normals, slidings, options)
     normals = np.asarray(normals, dtype=float)
     order = np.asarray(order, dtype=int)
     if points.shape != source.points.shape or normals.shape != source.normals.shape:
@@ -196,8 +202,6 @@ def image_region(source: CombinationRegion, points, normals, slidings, Q, order,
     r = source.region
     region = Polyhedron.empty_set(6) if r.empty else Polyhedron.trusted(r.normals @ W.T, r.offsets, r.eq_normals @ W.T,
                                                                        r.eq_offsets)
-    P = combination_force_constraints(normals, list(slidings), options.forces)
-    A = quasi_statics_matrix(points, ref)
     return CombinationRegion(index, points, normals, tuple(slidings), P, A, region)
 
 
@@ -463,7 +467,7 @@ def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), pr
             members, sym = combo.image
             position = {j: i for i, j in enumerate(combo.contacts)}
             order = [position[int(sym.permutation[j])] for j in members]
-            region = image_region(by_contacts[members], *data, R.T @ sym.matrix @ R, order, options, index=k, tol=tol)
+            region = image_region(by_contacts[members], *data, R.T @ sym.matrix @ R, order, options, index=k)
         if region is None:
             region = combination_region(*data, options, index=k, tol=tol)
         regions.append(region)
