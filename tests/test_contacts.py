@@ -210,12 +210,11 @@ def test_symmetry_reduction_finds_the_same_combinations_with_valid_witnesses(con
 
     pert = build_perturbation(cfg, ins, con)
     st = contact_states(ins, wide, cps[0], traj, pert, insertor_features=fi, container_features=fw, max_size=3)
-    plain, plain_stats = enumerate_combinations(st.candidates, pert, max_size=3, symmetry=False,
-                                                guards=_guards(ins, wide, cps[0], traj, pert, fi, fw))
+    guards = _guards(ins, wide, cps[0], traj, pert, fi, fw)
+    plain, plain_stats = enumerate_combinations(st.candidates, pert, max_size=3, symmetry=False, guards=guards)
     assert st.stats["symmetries"] == kept and st.stats["searched"] < st.stats["examined"] / 2
     assert {c.contacts for c in st.combinations} == {c.contacts for c in plain}
     assert st.stats["undecided"] == plain_stats["undecided"] == 0 and len(plain) > 50
-    guards = _guards(ins, wide, cps[0], traj, pert, fi, fw)
     prob = _Problem(list(st.candidates) + list(guards), pert, DEFAULT, "highspy")
     group = problem_symmetries(st.candidates, pert, guards)
     searched = mapped = 0
