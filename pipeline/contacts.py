@@ -1314,21 +1314,17 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     group = problem_symmetries(contacts, perturbation, guards, tol) if symmetry and K else ()
     perms = [s.permutation[:K] for s in group[1:]]
 
-    def canonical(members):
-        """The orbit's representative (the least image) and whether it is ``members`` itself."""
-        best = members
-        for perm in perms:
-            image = tuple(sorted(perm[list(members)].tolist()))
-            if image < best:
-                best = image
-        return best, best == members
-
     def orbit(members):
         """The distinct images of a set, with the symmetry that maps ``members`` onto each."""
         out = {members: None}
-        for s in group[1:]:
-            out.setdefault(tuple(sorted(s.permutation[list(members)].tolist())), s)
+        for s, perm in zip(group[1:], perms):
+            out.setdefault(tuple(sorted(perm[list(members)].tolist())), s)
         return out
+
+    def canonical(members):
+        """The orbit's representative (the least image) and whether it is ``members`` itself."""
+        best = min(orbit(members))
+        return best, best == members
 
     found = []
     dead = set()  # sets whose margin is not positive even without non-member constraints (representatives)
@@ -1543,7 +1539,7 @@ def problem_symmetries(contacts, perturbation: Perturbation, guards=(), tol: Tol
                 # A match, and only one (two candidates with equal gap rows: no symmetry taken).
                 if np.any(dist[:, 0] > eps) or np.any(dist[:, 1] <= eps):
                     break
-                dist, hit = dist[:, 0], hit[:, 0]
+                hit = hit[:, 0]
             elif np.any(dist > eps):
                 break
             perm[idx] = idx[hit]
@@ -1602,8 +1598,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         raise InputError(f"perturbation must be a Perturbation, got {type(perturbation).__name__}")
     base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation)
     problem = perturbation.problem()
-    empty_stats = {"candidates": 0, "guards": 0, "symmetries": 1, "searched": 0, "examined": 0, "closable": 0, "possible": 0, "cut": 0, "undecided": 0,
-                   "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,
+    empty_stats = {"candidates": 0, "guards": 0, "symmetries": 1, "searched": 0, "examined": 0, "closable": 0,
+                   "possible": 0, "cut": 0, "undecided": 0, "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,
                    "lps": 0, "batches": 0, "batched_dead": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
