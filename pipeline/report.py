@@ -218,9 +218,10 @@ class Report:
         parts.append(f"<p>{esc(cp['event'])}. {len(cp['combinations'])} combinations: {len(cp['merged'])} merged, "
                      f"{len(cp['transient'])} transient.</p>")
         partial = cp.get("partial")
-        if not cp.get("contact_stats", {}).get("complete", True):
-            parts.append(f"<p class='verdict'>INCOMPLETE: the contact-state enumeration stopped early "
-                         f"({esc(cp['contact_stats']['stopped'])}); combinations may be missing.</p>")
+        missing = cp["guarantee"].get("incomplete")
+        if missing:
+            parts.append(f"<p class='verdict'>INCOMPLETE: {esc(missing)}; combinations may be missing, so no "
+                         f"command wrench here is guaranteed.</p>")
         if cp["region"]["empty"]:
             parts.append(f"<p class='verdict'>The merged region is empty: combinations {cp['conflict']} conflict "
                          f"(a smallest conflicting set); {cp['consistent']} are consistent.</p>")

@@ -47,10 +47,10 @@ from .tolerances import DEFAULT, Tolerances
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
            "wrench_scaling", "unscale_region", "intersect_regions",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
-           "schedule_regions", "schedule_point", "schedule_along", "partial_command", "canonical_or_stacked",
-           "image_region", "schedule_to_dict"]
+           "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
+           "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict"]
 
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "1.2"
 
 
 @dataclass(frozen=True)
@@ -487,8 +487,37 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
     merge = merge_regions(regions, options.merge, tol, scaling=wrench_scaling(options))
     wrench, radius = command_wrench(merge["region"], options, tol) if merge["merged"] else (None, 0.0)
     merged = [r for r in regions if r.index in set(merge["merged"])]
+    missing = incompleteness(getattr(states, "stats", {}))
+    partial = partial_command(merged, merge, options, tol)
+    if partial is not None:
+        partial["guarantee"] = qualify_guarantee(partial["guarantee"], missing)
     return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
-                          guarantee(wrench, merged, options, tol), partial_command(merged, merge, options, tol))
+                          qualify_guarantee(guarantee(wrench, merged, options, tol), missing), partial)
+
+
+def incompleteness(stats: dict) -> str | None:
+    """Why a critical point's combinations may not be all the possible ones (None when the
+    enumeration was complete): it stopped at its time limit, or some sets reached the node
+    limit undecided (``pipeline.contacts.enumerate_combinations``)."""
+    if not stats.get("complete", True):
+        return f"the contact-state enumeration stopped early ({stats.get('stopped')})"
+    if stats.get("undecided"):
+        return f"{stats['undecided']} sets reached the search's node limit undecided"
+    return None
+
+
+def qualify_guarantee(report: dict, missing: str | None) -> dict:
+    """The guarantee of :func:`guarantee` when combinations may be missing (``missing``, from
+    :func:`incompleteness`).
+
+    The check covers the combinations found only. A wrench in their merged region is still
+    necessary for them, but a missing combination's constraints were never checked, so the
+    verdict "guaranteed" becomes "necessary only". ``incomplete`` records the reason (None when
+    nothing is missing)."""
+    out = dict(report, incomplete=missing)
+    if missing and out["verdict"] == "guaranteed":
+        out["verdict"] = "necessary only"
+    return out
 
 
 def partial_command(merged, merge: dict, options: ScheduleOptions = ScheduleOptions(),

@@ -111,6 +111,33 @@ def test_no_command_wrench_when_nothing_is_merged():
     assert point.command_wrench is not None and abs(point.command_wrench[0] - 5.0) < 1e-6
 
 
+def test_incomplete_contact_states_never_give_a_guaranteed_verdict():
+    """A single contact's force is fixed by the wrench, so a wrench that a pressing force inside
+    the friction cone and the constraints produces is guaranteed; when the enumeration stopped
+    early or left sets undecided, other combinations may exist, and the verdict drops to
+    "necessary only" with the reason recorded."""
+    from types import SimpleNamespace
+
+    from pipeline.schedule import incompleteness, qualify_guarantee, schedule_regions
+
+    opts = ScheduleOptions(merge="all")
+    n, m = np.array(SECTION5["normals"][0]), np.array(SECTION5["slidings"][0])
+    one = combination_region(SQUARE_PEG_POINTS[:1], [n], [m], opts)
+    mu = opts.forces.mu
+    w = one.A @ (5.0 * (n - mu * m))  # on the cone edge that opposes the motion; f_min < 5 N < f_max
+    g = guarantee(w, [one], opts)
+    assert g["verdict"] == "guaranteed"
+    assert qualify_guarantee(g, incompleteness({"complete": True, "undecided": 0})) == dict(g, incomplete=None)
+    for stats, why in (({"complete": False, "stopped": "time limit of 1 s reached"}, "stopped early"),
+                       ({"complete": True, "undecided": 2}, "2 sets reached")):
+        q = qualify_guarantee(g, incompleteness(stats))
+        assert q["verdict"] == "necessary only" and why in q["incomplete"]
+        assert q["combinations"] == g["combinations"]  # per combination: unchanged
+        # schedule_regions applies it, to its own command wrench.
+        point = schedule_regions(SimpleNamespace(s=0.5, pose=None, stats=stats), [one], options=opts)
+        assert why in point.guarantee["incomplete"] and point.guarantee["verdict"] != "guaranteed"
+
+
 def test_command_wrench_is_inside_the_region_and_bound():
     r, opts = _section5(0.25, 0.5, 5.0)
     w, radius = command_wrench(r.region, opts)
@@ -165,7 +192,7 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
-    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.1"
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.2"
     cp = data["critical_points"][0]
     assert {"s", "pose", "event", "combinations", "region", "command_wrench", "guarantee"} <= set(cp)
     assert {"normals", "offsets", "eq_normals", "eq_offsets", "empty"} <= set(cp["region"])
