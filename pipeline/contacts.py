@@ -545,21 +545,29 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
                 excluded.append(Excluded(pair, "parallel edges: a line contact, not a point-contact candidate; "
                                                "guarded against penetration by points along the edge"))
                 # A slight rotation makes the edges cross, with the crossing anywhere along them
-                # (the linearisation is singular there), so the insertor edge could sink through
-                # the container edge's faces unseen: points along it stand guard, as vertex-face
-                # obstacles of both faces (never members of a combination).
+                # (the linearisation is singular there), so either edge could sink through the
+                # other's faces unseen: points along each stand guard, as obstacles of both faces
+                # of the other (never members of a combination). The insertor edge's points
+                # against the container faces (vertex-face), and the container edge's against
+                # the insertor faces (face-vertex): a peg edge that has passed below a hole's
+                # bottom rim leaves the rim edge to cut into the peg's side face.
                 # Interior points only: the ends are vertices with candidates of their own.
-                xs = a1 + np.linspace(0.0, 1.0, GUARD_POINTS + 2)[1:-1, None] * e
-                for F in fc.edge_faces[G]:
-                    n = fc.face_normals[F]
-                    tris = CV[container.faces[fc.triangle_face == F]]
+                t = np.linspace(0.0, 1.0, GUARD_POINTS + 2)[1:-1, None]
+                for xs, faces, feats, coords, mesh, moving in ((a1 + t * e, fc.edge_faces[G], fc, CV, container, False),
+                                                               (a2 + t * f, fi.edge_faces[E], fi, PI, insertor, True)):
                     reach = [_reach(x, p, perturbation) for x in xs]
-                    for x, pieces in zip(xs, _patches(xs, n, CV, fc.face_boundaries[F], tris, reach, p, False, tol,
-                                                                 boundaries)):
-                        if pieces is not None:
-                            guards.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, None, float(n @ x - fc.face_offsets[F]),
-                                                  np.concatenate([n, _cross(x - p, n)]), tuple(pieces),
-                                                  (np.zeros((0, 6)), np.zeros(0))))
+                    for F in faces:
+                        nf = (R @ feats.face_normals[F]) if moving else feats.face_normals[F]  # outward
+                        a0 = coords[feats.face_boundaries[F][0, 0]]  # on the (posed) insertor face's plane
+                        n = -nf if moving else nf  # container into insertor
+                        tris = coords[mesh.faces[feats.triangle_face == F]]
+                        for x, pieces in zip(xs, _patches(xs, nf, coords, feats.face_boundaries[F], tris, reach, p,
+                                                          moving, tol, boundaries)):
+                            if pieces is not None:
+                                g0 = nf @ (x - a0) if moving else n @ x - feats.face_offsets[F]
+                                guards.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, None, float(g0),
+                                                      np.concatenate([n, _cross(x - p, n)]), tuple(pieces),
+                                                      (np.zeros((0, 6)), np.zeros(0))))
                 continue
             edge_edge.append((pair, a1, e, a2, f))
     if edge_edge:
@@ -626,6 +634,15 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
     sc = np.stack([_interior_direction(nc[:, 0], nc[:, 1], fd), _interior_direction(nc[:, 1], nc[:, 0], fd)], axis=1)
     n0 = _unit(_cross(e, f))
     score = -np.einsum("ki,ki->k", n0, sc.sum(axis=1)) + np.einsum("ki,ki->k", n0, ti.sum(axis=1))
+    # A tie (both parts' faces leave their edges to the same side of the plane, as where a peg's
+    # bottom edge passes over a hole's bottom rim): sign by the closest points instead, so that
+    # symmetric pairs do not get normals signed by rounding noise.
+    r0 = a1 - a2
+    ee, ef, ff, re, rf = (np.einsum("ki,ki->k", x, y) for x, y in ((e, e), (e, f), (f, f), (r0, e), (r0, f)))
+    den0 = ee * ff - ef * ef
+    apart = np.einsum("ki,ki->k", n0, r0 + ((ef * rf - ff * re) / den0)[:, None] * e
+                      - ((ee * rf - ef * re) / den0)[:, None] * f)
+    score = np.where(np.abs(score) > tol.edge_side, score, apart)
     sign = np.where(score >= 0, 1.0, -1.0)
 
     def dot(x, y):

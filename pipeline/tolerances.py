@@ -49,6 +49,11 @@ class Tolerances:
     parallel : float
         Two edges whose unit directions have a cross product shorter than this are parallel (a
         line contact, not an edge-edge point contact).
+    edge_side : float
+        Edge-edge contacts: the normal points into the insertor's faces and away from the
+        container's (sums of unit directions); when that decides its sign by less than this, it
+        points from the container edge's closest point to the insertor edge's instead, so that
+        symmetric pairs get symmetric normals.
     symmetry : float
         Contact states: a signed permutation of the axes is a symmetry of the linearised problem
         when it maps every candidate's rows onto another's to within this, relative to their
@@ -66,6 +71,7 @@ class Tolerances:
     margin: float = 1e-8
     margin_gap: float = 0.01
     parallel: float = 1e-6
+    edge_side: float = 1e-9
     symmetry: float = 1e-10
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from pipeline.config import build_parts, build_trajectory, contact_horizon, load_config
 from pipeline.contacts import (Perturbation, _Problem, contact_states, enlarge_cavity, enumerate_combinations,
-                               offset_faces, perturbed_pose, problem_symmetries)
+                               linearise_contacts, offset_faces, perturbed_pose, problem_symmetries)
 from pipeline.criticalpoints import CriticalPoint, _bvh, critical_points
 from pipeline.distance import point_triangle_distance, segment_segment_distance
 from pipeline.errors import InputError
@@ -117,6 +117,52 @@ def test_witnesses_realise_their_contacts_without_penetration(square):
             assert fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0
             checked += 1
     assert checked > 100
+
+
+@pytest.mark.parametrize("config", ["agh_square.yaml", "agh_hexagonal.yaml"])
+def test_witnesses_realise_at_the_configured_bounds(config):
+    """The FCL check of the test above on every critical point of the AGH pairs at their own
+    bounds (0.5 and 0.6 mm, larger than the clearance). Before the container edges of parallel
+    pairs had guard points of their own, seven witnesses at the hexagonal peg's exit sank its
+    side into the hole's bottom rim."""
+    import fcl
+
+    from pipeline.config import build_perturbation
+
+    cfg, ins, con, wide, fi, fw, traj, cps = _setup(config)
+    pert = build_perturbation(cfg, ins, con)
+    r = float(np.linalg.norm(ins.vertices, axis=1).max())
+    peg = _bvh(ins.vertices, ins.faces)
+    checked = 0
+    for cp in cps:
+        st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw)
+        for combo in st.combinations:
+            dp, dw = np.linalg.norm(combo.witness[:3]), np.linalg.norm(combo.witness[3:])
+            bound = 2.0 * dw * (dp + dw * r) + 1e-12
+            pose = perturbed_pose(cp.pose, combo.witness)
+            eroded, _ = offset_faces(wide, fw, np.full(fw.face_normals.shape[0], bound))
+            a = fcl.CollisionObject(peg, fcl.Transform(pose.rotation, pose.translation))
+            b = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
+            assert fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0, st.signature(combo)
+            checked += 1
+    assert checked > 300
+
+
+@pytest.mark.parametrize("config, kept", [("agh_square.yaml", 8), ("agh_hexagonal.yaml", 4)])
+def test_symmetric_edge_pairs_get_symmetric_normals(config, kept):
+    """At the exits, a peg's bottom edges pass over the hole's bottom rim edges with both parts'
+    faces leaving their edges upwards: the faces do not decide the normal's sign, and when
+    rounding did, symmetric pairs got opposite normals (and the problem 2 and 1 symmetries
+    instead of 8 and 4). The closest points decide it now."""
+    from pipeline.config import build_perturbation
+
+    cfg, ins, con, wide, fi, fw, traj, cps = _setup(config)
+    pert = build_perturbation(cfg, ins, con)
+    contacts, _, guards = linearise_contacts(ins, wide, cps[-1], traj, pert, insertor_features=fi,
+                                             container_features=fw)
+    assert len(problem_symmetries(contacts, pert, guards)) == kept
+    ties = [c for c in contacts if c.pair.kind == "edge-edge" and abs(c.normal[2]) > 0.999]
+    assert ties and all(c.gap > 0 for c in ties)  # from the container edge's closest point to the peg's
 
 
 def test_realisation_check_can_fail():
@@ -252,8 +298,6 @@ def _open_by(prob, dq, t, slack):
 
 
 def _guards(ins, wide, cp, traj, pert, fi, fw):
-    from pipeline.contacts import linearise_contacts
-
     return linearise_contacts(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw)[2]
 
 
