@@ -502,6 +502,27 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
         contacts.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, sliding(x, n), float(g0),
                                 np.concatenate([n, _cross(x - p, n)]), tuple(pieces), app))
 
+    def edge_guards(pair, x, e, nf, offset, moving, coords, loops, tris):
+        """Points along the edges from a vertex-face (face-vertex) candidate's vertex, as obstacles
+        of its face: with the vertex just in front of the face, an edge heading into it pierces
+        the face next to the vertex with both its ends outside, which no pair of features sees.
+        ``nf``: the face's outward normal, ``nf . y = offset`` on its plane."""
+        reach = _reach(x, p, perturbation)
+        length = np.linalg.norm(e, axis=1)
+        into = (e @ nf) < -tol.edge_side * length  # the edges that head into the face
+        steps = reach * np.arange(1, EDGE_GUARD_POINTS + 1) / EDGE_GUARD_POINTS
+        ys = [x + d * u for u, le in zip(e[into] / length[into, None], length[into]) for d in steps if d <= 0.5 * le]
+        if not ys:
+            return
+        ys = np.array(ys)
+        n = -nf if moving else nf  # container into insertor
+        for y, pieces in zip(ys, _patches(ys, nf, coords, loops, tris, [reach] * len(ys), p, moving, tol, boundaries)):
+            if pieces is not None:
+                g0 = nf @ y - offset if moving else n @ y - offset
+                guards.append(Contact(pair, y, n, R.T @ (y - p), R.T @ n, None, float(g0),
+                                      np.concatenate([n, _cross(y - p, n)]), tuple(pieces),
+                                      (np.zeros((0, 6)), np.zeros(0))))
+
     edge_edge = []
     for pair in critical_point.pairs:
         if pair.kind == "vertex-face":
@@ -517,6 +538,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             e = PI[neighbours(fi, slot_i, v)] - x
             app = (np.hstack([np.zeros_like(e), _cross(e, n)]), e @ n)
             make(pair, x, n, g0, pieces, app)
+            edge_guards(pair, x, e, n, fc.face_offsets[F], False, CV, fc.face_boundaries[F], tris)
         elif pair.kind == "face-vertex":
             F, w = pair.insertor, pair.container
             nf = R @ fi.face_normals[F]
@@ -533,6 +555,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             e = CV[neighbours(fc, slot_c, w)] - x
             app = (np.hstack([np.zeros_like(e), _cross(e, n)]), -(e @ n))
             make(pair, x, n, g0, pieces, app)
+            edge_guards(pair, x, e, nf, nf @ a0, True, PI, fi.face_boundaries[F], tris)
         else:
             E, G = pair.insertor, pair.container
             if not (fi.edge_convex[E] and fc.edge_convex[G]):
@@ -575,6 +598,10 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     return tuple(contacts), tuple(excluded), tuple(guards)
 
 
+EDGE_GUARD_POINTS = 3
+"""Points along each edge that leaves a vertex-face (face-vertex) candidate's vertex towards its
+face, at multiples of the perturbation's reach (up to half the edge), that guard against the
+edge piercing the face (:func:`linearise_contacts`)."""
 GUARD_POINTS = 15
 """Interior points along each edge of a parallel edge pair that guard against it sinking through
 the container edge's faces (the depth between two points is below the edge's tilt times their
@@ -681,7 +708,7 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 # Enumeration
 
 
-NODE_LIMIT = 1000
+NODE_LIMIT = 2000
 """Branch-and-bound nodes per set; a set that reaches it is reported as undecided."""
 DIVE = True
 """Depth-first searches dive (:meth:`_Problem.best_margin`)."""

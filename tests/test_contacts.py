@@ -119,12 +119,16 @@ def test_witnesses_realise_their_contacts_without_penetration(square):
     assert checked > 100
 
 
-@pytest.mark.parametrize("config", ["agh_square.yaml", "agh_hexagonal.yaml"])
-def test_witnesses_realise_at_the_configured_bounds(config):
+@pytest.mark.parametrize("config, symmetry", [("agh_square.yaml", True), ("agh_hexagonal.yaml", True),
+                                              ("agh_square.yaml", False), ("agh_hexagonal.yaml", False)])
+def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
     """The FCL check of the test above on every critical point of the AGH pairs at their own
-    bounds (0.5 and 0.6 mm, larger than the clearance). Before the container edges of parallel
-    pairs had guard points of their own, seven witnesses at the hexagonal peg's exit sank its
-    side into the hole's bottom rim."""
+    bounds (0.5 and 0.6 mm, larger than the clearance), with and without the symmetry reduction
+    (whose searches find other witnesses). Before the container edges of parallel pairs had
+    guard points of their own, seven witnesses at the hexagonal peg's exit sank its side into the
+    hole's bottom rim; before the edges leaving a candidate's vertex towards its face had them,
+    six witnesses of the plain search (five at the square peg's exit, one at the hexagonal's)
+    sank a peg edge through the bottom face with both its ends outside."""
     import fcl
 
     from pipeline.config import build_perturbation
@@ -135,7 +139,7 @@ def test_witnesses_realise_at_the_configured_bounds(config):
     peg = _bvh(ins.vertices, ins.faces)
     checked = 0
     for cp in cps:
-        st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw)
+        st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=symmetry)
         for combo in st.combinations:
             dp, dw = np.linalg.norm(combo.witness[:3]), np.linalg.norm(combo.witness[3:])
             bound = 2.0 * dw * (dp + dw * r) + 1e-12
