@@ -60,11 +60,11 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .criticalpoints import CriticalPoint, FeaturePair
+from .criticalpoints import CriticalPoint, FeaturePair, pairs_within
 from .errors import InputError
 from .lp import LPResult, solve_lp
 from .parts import Features, Part, extract_features
@@ -1620,6 +1620,37 @@ def contact_graph(combinations) -> "networkx.Graph":
     return g
 
 
+def reachable_obstacles(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
+                        perturbation: Perturbation, *, insertor_features: Features, container_features: Features,
+                        tol: Tolerances = DEFAULT) -> tuple:
+    """The feature pairs that the perturbation can bring into contact but that are not the
+    critical point's (they are farther apart than the contact horizon), linearised as obstacles.
+
+    The candidates are the critical point's pairs, within the contact horizon; the box can move
+    an insertor point by up to its reach (:func:`_reach`, largest over the insertor's vertices),
+    which is more than the horizon when the bounds default to it (about 2.4 times for the Factory
+    round peg). Pairs within that reach take part in the non-penetration constraints (never as
+    members), with their own guard points; without them, witnesses of the Factory round peg's
+    second critical point sank the hole's rim 45 um into the peg's chamfer, a pair 0.1 to 0.24 mm
+    apart at the nominal pose.
+
+    Returns
+    -------
+    tuple of Contact
+    """
+    pose = critical_point.pose
+    reach = max(_reach(x, pose.translation, perturbation) for x in pose.apply(insertor.vertices))
+    near = pairs_within(insertor, container, pose, reach, insertor_features, container_features)
+    known = {(pr.kind, pr.insertor, pr.container) for pr in critical_point.pairs}
+    extra = tuple(FeaturePair(kind, a, b, gap) for (kind, a, b), gap in sorted(near.items()) if (kind, a, b) not in known)
+    if not extra:
+        return ()
+    obstacles, _, guards = linearise_contacts(insertor, container, replace(critical_point, pairs=extra), trajectory,
+                                              perturbation, insertor_features=insertor_features,
+                                              container_features=container_features, tol=tol)
+    return obstacles + guards
+
+
 def contact_states(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                    perturbation: Perturbation, *, max_size: int = 6, insertor_features: Features | None = None,
                    container_features: Features | None = None, tol: Tolerances = DEFAULT,
@@ -1648,9 +1679,12 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
                              **base)
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
     contacts, excluded, guards = linearise_contacts(insertor, container, critical_point, trajectory, perturbation,
-                                            insertor_features=insertor_features,
-                                            container_features=container_features, tol=tol)
+                                                    insertor_features=fi, container_features=fc, tol=tol)
+    guards = guards + reachable_obstacles(insertor, container, critical_point, trajectory, perturbation,
+                                          insertor_features=fi, container_features=fc, tol=tol)
     if not contacts:
         why = "no candidate contacts: no feature pair within the contact horizon" if not excluded else \
             f"no candidate contacts: all {len(excluded)} feature pairs were excluded (see excluded)"

@@ -152,6 +152,35 @@ def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
     assert checked > 300
 
 
+def test_factory_witnesses_realise_with_the_pairs_the_box_can_reach():
+    """The Factory round peg's second critical point, single contacts for five seconds: every
+    witness realises (FCL). Its bounds move a peg point by up to 0.35 mm, more than the 0.1 mm
+    contact horizon that picks the candidates; before the pairs within that reach were
+    obstacles, 147 of its 448 single-contact witnesses sank the hole's rim into the peg's
+    chamfer, up to 45 um deep (clearance 57 um)."""
+    import fcl
+
+    from pipeline.config import build_perturbation
+
+    cfg, ins, con, wide, fi, fw, traj, cps = _setup("factory_round.yaml")
+    pert = build_perturbation(cfg, ins, con)
+    cp = cps[1]
+    st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, max_size=1,
+                        time_limit=5.0)
+    assert st.stats["guards"] > 5 * len(st.candidates) // 2  # the reachable pairs are there
+    r = float(np.linalg.norm(ins.vertices, axis=1).max())
+    peg = _bvh(ins.vertices, ins.faces)
+    for combo in st.combinations:
+        dp, dw = np.linalg.norm(combo.witness[:3]), np.linalg.norm(combo.witness[3:])
+        bound = 2.0 * dw * (dp + dw * r) + 1e-12
+        pose = perturbed_pose(cp.pose, combo.witness)
+        eroded, _ = offset_faces(wide, fw, np.full(fw.face_normals.shape[0], bound))
+        a = fcl.CollisionObject(peg, fcl.Transform(pose.rotation, pose.translation))
+        b = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
+        assert fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0
+    assert len(st.combinations) >= 5  # 29 in five seconds on the development machine
+
+
 @pytest.mark.parametrize("config, kept", [("agh_square.yaml", 8), ("agh_hexagonal.yaml", 4)])
 def test_symmetric_edge_pairs_get_symmetric_normals(config, kept):
     """At the exits, a peg's bottom edges pass over the hole's bottom rim edges with both parts'
