@@ -36,6 +36,13 @@ insertor face, an edge-edge contact each part's two faces on its own side of the
 edges (line contacts, which their endpoints' contacts represent) and points outside their face
 by more than the perturbation's reach are excluded, with the reason recorded.
 
+Obstacles. Besides the candidates, some points and pairs take part in the non-penetration
+constraints only, never as members (*guards*, :func:`linearise_contacts`): points along both
+edges of each parallel pair, against the other edge's faces; points along the edges that leave
+a vertex-face (face-vertex) candidate's vertex towards its face, against that face (an edge can
+pierce a face with both its ends outside); and the feature pairs within the perturbation's
+reach that are beyond the contact horizon (:func:`reachable_obstacles`).
+
 Combinations. A set C of candidates is *possible* when one dq inside the box closes every contact
 in C (``g = 0``, its patch and applicability rows ``>= t``) while every other candidate stays open
 by ``t``: its gap is ``>= t``, or its point is outside its patch by ``t``, or ``t`` under the
@@ -74,7 +81,7 @@ from .trajectory import Pose, Trajectory
 
 __all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates", "enlarge_cavity", "offset_faces",
            "linearise_contacts", "enumerate_combinations", "contact_states", "contact_states_along", "perturbed_pose",
-           "contact_graph", "Symmetry", "problem_symmetries"]
+           "contact_graph", "Symmetry", "problem_symmetries", "reachable_obstacles"]
 
 
 def _cross(a, b):
