@@ -68,6 +68,7 @@ import heapq
 import itertools
 import time
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -78,6 +79,9 @@ from .parts import Features, Part, extract_features
 from .polyhedron import check_vector
 from .tolerances import DEFAULT, Tolerances
 from .trajectory import Pose, Trajectory
+
+if TYPE_CHECKING:  # only for the annotation of contact_graph
+    import networkx
 
 __all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates", "enlarge_cavity", "offset_faces",
            "linearise_contacts", "enumerate_combinations", "contact_states", "contact_states_along", "perturbed_pose",
