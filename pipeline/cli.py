@@ -239,7 +239,8 @@ def _cmd_contacts(args) -> int:
         print(f"  s = {p.s:.6f} ({p.event})")
         orbits = (f" ({s['searched']} searched, one per orbit of {s['symmetries']} symmetries)"
                   if s.get("symmetries", 1) > 1 else "")
-        print(f"    {s['candidates']} candidates ({len(st.excluded)} pairs excluded), {s['examined']} sets examined"
+        print(f"    {s['candidates']} candidates ({len(st.excluded)} pairs excluded, {s['guards']} obstacles), "
+              f"{s['examined']} sets examined"
               f"{orbits}, {s['possible']} possible, {s['cut']} cut by max_size; {s['lps']} LPs in {s['seconds']:.2f} s")
         if st.reason:
             print(f"    {st.reason}")
