@@ -529,7 +529,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
         n = -nf if moving else nf  # container into insertor
         for y, pieces in zip(ys, _patches(ys, nf, coords, loops, tris, [reach] * len(ys), p, moving, tol, boundaries)):
             if pieces is not None:
-                g0 = nf @ y - offset if moving else n @ y - offset
+                g0 = nf @ y - offset
                 guards.append(Contact(pair, y, n, R.T @ (y - p), R.T @ n, None, float(g0),
                                       np.concatenate([n, _cross(y - p, n)]), tuple(pieces),
                                       (np.zeros((0, 6)), np.zeros(0))))
@@ -1639,10 +1639,10 @@ def reachable_obstacles(insertor: Part, container: Part, critical_point: Critica
 
     The candidates are the critical point's pairs, within the contact horizon; the box can move
     an insertor point by up to its reach (:func:`_reach`, largest over the insertor's vertices),
-    which is more than the horizon when the bounds default to it (about 2.4 times for the Factory
-    round peg). Pairs within that reach take part in the non-penetration constraints (never as
-    members), with their own guard points; without them, witnesses of the Factory round peg's
-    second critical point sank the hole's rim 45 um into the peg's chamfer, a pair 0.1 to 0.24 mm
+    which is more than the horizon when the bounds default to it (Factory round peg: 0.35 mm
+    against 0.1 mm). Pairs within that reach take part in the non-penetration constraints (never
+    as members), with their own guard points; without them, witnesses of the Factory round peg's
+    second critical point sank the hole's rim 45 um into the peg's chamfer, a pair 0.1 to 0.35 mm
     apart at the nominal pose.
 
     Returns

@@ -96,25 +96,34 @@ def _feature_distance(contact, fi, wide, fw, pose, ins):
     return float(segment_segment_distance(*P[fi.edges[a]], *fw.vertices[fw.edges[b]]))
 
 
+def _realises(ins, wide, fw, pose0, witness):
+    """Whether the witness, applied as a finite pose (exponential map), keeps the insertor clear of
+    the container eroded by the linearisation's error bound (second order in |dq|), by FCL; and
+    that bound."""
+    import fcl
+
+    r = float(np.linalg.norm(ins.vertices, axis=1).max())
+    dp, dw = np.linalg.norm(witness[:3]), np.linalg.norm(witness[3:])
+    bound = 2.0 * dw * (dp + dw * r) + 1e-12
+    pose = perturbed_pose(pose0, witness)
+    eroded, _ = offset_faces(wide, fw, np.full(fw.face_normals.shape[0], bound))
+    a = fcl.CollisionObject(_bvh(ins.vertices, ins.faces), fcl.Transform(pose.rotation, pose.translation))
+    b = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
+    return fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0, bound
+
+
 def test_witnesses_realise_their_contacts_without_penetration(square):
     """Each witness applied as a finite pose (exponential map): the claimed contacts are closed to
     within the linearisation error, and FCL finds no collision with the container eroded by it."""
-    import fcl
-
     ins, wide, fi, fw = square["ins"], square["wide"], square["fi"], square["fw"]
-    r = float(np.linalg.norm(ins.vertices, axis=1).max())
     checked = 0
     for st in square["states"]:
         for combo in st.combinations:
-            dp, dw = np.linalg.norm(combo.witness[:3]), np.linalg.norm(combo.witness[3:])
-            bound = 2.0 * dw * (dp + dw * r) + 1e-12  # second order in |dq|
+            clear, bound = _realises(ins, wide, fw, st.pose, combo.witness)
             pose = perturbed_pose(st.pose, combo.witness)
             for c in st.contacts_of(combo):
                 assert _feature_distance(c, fi, wide, fw, pose, ins) <= bound
-            eroded, _ = offset_faces(wide, fw, np.full(fw.face_normals.shape[0], bound))
-            a = fcl.CollisionObject(_bvh(ins.vertices, ins.faces), fcl.Transform(pose.rotation, pose.translation))
-            b = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
-            assert fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0
+            assert clear
             checked += 1
     assert checked > 100
 
@@ -129,25 +138,15 @@ def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
     hole's bottom rim; before the edges leaving a candidate's vertex towards its face had them,
     six witnesses of the plain search (five at the square peg's exit, one at the hexagonal's)
     sank a peg edge through the bottom face with both its ends outside."""
-    import fcl
-
     from pipeline.config import build_perturbation
 
     cfg, ins, con, wide, fi, fw, traj, cps = _setup(config)
     pert = build_perturbation(cfg, ins, con)
-    r = float(np.linalg.norm(ins.vertices, axis=1).max())
-    peg = _bvh(ins.vertices, ins.faces)
     checked = 0
     for cp in cps:
         st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=symmetry)
         for combo in st.combinations:
-            dp, dw = np.linalg.norm(combo.witness[:3]), np.linalg.norm(combo.witness[3:])
-            bound = 2.0 * dw * (dp + dw * r) + 1e-12
-            pose = perturbed_pose(cp.pose, combo.witness)
-            eroded, _ = offset_faces(wide, fw, np.full(fw.face_normals.shape[0], bound))
-            a = fcl.CollisionObject(peg, fcl.Transform(pose.rotation, pose.translation))
-            b = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
-            assert fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0, st.signature(combo)
+            assert _realises(ins, wide, fw, cp.pose, combo.witness)[0], st.signature(combo)
             checked += 1
     assert checked > 300
 
@@ -158,8 +157,6 @@ def test_factory_witnesses_realise_with_the_pairs_the_box_can_reach():
     contact horizon that picks the candidates; before the pairs within that reach were
     obstacles, 147 of its 448 single-contact witnesses sank the hole's rim into the peg's
     chamfer, up to 45 um deep (clearance 57 um)."""
-    import fcl
-
     from pipeline.config import build_perturbation
 
     cfg, ins, con, wide, fi, fw, traj, cps = _setup("factory_round.yaml")
@@ -168,16 +165,8 @@ def test_factory_witnesses_realise_with_the_pairs_the_box_can_reach():
     st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, max_size=1,
                         time_limit=5.0)
     assert st.stats["guards"] > 5 * len(st.candidates) // 2  # the reachable pairs are there
-    r = float(np.linalg.norm(ins.vertices, axis=1).max())
-    peg = _bvh(ins.vertices, ins.faces)
     for combo in st.combinations:
-        dp, dw = np.linalg.norm(combo.witness[:3]), np.linalg.norm(combo.witness[3:])
-        bound = 2.0 * dw * (dp + dw * r) + 1e-12
-        pose = perturbed_pose(cp.pose, combo.witness)
-        eroded, _ = offset_faces(wide, fw, np.full(fw.face_normals.shape[0], bound))
-        a = fcl.CollisionObject(peg, fcl.Transform(pose.rotation, pose.translation))
-        b = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
-        assert fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0
+        assert _realises(ins, wide, fw, cp.pose, combo.witness)[0]
     assert len(st.combinations) >= 5  # 29 in five seconds on the development machine
 
 
