@@ -131,7 +131,7 @@ def test_witnesses_realise_their_contacts_without_penetration(square):
 @pytest.mark.parametrize("config, symmetry", [("agh_square.yaml", True), ("agh_hexagonal.yaml", True),
                                               ("agh_square.yaml", False), ("agh_hexagonal.yaml", False)])
 def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
-    """The FCL check of the test above on every critical point of the AGH pairs at their own
+    """The checks of the test above on every critical point of the AGH pairs at their own
     bounds (0.5 and 0.6 mm, larger than the clearance), with and without the symmetry reduction
     (whose searches find other witnesses). Before the container edges of parallel pairs had
     guard points of their own, seven witnesses at the hexagonal peg's exit sank its side into the
@@ -146,7 +146,11 @@ def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
     for cp in cps:
         st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=symmetry)
         for combo in st.combinations:
-            assert _realises(ins, wide, fw, cp.pose, combo.witness)[0], st.signature(combo)
+            clear, bound = _realises(ins, wide, fw, cp.pose, combo.witness)
+            assert clear, st.signature(combo)
+            pose = perturbed_pose(cp.pose, combo.witness)
+            for c in st.contacts_of(combo):  # the claimed contacts are closed, to the same bound
+                assert _feature_distance(c, fi, wide, fw, pose, ins) <= bound
             checked += 1
     assert checked > 300
 
