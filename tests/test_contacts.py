@@ -98,8 +98,8 @@ def _feature_distance(contact, fi, wide, fw, pose, ins):
 
 def _realises(ins, wide, fw, pose0, witness):
     """Whether the witness, applied as a finite pose (exponential map), keeps the insertor clear of
-    the container eroded by the linearisation's error bound (second order in |dq|), by FCL; and
-    that bound."""
+    the container eroded by the linearisation's error bound (second order in |dq|), by FCL; that
+    bound; and the pose."""
     import fcl
 
     r = float(np.linalg.norm(ins.vertices, axis=1).max())
@@ -109,7 +109,7 @@ def _realises(ins, wide, fw, pose0, witness):
     eroded, _ = offset_faces(wide, fw, np.full(fw.face_normals.shape[0], bound))
     a = fcl.CollisionObject(_bvh(ins.vertices, ins.faces), fcl.Transform(pose.rotation, pose.translation))
     b = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
-    return fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0, bound
+    return fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()) == 0, bound, pose
 
 
 def test_witnesses_realise_their_contacts_without_penetration(square):
@@ -119,8 +119,7 @@ def test_witnesses_realise_their_contacts_without_penetration(square):
     checked = 0
     for st in square["states"]:
         for combo in st.combinations:
-            clear, bound = _realises(ins, wide, fw, st.pose, combo.witness)
-            pose = perturbed_pose(st.pose, combo.witness)
+            clear, bound, pose = _realises(ins, wide, fw, st.pose, combo.witness)
             for c in st.contacts_of(combo):
                 assert _feature_distance(c, fi, wide, fw, pose, ins) <= bound
             assert clear
@@ -136,7 +135,7 @@ def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
     (whose searches find other witnesses). Before the container edges of parallel pairs had
     guard points of their own, seven witnesses at the hexagonal peg's exit sank its side into the
     hole's bottom rim; before the edges leaving a candidate's vertex towards its face had them,
-    six witnesses of the plain search (five at the square peg's exit, one at the hexagonal's)
+    six witnesses of the plain search (five at the AGH square peg's exit, one at the hexagonal's)
     sank a peg edge through the bottom face with both its ends outside."""
     from pipeline.config import build_perturbation
 
@@ -146,9 +145,8 @@ def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
     for cp in cps:
         st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=symmetry)
         for combo in st.combinations:
-            clear, bound = _realises(ins, wide, fw, cp.pose, combo.witness)
+            clear, bound, pose = _realises(ins, wide, fw, cp.pose, combo.witness)
             assert clear, st.signature(combo)
-            pose = perturbed_pose(cp.pose, combo.witness)
             for c in st.contacts_of(combo):  # the claimed contacts are closed, to the same bound
                 assert _feature_distance(c, fi, wide, fw, pose, ins) <= bound
             checked += 1
