@@ -7,6 +7,8 @@
 ``pipeline contacts``  the possible contact combinations at each critical point.
 ``pipeline run``       the wrench schedule: OUTDIR/schedule.json and OUTDIR/report.html (no CONFIG: the
                        paper's square peg).
+``pipeline simulate``  the schedule checked in MuJoCo (the ``pipeline[sim]`` extra):
+                       OUTDIR/simulation.json and a simulation section in OUTDIR/report.html.
 
 Errors of the project's own are printed as one line on stderr, without a traceback, with exit
 status 2.
@@ -201,6 +203,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a nonnegative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a nonnegative integer, got {value}")
+    return value
+
+
 def _add_contact_arguments(parser) -> None:
     parser.add_argument("--max-size", type=int, default=None,
                         help="largest combination (default: the configuration's, 6)")
@@ -257,25 +269,40 @@ def _default_config() -> Path:
     return Path(str(files("pipeline") / "data" / "square_peg.yaml"))
 
 
-def _cmd_run(args) -> int:
+def _output_folder(text: str) -> Path:
+    """The output folder of ``-o``, created now (before any computation), and checked writable."""
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"-o {text}: not a folder (a file of that name exists)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"-o {text}: cannot create the output folder ({exc.strerror})") from exc
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InputError(f"-o {text}: the output folder is not writable")
+    return out
+
+
+def _schedule_run(config, args):
+    """Every stage of ``pipeline run`` for a loaded configuration: the schedule (dict and
+    ScheduledPoints), the parts, the widened container and the report (not yet written)."""
     from tqdm import tqdm
 
-    from .config import build_perturbation
-    from .output import write_json
+    from .config import build_parts, build_perturbation, build_trajectory, part_fingerprints
+    from .contacts import enlarge_cavity
     from .schedule import schedule_along, schedule_to_dict
 
-    path = args.config or _default_config()
-    config, insertor, container, traj = _load_setup(path)
+    with _mesh_warnings_to_stderr():
+        insertor, container = build_parts(config)
+    traj = build_trajectory(config, insertor, container)
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
     pert = build_perturbation(config, insertor, container)
     spec = config.contacts
     # Default: two processes per core (schedule_along uses at most one per point; the points'
     # costs differ, and running them all at once balances the cores better than a queue).
     workers = args.workers or 2 * (os.cpu_count() or 1)
-    from .contacts import enlarge_cavity
-    from .output import write_atomic
-
     widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
+    fingerprints = part_fingerprints(config)
     report = []  # built a point at a time as the workers finish, while the others compute
     with tqdm(total=len(points), desc="critical points", unit="point", disable=args.quiet, file=sys.stderr) as bar:
         done = [0]
@@ -285,7 +312,7 @@ def _cmd_run(args) -> int:
                 done[0] += 1
                 bar.set_postfix(combinations=done[0], refresh=False)
                 return
-            point = schedule_to_dict([scheduled], options=config.schedule)
+            point = schedule_to_dict([scheduled], options=config.schedule, parts=fingerprints)
             if not report:
                 from .report import Report
 
@@ -296,20 +323,16 @@ def _cmd_run(args) -> int:
         scheduled = schedule_along(insertor, container, traj, points, pert, options=config.schedule,
                                    contacts=_contact_options(args, spec), insertor_features=fi,
                                    container_features=fc, workers=workers, progress=progress)
-    out = Path(args.output)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{out}: cannot create the output directory ({exc.strerror})") from exc
-    data = schedule_to_dict(scheduled, config=str(config.source), options=config.schedule)
-    write_json(out / "schedule.json", data)
+    data = schedule_to_dict(scheduled, config=str(config.source), options=config.schedule, parts=fingerprints)
     if not report:  # no critical points
-        from .report import render_report
+        from .report import Report
 
-        write_atomic(out / "report.html", render_report(data, insertor, widened, name=config.name))
-    else:
-        write_atomic(out / "report.html", report[0].html())
-    print(f"{config.name}: {len(points)} critical points -> {out / 'schedule.json'}, {out / 'report.html'}")
+        report.append(Report(data, insertor, widened, name=config.name))
+    return data, scheduled, insertor, widened, report[0]
+
+
+def _print_schedule(config, scheduled, out) -> None:
+    print(f"{config.name}: {len(scheduled)} critical points -> {out / 'schedule.json'}, {out / 'report.html'}")
     for p in scheduled:
         w = "none" if p.command_wrench is None else np.round(p.command_wrench, 4).tolist()
         m = p.merge
@@ -323,7 +346,139 @@ def _cmd_run(args) -> int:
             pw = np.round(p.partial["command_wrench"], 4).tolist()
             print(f"      partial command wrench {pw} for {len(p.partial['covers'])} of {len(m['merged'])} merged "
                   f"combinations [{p.partial['guarantee'].get('verdict')}]")
+
+
+def _cmd_run(args) -> int:
+    from .config import load_config
+    from .output import write_atomic, write_json
+
+    out = _output_folder(args.output)
+    config = load_config(args.config or _default_config())
+    data, scheduled, _, _, report = _schedule_run(config, args)
+    write_json(out / "schedule.json", data)
+    write_atomic(out / "report.html", report.html())
+    _print_schedule(config, scheduled, out)
     return 0
+
+
+def _load_schedule(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such file") from exc
+    except (UnicodeDecodeError, IsADirectoryError) as exc:
+        raise InputError(f"{path}: not a schedule.json file ({exc.__class__.__name__})") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+    if not isinstance(data, dict) or data.get("schema") != "pipeline.schedule":
+        raise InputError(f"{path}: not a schedule (no schema 'pipeline.schedule')")
+    version = tuple(int(x) for x in str(data.get("version", "0")).split(".")[:2])
+    if version < (1, 3):
+        raise InputError(f"{path}: schedule schema version {data.get('version')} is too old to simulate "
+                         f"(1.3 or later records the parts and the nominal twist); run pipeline run again")
+    for k, p in enumerate(data.get("critical_points", [])):
+        for c in p.get("combinations", []):
+            if c.get("witness") is None:
+                raise InputError(f"{path}: critical point {k}, combination {c.get('index')}: no witness to start "
+                                 f"a trial from")
+    return data
+
+
+def _check_parts(path: Path, schedule: dict, config) -> None:
+    """The schedule must be for the configuration's parts (mesh files, units, clearance)."""
+    from .config import part_fingerprints
+
+    have, want = schedule.get("parts"), part_fingerprints(config)
+    if not have:
+        raise InputError(f"{path}: the schedule does not record its parts; run pipeline run again")
+    for key in ("insertor", "container"):
+        a, b = have.get(key) or {}, want[key]
+        if a.get("sha256") != b["sha256"] or a.get("unit") != b["unit"]:
+            raise InputError(f"{path}: computed for another {key} ({a.get('mesh')}, {a.get('unit')}) than "
+                             f"{config.source} gives ({b['mesh']}, {b['unit']}): the parts do not match")
+    if float(have.get("clearance", 0.0)) != float(want["clearance"]):
+        raise InputError(f"{path}: computed with clearance {have.get('clearance')} m, but {config.source} "
+                         f"has {want['clearance']} m: the parts do not match")
+
+
+def _cmd_simulate(args) -> int:
+    from tqdm import tqdm
+
+    from .config import build_parts, build_trajectory, load_config
+    from .contacts import enlarge_cavity
+    from .output import write_atomic, write_json
+    from .parts import extract_features
+    from .simulation.campaign import CampaignOptions, simulate_schedule
+    from .simulation.model import build_model, require_mujoco
+
+    require_mujoco()
+    campaign = CampaignOptions(samples=args.samples, seed=args.seed, combinations=args.combinations)
+    source = Path(args.input) if args.input else None
+    if source is not None and source.suffix.lower() == ".json":
+        schedule = _load_schedule(source)
+        config = load_config(args.config or schedule.get("config") or "")
+        _check_parts(source, schedule, config)
+        out = _output_folder(args.output or str(source.parent))
+        with _mesh_warnings_to_stderr():
+            insertor, container = build_parts(config)
+        traj = build_trajectory(config, insertor, container)
+        with _mesh_warnings_to_stderr():
+            fi, fc = extract_features(insertor), extract_features(container)
+        widened, fw = enlarge_cavity(container, fc, traj.twist()[:3], config.contacts.clearance)
+        from .report import Report
+
+        report = Report(schedule, insertor, widened, name=config.name)
+        for k, cp in enumerate(schedule["critical_points"]):
+            report.add(k, cp)
+        write_schedule = out.resolve() != source.parent.resolve()
+    else:
+        out = _output_folder(args.output or "out")
+        config = load_config(source or _default_config())
+        schedule, scheduled, insertor, widened, report = _schedule_run(config, args)
+        with _mesh_warnings_to_stderr():
+            fi, fw = extract_features(insertor), extract_features(widened)
+        write_schedule = True
+    sim = build_model(insertor, widened, mu=schedule["options"]["mu"], reference=schedule["conventions"]["reference"],
+                      torque_scale=schedule["options"]["torque_scale"], insertor_features=fi, container_features=fw)
+    workers = args.workers or os.cpu_count() or 1
+    with tqdm(desc="trials", unit="trial", disable=args.quiet, file=sys.stderr) as bar:
+        def progress(total=None):
+            if total is not None:
+                bar.reset(total=total)
+            else:
+                bar.update()
+
+        result = simulate_schedule(schedule, sim, campaign, workers=workers, progress=progress)
+    if write_schedule:
+        write_json(out / "schedule.json", schedule)
+    write_json(out / "simulation.json", result)
+    report.simulation(result)
+    write_atomic(out / "report.html", report.html())
+    _print_simulation(config, result, out)
+    return 0
+
+
+def _pct(part: dict, key: str) -> str:
+    rate = part.get("rate")
+    return "-" if rate is None else f"{100 * rate:.0f}% of {part['meaningful']}"
+
+
+def _print_simulation(config, result: dict, out: Path) -> None:
+    model = result["model"]
+    print(f"{config.name}: simulated in MuJoCo -> {out / 'simulation.json'}, {out / 'report.html'}")
+    print(f"  container {model['container_pieces']} convex slabs ({model['slab_thickness'] * 1e3:.3g} mm), "
+          f"insertor {model['insertor_pieces']} piece(s); surface error {model['surface_error']:.2g} m")
+    print(f"  {'s':>9}  {'command (covered)':>17}  {'command (all)':>16}  {'baseline push':>16}  {'inside agrees':>16}  "
+          f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}")
+    for p in result["critical_points"]:
+        s = p["summary"]
+        print(f"  {p['s']:9.6f}  {_pct(s['command'], 'success'):>17}  {_pct(s['command_all'], 'success'):>16}  "
+              f"{_pct(s['baseline'], 'success'):>16}  "
+              f"{_pct(s['inside'], 'agree'):>16}  {_pct(s['outside'], 'agree'):>16}  {_pct(s['far'], 'agree'):>14}  "
+              f"{s['not_meaningful']:>5} of {s['trials']:<6}")
+    t = result["summary"]
+    per = t["seconds_per_trial"]
+    print(f"  {t['trials']} trials, {per * 1e3:.1f} ms each" if per else "  no trials")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -363,6 +518,23 @@ def _parser() -> argparse.ArgumentParser:
                     help="processes sharing the critical points (default: two per core, at most one per point; "
                          "1: all in this process)")
     pr.set_defaults(func=_cmd_run)
+    pm = sub.add_parser("simulate", help="check a schedule in a MuJoCo simulation (needs pipeline[sim])")
+    pm.add_argument("input", nargs="?", help="configuration file (runs the pipeline first) or schedule.json "
+                                              "(default: the embedded square peg)")
+    pm.add_argument("-o", "--output", default=None,
+                    help="output folder (default: the schedule's folder, or ./out for a configuration)")
+    pm.add_argument("--config", default=None, help="with a schedule.json: the configuration of its parts "
+                                                   "(default: the one the schedule records)")
+    pm.add_argument("--samples", type=_nonnegative_int, default=4,
+                    help="wrenches sampled inside each region, and facets crossed (default 4)")
+    pm.add_argument("--seed", type=int, default=0, help="random seed of the sampling (default 0)")
+    pm.add_argument("--combinations", type=_positive_int, default=None,
+                    help="simulate at most this many combinations per critical point (a seeded sample)")
+    _add_contact_arguments(pm)
+    pm.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    pm.add_argument("--workers", type=_positive_int, default=None,
+                    help="processes (default: one per core)")
+    pm.set_defaults(func=_cmd_simulate)
     return p
 
 

@@ -65,7 +65,7 @@ from .parts import UNITS, Part, load_part
 from .trajectory import Pose, Trajectory, find_cavity, nominal_trajectory
 
 __all__ = ["PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
-           "contact_horizon", "build_perturbation"]
+           "contact_horizon", "build_perturbation", "part_fingerprints"]
 
 
 @dataclass(frozen=True)
@@ -347,3 +347,14 @@ def build_perturbation(config: Config, insertor: Part, container: Part):
     radius = float(np.linalg.norm(insertor.vertices, axis=1).max())
     rotation = spec.rotation if spec.rotation is not None else (h / radius,) * 3
     return Perturbation.box(translation, rotation)
+
+
+def part_fingerprints(config: Config) -> dict:
+    """What identifies the parts a schedule was computed for: each mesh file's path, unit and
+    SHA-256, and the contact states' clearance (metres)."""
+    import hashlib
+
+    def one(spec: PartSpec) -> dict:
+        return {"mesh": str(spec.mesh), "unit": spec.unit, "sha256": hashlib.sha256(spec.mesh.read_bytes()).hexdigest()}
+
+    return {"insertor": one(config.insertor), "container": one(config.container), "clearance": config.contacts.clearance}

@@ -251,6 +251,9 @@ class ContactStates:
         ``by_type``.
     reason : str or None
         Why there are no combinations, when there are none.
+    twist : ndarray, shape (6,), or None
+        The trajectory's nominal twist at ``s`` (container frame, ``[v, w]`` per unit s, ``v`` of
+        the insertor frame origin): the insertion direction the sliding directions follow.
     graph : networkx.Graph
         The contact-state graph (:func:`contact_graph`), built when first asked for.
     """
@@ -263,6 +266,7 @@ class ContactStates:
     combinations: tuple
     stats: dict
     reason: str | None = None
+    twist: np.ndarray | None = None
 
     @property
     def graph(self):
@@ -1682,7 +1686,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     """
     if not isinstance(perturbation, Perturbation):
         raise InputError(f"perturbation must be a Perturbation, got {type(perturbation).__name__}")
-    base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation)
+    base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation,
+                twist=trajectory.twist(critical_point.s))
     problem = perturbation.problem()
     empty_stats = {"candidates": 0, "guards": 0, "symmetries": 1, "searched": 0, "examined": 0, "closable": 0,
                    "possible": 0, "cut": 0, "undecided": 0, "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,

@@ -16,6 +16,7 @@ __all__ = [
     "UnboundedError",
     "ProjectionError",
     "BackendError",
+    "DependencyError",
 ]
 
 
@@ -49,3 +50,8 @@ class ProjectionError(PipelineError):
 
 class BackendError(PipelineError):
     """A numerical backend (HiGHS, cddlib, FCL) failed; the original exception is chained."""
+
+
+class DependencyError(PipelineError):
+    """An optional dependency (an extra such as ``pipeline[sim]``) is not installed; the message
+    says how to install it."""

@@ -33,7 +33,10 @@ from .errors import InputError
 from .polyhedron import Polyhedron, check_vector
 
 __all__ = ["ForceParameters", "contact_force_constraints", "planar_contact_force_constraints",
-           "combination_force_constraints"]
+           "combination_force_constraints", "constraint_labels", "CONSTRAINT_KINDS"]
+
+#: The kinds of contact force constraint, in the order :func:`contact_force_constraints` emits them.
+CONSTRAINT_KINDS = ("breaking", "excess", "jamming", "lateral", "lateral")
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,39 @@ def _rows(n, m, lateral, params: ForceParameters):
             rhs += [0.0, 0.0]
     dim = n.shape[0]
     return (np.array(rows).reshape(-1, dim), np.array(rhs, dtype=float))
+
+
+def _kinds(has_sliding: bool, params: ForceParameters, lateral: bool = True) -> list:
+    """The kinds of one contact's rows, in the order of :func:`_rows`."""
+    out = []
+    if params.f_min is not None:
+        out.append("breaking")
+    if params.f_max is not None:
+        out.append("excess")
+    if has_sliding:
+        out.append("jamming")
+        if lateral and params.lateral_mu is not None:
+            out += ["lateral", "lateral"]
+    return out
+
+
+def constraint_labels(slidings, params: ForceParameters = ForceParameters(), planar: bool = False) -> list:
+    """What each row of :func:`combination_force_constraints` constrains.
+
+    Parameters
+    ----------
+    slidings : sequence of array-like or None
+        Per contact, as given to :func:`combination_force_constraints`.
+    planar : bool
+        Planar rows (no lateral rows).
+
+    Returns
+    -------
+    list of (int, str)
+        Per row: the contact and the kind (``"breaking"``, ``"excess"``, ``"jamming"``,
+        ``"lateral"``).
+    """
+    return [(i, kind) for i, m in enumerate(slidings) for kind in _kinds(m is not None, params, not planar)]
 
 
 def _directions(normal, sliding, dim):

@@ -206,6 +206,56 @@ class Report:
             f"{schedule['conventions']['reference']}. Friction mu = {opts['mu']}, f_min = {opts['f_min']} N, "
             f"f_max = {opts['f_max']} N; merge policy: {esc(opts['merge'])}.</p>"]
         self.sections = {}
+        self.simulated = None
+
+    def simulation(self, result: dict) -> None:
+        """Add the section of ``pipeline simulate`` (:func:`pipeline.simulation.campaign.simulate_schedule`
+        output): per critical point, the command's success, the baseline push's, the region
+        agreement, and each command trial's outcome."""
+        esc = html.escape
+
+        def rate(part):
+            r = part.get("rate")
+            return "&ndash;" if r is None else f"{100 * r:.0f}% ({part.get('success', part.get('agree'))} of {part['meaningful']})"
+
+        m = result["model"]
+        rows = [f"<section id='simulation'><h2>Simulation (MuJoCo)</h2><p>The container as {m['container_pieces']} convex "
+                f"slabs {m['slab_thickness'] * 1e3:.3g} mm thick, the insertor as {m['insertor_pieces']} convex "
+                f"piece(s); surface error {m['surface_error']:.2g} m. Quasi-static: admittance about the reference "
+                f"point, rotational length {m['rotational_length']:.3g} m; {result['campaign']['samples']} samples per "
+                f"region, seed {result['campaign']['seed']}. A trial whose start pose MuJoCo did not realise is not "
+                f"meaningful and counts for nothing.</p>",
+                "<table class='simulation'><tr><th>s</th><th>command success (covered combinations)</th>"
+                "<th>command, baseline criterion (all)</th><th>baseline push "
+                f"({result['campaign']['push']:g} N)</th><th>inside agrees</th><th>outside agrees</th><th>far outside "
+                "agrees</th><th>not meaningful</th><th>ms per trial</th></tr>"]
+        for p in result["critical_points"]:
+            s_ = p["summary"]
+            per = s_["seconds_per_trial"]
+            rows.append(f"<tr><td>{p['s']:.6f}</td><td>{rate(s_['command'])}</td><td>{rate(s_['command_all'])}</td>"
+                        f"<td>{rate(s_['baseline'])}</td>"
+                        f"<td>{rate(s_['inside'])}</td><td>{rate(s_['outside'])}</td><td>{rate(s_['far'])}</td>"
+                        f"<td>{s_['not_meaningful']} of {s_['trials']}</td>"
+                        f"<td>{'&ndash;' if per is None else f'{per * 1e3:.1f}'}</td></tr>")
+        rows.append("</table>")
+        for k, p in enumerate(result["critical_points"]):
+            commands = [t for t in p["trials"] if t["kind"] == "command" and t["predicted"].get("covered")]
+            if not commands:
+                continue
+            rows.append(f"<details><summary>Critical point {k}: the command at {len(commands)} covered "
+                        f"combinations</summary><table><tr><th>combination</th><th>predicted</th><th>observed</th>"
+                        f"<th>success</th><th>speed (um/s)</th><th>largest force (N)</th><th>lost</th></tr>")
+            for t in commands:
+                o = t["observed"]
+                speed, force = o.get("speed"), o.get("largest_force")
+                rows.append(f"<tr><td>{t['combination']}</td><td>{esc(t['predicted']['outcome'])}</td>"
+                            f"<td>{esc(o['outcome'])}</td><td>{'' if t['success'] is None else ('yes' if t['success'] else 'no')}</td>"
+                            f"<td>{'' if speed is None else f'{speed * 1e6:.3g}'}</td>"
+                            f"<td>{'' if force is None else f'{force:.3g}'}</td>"
+                            f"<td>{esc(str(o.get('lost', '')))}</td></tr>")
+            rows.append("</table></details>")
+        rows.append("</section>")
+        self.simulated = rows
 
     def add(self, k: int, cp: dict) -> None:
         """Critical point ``k`` (an entry of the schedule's ``critical_points``)."""
@@ -254,6 +304,6 @@ class Report:
 
     def html(self) -> str:
         """The page, the points in order."""
-        return "\n".join(self.head + [x for k in sorted(self.sections) for x in self.sections[k]]
+        return "\n".join(self.head + (self.simulated or []) + [x for k in sorted(self.sections) for x in self.sections[k]]
                          + ["</body></html>"])
 

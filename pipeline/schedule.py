@@ -50,7 +50,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict"]
 
-SCHEMA_VERSION = "1.2"
+SCHEMA_VERSION = "1.3"
 
 
 @dataclass(frozen=True)
@@ -667,10 +667,13 @@ def _partial_dict(partial):
             "guarantee": partial["guarantee"], "region": partial["region"].to_dict()}
 
 
-def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = ScheduleOptions()) -> dict:
-    """The documented, versioned JSON form (see docs/schedule.md)."""
+def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = ScheduleOptions(),
+                     parts: dict | None = None) -> dict:
+    """The documented, versioned JSON form (see docs/schedule.md). ``parts``: what the schedule
+    was computed for (:func:`pipeline.config.part_fingerprints`), so that a later stage can check
+    that it is given the same parts."""
     out = {
-        "schema": "pipeline.schedule", "version": SCHEMA_VERSION, "config": config,
+        "schema": "pipeline.schedule", "version": SCHEMA_VERSION, "config": config, "parts": parts,
         "conventions": {"wrench": "[Fx, Fy, Fz, Mx, My, Mz] in newtons and newton metres",
                         "frame": "insertor frame; torques about 'reference'", "reference": list(options.reference),
                         "pose": "insertor2container: x_container = R x_insertor + p (metres)",
@@ -690,7 +693,9 @@ def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = Sch
                            "margin": combo.margin, "dim": r.dim, "region": r.region.to_dict()})
         m = p.merge
         out["critical_points"].append({
-            "s": p.s, "pose": p.pose.to_dict(), "event": p.event, "combinations": combos,
+            "s": p.s, "pose": p.pose.to_dict(), "event": p.event,
+            "twist": None if p.states.twist is None else np.asarray(p.states.twist).tolist(),
+            "perturbation": p.states.perturbation.to_dict(), "combinations": combos,
             "merged": m["merged"], "transient": m["transient"], "conflict": m["conflict"],
             "consistent": m["consistent"], "region": m["region"].to_dict(),
             "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),

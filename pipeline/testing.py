@@ -17,6 +17,7 @@ __all__ = [
     "assert_same_region",
     "region_difference",
     "containment_gap",
+    "prism_part",
 ]
 
 
@@ -170,3 +171,48 @@ def containment_gap(P: Polyhedron, Q: Polyhedron) -> float:
         for a, b in zip(X.eq_normals, X.eq_offsets):
             gap = max(gap, Y.support(a) - b, Y.support(-a) + b)
     return float(gap)
+
+
+def _ear_clip(poly: np.ndarray) -> list:
+    """Triangles (index triples) of a simple counter-clockwise polygon, shape (n, 2)."""
+    idx = list(range(len(poly)))
+    out = []
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    while len(idx) > 3:
+        for k in range(len(idx)):
+            i, j, m = idx[k - 1], idx[k], idx[(k + 1) % len(idx)]
+            if cross(poly[i], poly[j], poly[m]) <= 0:
+                continue  # reflex corner
+            if any(cross(poly[i], poly[j], poly[q]) >= 0 and cross(poly[j], poly[m], poly[q]) >= 0
+                   and cross(poly[m], poly[i], poly[q]) >= 0 for q in idx if q not in (i, j, m)):
+                continue  # another vertex inside the ear
+            out.append((i, j, m))
+            idx.pop(k)
+            break
+        else:
+            raise ValueError("not a simple counter-clockwise polygon")
+    out.append(tuple(idx))
+    return out
+
+
+def prism_part(polygon, y0: float, y1: float, name: str = "prism"):
+    """A closed prism: a simple polygon in the x-z plane (shape (n, 2), metres, counter-clockwise
+    seen from -y) extruded from ``y = y0`` to ``y = y1``, as a :class:`pipeline.parts.Part`
+    (planar slots and pegs for Whitney's two-point contact)."""
+    from .parts import part_from_arrays
+
+    poly = np.asarray(polygon, dtype=float)
+    n = len(poly)
+    V = np.vstack([np.c_[poly[:, 0], np.full(n, y0), poly[:, 1]], np.c_[poly[:, 0], np.full(n, y1), poly[:, 1]]])
+    F = []
+    for a, b, c in _ear_clip(poly):
+        F.append((a, b, c))
+        F.append((n + c, n + b, n + a))
+    for i in range(n):
+        j = (i + 1) % n
+        F.append((i, n + i, n + j))
+        F.append((i, n + j, j))
+    return part_from_arrays(V, np.array(F), name=name)

@@ -192,9 +192,13 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
-    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.2"
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.3"
+    assert set(data["parts"]) == {"insertor", "container", "clearance"}
+    assert data["parts"]["insertor"]["sha256"] != data["parts"]["container"]["sha256"]
     cp = data["critical_points"][0]
-    assert {"s", "pose", "event", "combinations", "region", "command_wrench", "guarantee"} <= set(cp)
+    assert {"s", "pose", "event", "twist", "perturbation", "combinations", "region", "command_wrench",
+            "guarantee"} <= set(cp)
+    assert np.linalg.norm(cp["twist"][:3]) > 0
     assert {"normals", "offsets", "eq_normals", "eq_offsets", "empty"} <= set(cp["region"])
     assert {"contacts", "witness", "margin", "region"} <= set(cp["combinations"][0])
     merged = [c for c in cp["combinations"] if c["index"] in cp["merged"]]
@@ -214,8 +218,11 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
             assert set(part["covers"]) | set(part["uncovered"]) == set(point["merged"])
     blocker = tmp_path / "file"
     blocker.write_text("x")
+    capsys.readouterr()
     assert main(["run", str(cfg), "-o", str(blocker / "sub"), "--max-size", "1", "-q"]) == 2
-    assert "cannot create the output directory" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "-o " in err and "cannot create the output folder" in err
+    assert "pipeline: mesh:" not in err  # refused before anything was loaded
 
 
 def _chromium():

@@ -1,0 +1,563 @@
+"""Simulating a wrench schedule: command trials, a baseline, and region agreement.
+
+For every critical point of a schedule (:func:`pipeline.schedule.schedule_to_dict`) and every
+anticipated combination, the combination's witness is realised as a finite pose that closes its
+contacts exactly (:func:`pipeline.realisation.realise_witness`), and MuJoCo trials
+(:func:`pipeline.simulation.trial.run_trial`) start there:
+
+``command``   the critical point's command wrench, at every combination (``covered`` says which
+              ones it is meant for);
+``baseline``  a plain push of ``push`` newtons along the insertion direction (no torque about the
+              reference point), at every combination: what the command must beat;
+``inside``    wrenches sampled inside the combination's region (hit-and-run, at least ``band``
+              inside every facet, within the schedule's wrench bound);
+``outside``   for sampled facets: the facet's centre within the bound, ``band`` beyond it;
+``far``       one facet's centre ``10 band`` beyond it.
+
+All in the dimensionless wrench coordinates ``(F, M / torque_scale)`` of the schedule, where
+``band`` (newtons) is a distance. Predictions:
+
+- a sliding state (the default) inside its region: *progress with its contacts held* (and no
+  force above ``f_max``); a seating state (``mode: seating``) inside its region: *held* (its
+  contacts held, no force above ``f_max``);
+- outside a facet: *the crossed facet's constraint violated*, that is, a failure of one of the
+  contact force constraints whose multipliers are positive on the facet's preimage (the LP that
+  attains the facet): a breaking-contact row -> that contact lost; an excess-force row -> a force
+  above ``f_max``; a jamming row -> no progress; a lateral row -> any failure.
+
+A trial whose start pose MuJoCo does not realise (a claimed contact open, or the insertor inside
+the container elsewhere) is *not meaningful*, counted apart and never as agreement.
+
+Success. The baseline's criterion, ``push_success`` of the command and baseline trials alike:
+progress, or resting on something ahead (a contact whose normal opposes the insertion carrying
+force), with no force above ``f_max``; contacts may be lost (the figure of the issue that set the
+baseline). The command's promise, ``success`` of the command trials at the combinations it
+covers: progress (a seating state: held) with every claimed contact kept and no force above
+``f_max``. The summary has ``command`` (the promise, over the covered combinations),
+``command_all`` (the baseline's criterion over every combination) and ``baseline``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..polyhedron import Polyhedron
+from ..realisation import ContactSpec, realise_witness
+from ..trajectory import Pose
+from .model import SimulationModel
+from .trial import classify, run_trial
+
+__all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point",
+           "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
+
+SIMULATION_SCHEMA_VERSION = "1.0"
+
+
+@dataclass(frozen=True)
+class CampaignOptions:
+    """What to simulate.
+
+    Attributes
+    ----------
+    samples : int
+        Wrenches sampled inside each combination's region, and facets crossed per region
+        (default 4; 0: command and baseline trials only).
+    seed : int
+        Random seed of the sampling (default 0).
+    band : float or None
+        Newtons (dimensionless wrench coordinates): inside samples keep this far inside every
+        facet, outside ones cross a facet by it; None: ``max(1 N, 0.05 f_max)``.
+    push : float
+        Newtons of the baseline push (default 10).
+    combinations : int or None
+        At most this many combinations per critical point (a seeded random subset; None: all).
+    progress_force : float or None
+        Newtons: progress means advancing at least what this unbalanced force moves the
+        insertor over a trial (``speed_per_newton * progress_force * duration``); None: a fifth
+        of ``band``.
+    """
+
+    samples: int = 4
+    seed: int = 0
+    band: float | None = None
+    push: float = 10.0
+    combinations: int | None = None
+    progress_force: float | None = None
+
+    def __post_init__(self):
+        if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 0:
+            raise InputError(f"samples must be a nonnegative integer; got {self.samples!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise InputError(f"seed must be an integer; got {self.seed!r}")
+        for name in ("band", "progress_force"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise InputError(f"{name} must be a positive number of newtons or None; got {v!r}")
+        if not (isinstance(self.push, (int, float)) and np.isfinite(self.push) and self.push > 0):
+            raise InputError(f"push must be a positive number of newtons; got {self.push!r}")
+        if self.combinations is not None and (isinstance(self.combinations, bool) or not isinstance(self.combinations, int)
+                                              or self.combinations < 1):
+            raise InputError(f"combinations must be a positive integer or None; got {self.combinations!r}")
+
+
+def _scaling(options: dict) -> np.ndarray:
+    return np.r_[1.0, 1.0, 1.0, [1.0 / options["torque_scale"]] * 3]
+
+
+def _local(region: Polyhedron, s) -> Polyhedron:
+    """The region in the coordinates ``u = s * w``, rows unit."""
+    from ..schedule import unscale_region
+
+    return unscale_region(region, 1.0 / np.asarray(s))
+
+
+def _box(options: dict, s) -> tuple:
+    b = s * np.r_[[options["force_bound"]] * 3, [options["torque_bound"]] * 3]
+    return np.vstack([np.eye(6), -np.eye(6)]), np.concatenate([b, b])
+
+
+def _null(E):
+    if E.shape[0] == 0:
+        return np.eye(6)
+    _, sv, vt = np.linalg.svd(E)
+    rank = int((sv > 1e-10 * max(1.0, sv.max())).sum())
+    return vt[rank:].T
+
+
+def _centre(N, d, E, e, margin):
+    """The Chebyshev centre of ``{N u <= d - margin, E u = e}`` (rows unit), or (None, -inf)."""
+    from ..lp import solve_lp
+
+    m = N.shape[0]
+    A = np.hstack([N, np.ones((m, 1))])
+    c = np.zeros(7)
+    c[6] = -1.0
+    res = solve_lp(c, A, d - margin, np.hstack([E, np.zeros((E.shape[0], 1))]) if E.shape[0] else None,
+                   e if E.shape[0] else None, [(None, None)] * 6 + [(None, 1e6)])
+    if not res.optimal:
+        return None, -np.inf
+    return res.x[:6], float(res.x[6])
+
+
+def sample_inside(region: Polyhedron, box, n: int, band: float, rng, steps: int = 8):
+    """Points inside ``region`` (local coordinates) and the box, at least ``band`` inside every
+    facet of the region where it is that wide (else anywhere inside, flagged thin), by
+    hit-and-run from the Chebyshev centre.
+
+    Returns
+    -------
+    (list of ndarray (6,), bool)
+        The points and whether the band did not fit.
+    """
+    if region.empty or n <= 0:
+        return [], False
+    B, b = box
+    N = np.vstack([region.normals, B])
+    margin = np.concatenate([np.full(region.normals.shape[0], band), np.zeros(B.shape[0])])
+    d = np.concatenate([region.offsets, b])
+    E, e = region.eq_normals, region.eq_offsets
+    x, r = _centre(N, d, E, e, margin)
+    thin = x is None or r < 0
+    if thin:
+        margin = np.zeros_like(margin)
+        x, r = _centre(N, d, E, e, margin)
+        if x is None or r < 0:
+            return [], True
+    Z = _null(E)
+    lim = d - margin
+    out = []
+    for _ in range(n):
+        for _ in range(steps):
+            v = Z @ rng.normal(size=Z.shape[1])
+            v /= np.linalg.norm(v)
+            Nv = N @ v
+            slack = np.maximum(lim - N @ x, 0.0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = slack / Nv
+            hi = t[Nv > 1e-12].min() if np.any(Nv > 1e-12) else 0.0
+            lo = t[Nv < -1e-12].max() if np.any(Nv < -1e-12) else 0.0
+            x = x + rng.uniform(lo, hi) * v
+        out.append(x.copy())
+    return out, thin
+
+
+def facet_trials(region: Polyhedron, box, facets, band: float, far: float):
+    """For each facet index in ``facets``: the facet's centre within the box (the point of the
+    facet farthest inside the other rows), and the points ``band`` and ``far`` beyond it along
+    its normal. Facets that do not meet the box's interior are left out.
+
+    Returns
+    -------
+    list of (int, ndarray (6,), ndarray (6,))
+        ``(facet, near point, far point)`` in local coordinates.
+    """
+    B, b = box
+    out = []
+    for k in facets:
+        others = [j for j in range(region.normals.shape[0]) if j != k]
+        N = np.vstack([region.normals[others], B])
+        d = np.concatenate([region.offsets[others], b])
+        E = np.vstack([region.eq_normals, region.normals[k][None]])
+        e = np.concatenate([region.eq_offsets, [region.offsets[k]]])
+        x, r = _centre(N, d, E, e, np.zeros(N.shape[0]))
+        if x is None or r <= 0:
+            continue
+        n = region.normals[k]
+        out.append((int(k), x + band * n, x + far * n))
+    return out
+
+
+def facet_constraints(P: Polyhedron, A_local: np.ndarray, normal: np.ndarray, labels) -> list:
+    """The contact force constraints behind a facet: the rows with a positive multiplier in the
+    LP ``max normal . A f`` over ``f in P``, as ``[contact, kind]`` (``labels`` per row)."""
+    from scipy.optimize import linprog
+
+    res = linprog(-(normal @ A_local), A_ub=P.normals, b_ub=P.offsets, bounds=[(None, None)] * P.normals.shape[1],
+                  method="highs")
+    if res.status != 0:
+        return []
+    y = -np.asarray(res.ineqlin.marginals)
+    big = max(float(np.abs(y).max()), 1e-300)
+    return [list(labels[i]) for i in np.flatnonzero(y > 1e-7 * big)]
+
+
+def _command(point: dict):
+    """The point's command wrench and the combinations it covers, or (None, [])."""
+    if point.get("command_wrench") is not None:
+        return np.asarray(point["command_wrench"], dtype=float), list(point.get("covers", point["merged"]))
+    partial = point.get("partial")
+    if partial and partial.get("command_wrench") is not None:
+        return np.asarray(partial["command_wrench"], dtype=float), list(partial["covers"])
+    return None, []
+
+
+def _insertion(point: dict, reference) -> np.ndarray:
+    """Unit direction of the reference point's nominal velocity, container frame."""
+    if point.get("twist") is None:
+        raise InputError("the schedule's critical points carry no nominal twist (schema 1.3 or later "
+                         "is needed; run pipeline run again)")
+    v = np.asarray(point["twist"], dtype=float)
+    R = np.asarray(point["pose"]["rotation"], dtype=float)
+    u = v[:3] + np.cross(v[3:], R @ np.asarray(reference, dtype=float))
+    norm = np.linalg.norm(u)
+    return u / norm if norm > 0 else u
+
+
+def _success(cl: dict, obs, seating: bool, keep_contacts: bool) -> bool:
+    if cl["outcome"] == "not meaningful" or cl["excess"]:
+        return False
+    if keep_contacts and cl["lost"]:
+        return False
+    if seating:
+        return not cl["lost"]
+    return cl["advanced"] or (not keep_contacts and obs.blocked > 1e-3)
+
+
+def _agrees(kind: str, predicted: dict, cl: dict, obs, f_max) -> bool | None:
+    if cl["outcome"] == "not meaningful":
+        return None
+    if kind == "inside":
+        ok = not cl["excess"] and not cl["lost"]
+        return ok if predicted["outcome"] == "held" else ok and cl["advanced"]
+    failed = cl["excess"] or cl["lost"] or not cl["advanced"]
+    if kind == "far":
+        return bool(failed)
+    for j, what in predicted["constraints"]:
+        if what == "breaking" and j in cl["lost"]:
+            return True
+        if what == "excess" and (cl["excess"] or (f_max is not None and obs.contact_forces[j] > f_max)):
+            return True
+        if what == "jamming" and not cl["advanced"]:
+            return True
+        if what == "lateral" and failed:
+            return True
+    return False
+
+
+def _observed(obs, cl) -> dict:
+    return {"outcome": cl["outcome"], "progress": obs.progress, "speed": obs.speed, "held": list(obs.held),
+            "lost": cl["lost"], "largest_force": obs.largest_force, "contact_forces": list(obs.contact_forces),
+            "new_contacts": obs.new_contacts and [c for c in obs.new_contacts] or [], "rotation": obs.rotation,
+            "penetration": obs.penetration, "blocked": obs.blocked, "note": obs.note}
+
+
+@dataclass(frozen=True, eq=False)
+class _PointContext:
+    """What every combination of one critical point shares."""
+
+    index: int
+    pose: Pose
+    scaling: np.ndarray
+    box: tuple
+    f_max: float | None
+    band: float
+    progress_force: float
+    rotation_limit: float
+    insertion: np.ndarray
+    command: np.ndarray | None
+    covers: tuple
+    params: object
+    schedule_options: object
+
+
+def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign: CampaignOptions) -> _PointContext:
+    from ..forceconstraints import ForceParameters
+    from ..schedule import ScheduleOptions
+
+    s = _scaling(options)
+    f_max = options.get("f_max")
+    band = campaign.band or max(1.0, 0.05 * (f_max or 20.0))
+    pert = point.get("perturbation")
+    rotation_limit = max(0.01, float(np.linalg.norm(np.asarray(pert["upper"])[3:]))) if pert else 0.05
+    command, covers = _command(point)
+    params = ForceParameters(mu=options["mu"], f_min=options.get("f_min"), f_max=f_max,
+                             lateral_mu=options.get("lateral_mu"))
+    return _PointContext(k, Pose(np.asarray(point["pose"]["rotation"]), np.asarray(point["pose"]["translation"])),
+                         s, _box(options, s), f_max, band, campaign.progress_force or band / 5.0, rotation_limit,
+                         _insertion(point, sim.reference), command, tuple(covers), params,
+                         ScheduleOptions(forces=params, reference=tuple(sim.reference.tolist()),
+                                         torque_scale=options["torque_scale"]))
+
+
+def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, campaign: CampaignOptions,
+                       progress=None) -> list:
+    """The trials of one combination (module docstring), with a random stream of its own
+    (seeded by the campaign's seed, the critical point and the combination), so that the result
+    does not depend on how the combinations are shared among processes."""
+    from ..contacts import perturbed_pose
+    from ..forceconstraints import constraint_labels
+    from ..schedule import _contact_data
+
+    rng = np.random.default_rng([campaign.seed, ctx.index, int(combo["index"])])
+    if combo.get("witness") is None:
+        raise InputError(f"combination {combo.get('index')} has no witness")
+    s, pose = ctx.scaling, ctx.pose
+    claimed = [ContactSpec.from_dict(c, pose.rotation) for c in combo["contacts"]]
+    dq, residual = realise_witness(pose, combo["witness"], claimed, sim.insertor_features,
+                                   sim.container_features, length=sim.rotational_length)
+    start = perturbed_pose(pose, dq)
+    seating = combo.get("mode") == "seating"
+    contacts = combo["contacts"]
+    slidings = [c["sliding_direction"] for c in contacts]
+    _, P, A = _contact_data([c["point"] for c in contacts], [c["normal"] for c in contacts], slidings,
+                            ctx.schedule_options)
+    labels = constraint_labels(slidings, ctx.params)
+    region = _local(Polyhedron.from_dict(combo["region"]), s)
+    held = {"outcome": "held" if seating else "progress"}
+    plan = []
+    covered = ctx.command is not None and combo["index"] in ctx.covers
+    if ctx.command is not None:
+        plan.append(("command", ctx.command, dict(held, covered=covered)))
+    plan.append(("baseline", np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)], held))
+    inside, thin = sample_inside(region, ctx.box, campaign.samples, ctx.band, rng)
+    plan += [("inside", x / s, dict(held, thin=thin)) for x in inside]
+    nf = region.normals.shape[0]
+    if campaign.samples and nf:
+        picks = rng.choice(nf, min(nf, campaign.samples), replace=False).tolist()
+        A_local = s[:, None] * A
+        for j, (facet, near, far) in enumerate(facet_trials(region, ctx.box, picks, ctx.band, 10 * ctx.band)):
+            crossed = [q for q in range(nf) if region.normals[q] @ near > region.offsets[q] + 1e-12] or [facet]
+            cons = []
+            for q in crossed:
+                cons += [c for c in facet_constraints(P, A_local, region.normals[q], labels) if c not in cons]
+            plan.append(("outside", near / s, {"outcome": "violation", "facets": crossed, "constraints": cons}))
+            if j == 0:
+                plan.append(("far", far / s, {"outcome": "violation", "facets": [facet], "constraints": cons}))
+    realised = bool(np.isfinite(residual) and residual <= sim.options.start_tolerance)
+    trials = []
+    for kind, w, predicted in plan:
+        entry = {"combination": combo["index"], "kind": kind, "wrench": np.asarray(w, dtype=float).tolist(),
+                 "predicted": predicted, "agrees": None, "success": None, "push_success": None}
+        spn = sim.options.trial_admittance(float(combo["margin"]), max(float(np.linalg.norm(s * w)), ctx.f_max or 0.0))
+        threshold = spn * ctx.progress_force * sim.options.duration
+        if not realised:
+            entry["observed"] = {"outcome": "not meaningful",
+                                 "note": f"the witness was not realised (largest gap {residual:.3g} m after Newton steps)"}
+        else:
+            obs = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn)
+            cl = classify(obs, f_max=ctx.f_max, progress_threshold=threshold, rotation_limit=ctx.rotation_limit,
+                          duration=sim.options.duration)
+            entry["observed"] = _observed(obs, cl)
+            if cl["outcome"] != "not meaningful":
+                if kind in ("command", "baseline"):
+                    # The baseline's criterion (progress, or resting on something ahead, without
+                    # excess force) for both, so that they compare; the command's promise
+                    # (its contacts kept too) where it covers the combination.
+                    entry["push_success"] = _success(cl, obs, seating, keep_contacts=False)
+                    entry["success"] = _success(cl, obs, seating, keep_contacts=True) if kind == "command" and \
+                        covered else (entry["push_success"] if kind == "baseline" else None)
+                else:
+                    entry["agrees"] = _agrees(kind, predicted, cl, obs, ctx.f_max)
+        entry.update(speed_per_newton=spn, progress_threshold=threshold)
+        trials.append(entry)
+        if progress is not None:
+            progress()
+    return trials
+
+
+def _chosen(point: dict, k: int, campaign: CampaignOptions) -> list:
+    """Indices of the combinations of point ``k`` to simulate."""
+    n = len(point["combinations"])
+    if campaign.combinations is None or n <= campaign.combinations:
+        return list(range(n))
+    rng = np.random.default_rng([campaign.seed, k])
+    return sorted(rng.choice(n, campaign.combinations, replace=False).tolist())
+
+
+def simulate_point(sim: SimulationModel, point: dict, options: dict, campaign: CampaignOptions, *, index: int = 0,
+                   progress=None) -> dict:
+    """The trials of one critical point (see the module docstring) and their summary.
+
+    Parameters
+    ----------
+    sim : SimulationModel
+    point : dict
+        A critical point of schedule.json.
+    options : dict
+        The schedule's ``options`` (``mu``, ``f_min``, ``f_max``, ``torque_scale``, bounds).
+    campaign : CampaignOptions
+    index : int
+        The critical point's position in the schedule (part of every random stream's seed).
+    progress : callable, optional
+        Called with no argument after each trial.
+    """
+    t0 = time.perf_counter()
+    ctx = _context(sim, index, point, options, campaign)
+    trials = [t for k in _chosen(point, index, campaign)
+              for t in combination_trials(sim, ctx, point["combinations"][k], campaign, progress)]
+    return _point_record(point, ctx, index, campaign, trials, time.perf_counter() - t0)
+
+
+def _point_record(point, ctx, index, campaign, trials, seconds) -> dict:
+    return {"s": point["s"], "event": point["event"],
+            "command_wrench": None if ctx.command is None else ctx.command.tolist(), "covers": list(ctx.covers),
+            "simulated_combinations": [point["combinations"][k]["index"] for k in _chosen(point, index, campaign)],
+            "band": ctx.band, "progress_force": ctx.progress_force, "rotation_limit": ctx.rotation_limit,
+            "trials": trials, "summary": summarise(trials, seconds)}
+
+
+def _rate(ok: int, n: int):
+    return None if n == 0 else ok / n
+
+
+def summarise(trials, seconds: float = 0.0, wall: float | None = None) -> dict:
+    """Counts and rates of a list of trials (per critical point, or all of them). ``seconds``:
+    the time spent simulating them (summed over processes); ``wall``: elapsed time, when given."""
+    def pick(kind):
+        return [t for t in trials if t["kind"] == kind]
+
+    out = {"trials": len(trials), "not_meaningful": sum(t["observed"]["outcome"] == "not meaningful" for t in trials),
+           "seconds": seconds, "seconds_per_trial": seconds / len(trials) if trials else None}
+    if wall is not None:
+        out["wall_seconds"] = wall
+    for name, kind, key, covered in (("command", "command", "success", True), ("command_all", "command", "push_success", False),
+                                     ("baseline", "baseline", "push_success", False)):
+        ts = [t for t in pick(kind) if not covered or t["predicted"].get("covered")]
+        meaningful = [t for t in ts if t[key] is not None]
+        ok = sum(bool(t[key]) for t in meaningful)
+        out[name] = {"trials": len(ts), "meaningful": len(meaningful), "success": ok,
+                     "rate": _rate(ok, len(meaningful))}
+    for kind in ("inside", "outside", "far"):
+        ts = [t for t in pick(kind) if t["agrees"] is not None]
+        ok = sum(bool(t["agrees"]) for t in ts)
+        out[kind] = {"trials": len(pick(kind)), "meaningful": len(ts), "agree": ok, "rate": _rate(ok, len(ts))}
+    return out
+
+
+def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOptions = CampaignOptions(), *,
+                      workers: int = 1, progress=None) -> dict:
+    """Simulate every critical point of a schedule; the simulation.json document.
+
+    Parameters
+    ----------
+    schedule : dict
+        :func:`pipeline.schedule.schedule_to_dict` output (schema 1.3 or later).
+    sim : SimulationModel
+        Built from the schedule's parts (:func:`pipeline.simulation.model.build_model`).
+    campaign : CampaignOptions
+    workers : int
+        Processes sharing the combinations (forked, on Linux; the result is the same for any
+        number, each combination having a random stream of its own).
+    progress : callable, optional
+        ``progress(total=n)`` once with the number of trials to expect (an upper bound), then
+        ``progress()`` after each trial.
+
+    Returns
+    -------
+    dict
+        Schema ``pipeline.simulation`` (docs/simulation.md).
+    """
+    import multiprocessing
+    import sys
+
+    if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
+        raise InputError(f"workers must be a positive integer; got {workers!r}")
+    options = schedule["options"]
+    points = schedule["critical_points"]
+    jobs = [(k, c) for k, p in enumerate(points) for c in _chosen(p, k, campaign)]
+    if progress is not None:
+        progress(total=len(jobs) * (3 + 2 * campaign.samples))
+    t0 = time.perf_counter()
+    contexts = [_context(sim, k, p, options, campaign) for k, p in enumerate(points)]
+    results = {}
+    seconds = [0.0] * len(points)
+    forking = workers > 1 and len(jobs) > 1 and sys.platform.startswith("linux") and \
+        "fork" in multiprocessing.get_all_start_methods()
+    if not forking:
+        for k, c in jobs:
+            t1 = time.perf_counter()
+            results[(k, c)] = combination_trials(sim, contexts[k], points[k]["combinations"][c], campaign, progress)
+            seconds[k] += time.perf_counter() - t1
+    else:
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        global _JOB
+        ctx = multiprocessing.get_context("fork")
+        queue = ctx.SimpleQueue() if progress is not None else None
+        _JOB = (sim, contexts, points, campaign, queue)
+        chunks = [jobs[i::workers * 4] for i in range(min(len(jobs), workers * 4))]
+        try:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                pending = {pool.submit(_forked_trials, chunk) for chunk in chunks}
+                while pending:
+                    done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+                    while queue is not None and not queue.empty():
+                        queue.get()
+                        progress()
+                    for f in done:
+                        for key, (trials, secs) in f.result().items():
+                            results[key] = trials
+                            seconds[key[0]] += secs
+        finally:
+            _JOB = None
+    records = [_point_record(p, contexts[k], k, campaign,
+                             [t for c in _chosen(p, k, campaign) for t in results[(k, c)]], seconds[k])
+               for k, p in enumerate(points)]
+    every = [t for r in records for t in r["trials"]]
+    return {"schema": "pipeline.simulation", "version": SIMULATION_SCHEMA_VERSION,
+            "schedule": {"config": schedule.get("config"), "version": schedule.get("version"),
+                         "parts": schedule.get("parts")},
+            "model": sim.describe(),
+            "campaign": {"samples": campaign.samples, "seed": campaign.seed, "band": campaign.band,
+                         "push": campaign.push, "combinations": campaign.combinations,
+                         "progress_force": campaign.progress_force},
+            "critical_points": records,
+            "summary": summarise(every, sum(seconds), wall=time.perf_counter() - t0)}
+
+
+_JOB = None  # (sim, contexts, points, campaign, progress queue) of the campaign being forked
+
+
+def _forked_trials(chunk) -> dict:
+    sim, contexts, points, campaign, queue = _JOB
+    out = {}
+    for k, c in chunk:
+        t1 = time.perf_counter()
+        trials = combination_trials(sim, contexts[k], points[k]["combinations"][c], campaign,
+                                    None if queue is None else (lambda: queue.put(1)))
+        out[(k, c)] = (trials, time.perf_counter() - t1)
+    return out

@@ -1,0 +1,369 @@
+"""One trial: the insertor at a pose, a constant wrench, and what MuJoCo makes of it.
+
+:func:`run_trial` places the insertor (free body of :func:`pipeline.simulation.model.build_model`)
+at a pose ``insertor2container``, applies a constant wrench (insertor frame, torques about the
+schedule's reference point; turned into the world frame and moved to the centre of mass for
+``xfrc_applied`` every sample, so it stays constant in the insertor frame), steps for
+``options.duration`` and samples the body and its contacts every ``sample_every`` steps.
+
+The observation (:class:`Observation`) relates MuJoCo's contacts to the *claimed* contacts of the
+combination the trial is about: a MuJoCo contact belongs to a claimed one when it lies within the
+claimed contact's radius of its current point (a tenth of the way to the next claimed point, at
+most 2 % of the insertor's size) with a normal within 45 degrees of its normal; the others are
+*new contacts*. :func:`classify` turns an observation into one outcome:
+
+``not meaningful``  the start pose was not realised (a claimed contact open, or the insertor
+                    inside the container elsewhere, at the start);
+``excess force``    a contact force above ``f_max``;
+``contact lost``    a claimed contact carried no force at the end, or opened (which are listed);
+``rotated out``     the insertor turned by more than the trial's rotation limit;
+``progress``        the reference point advanced along the insertion direction, in the second
+                    half of the trial (the contacts settled), at a pace of at least the progress
+                    threshold per trial;
+``stuck``           none of these: it stayed where it was with its contacts held.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..realisation import ContactSpec
+from ..trajectory import Pose
+from .model import SimulationModel
+
+__all__ = ["Observation", "run_trial", "classify", "OUTCOMES"]
+
+_COS45 = float(np.cos(np.pi / 4))
+OUTCOMES = ("not meaningful", "excess force", "contact lost", "rotated out", "progress", "stuck")
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """What a trial showed.
+
+    Attributes
+    ----------
+    realised : bool
+        Whether the start pose had every claimed contact closed and nothing else inside.
+    note : str
+        Why not, when not realised.
+    progress : float
+        Metres the reference point moved along the insertion direction over the trial.
+    speed : float
+        Its speed along that direction over the second half of the trial, m/s.
+    rotation : float
+        Radians the insertor turned over the trial.
+    held : tuple of bool
+        Per claimed contact: carrying force (more than 1e-3 N, on average over the last fifth of
+        the trial) at the end.
+    contact_forces : tuple of float
+        Per claimed contact: its largest normal force in the second half of the trial (once the
+        contacts have settled), averaged over five samples, newtons.
+    final_forces : tuple of float
+        Per claimed contact: its mean normal force over the last fifth of the trial, newtons.
+    largest_force : float
+        The largest of those forces of any contact (claimed or new), newtons.
+    new_contacts : tuple of dict
+        Contacts that are not claimed ones, carrying force in the second half: ``point``
+        (insertor frame, metres), ``normal`` (insertor frame), ``force`` (N, the largest, as
+        for the claimed ones) and ``final_force`` (N, over the last fifth).
+    penetration : float
+        The deepest penetration MuJoCo reported during the trial, metres.
+    blocked : float
+        The mean normal force over the last fifth of the trial of the contacts (claimed or new)
+        whose normal opposes the insertion direction by more than 60 degrees, newtons: the
+        insertor rests on something ahead of it.
+    end_pose : Pose
+    final_contacts : tuple of dict
+        MuJoCo's contacts at the last sample: ``point`` (insertor frame, metres), ``normal``
+        (container frame, container into insertor) and ``force`` (N).
+    """
+
+    realised: bool
+    note: str
+    progress: float
+    speed: float
+    rotation: float
+    held: tuple
+    contact_forces: tuple
+    final_forces: tuple
+    largest_force: float
+    new_contacts: tuple
+    penetration: float
+    blocked: float
+    end_pose: Pose
+    final_contacts: tuple = ()
+
+    def to_dict(self) -> dict:
+        return {"realised": self.realised, "note": self.note, "progress": self.progress, "speed": self.speed,
+                "rotation": self.rotation, "held": list(self.held), "contact_forces": list(self.contact_forces),
+                "final_forces": list(self.final_forces), "largest_force": self.largest_force,
+                "new_contacts": list(self.new_contacts), "penetration": self.penetration, "blocked": self.blocked,
+                "end_pose": self.end_pose.to_dict()}
+
+
+def _quat(R):
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def _place(sim: SimulationModel, data, R, p) -> None:
+    """Put the insertor at rest at ``insertor2container = (R, p)`` (free or planar joints)."""
+    import mujoco
+
+    model, body = sim.model, sim.body
+    data.qvel[:] = 0.0
+    if sim.planar is None:
+        data.qpos[:3] = R @ sim.reference + p
+        data.qpos[3:7] = _quat(R)
+    else:  # the body itself at the pose, the joints at zero, their axes in the body frame
+        model.body_pos[body] = R @ sim.reference + p
+        model.body_quat[body] = _quat(R)
+        data.qpos[:] = 0.0
+        for j in range(3):
+            model.jnt_axis[j] = R.T @ sim.planar[j]
+    mujoco.mj_forward(model, data)
+
+
+def _claimed_geometry(sim: SimulationModel, claimed, R, p):
+    """Per claimed contact: its current point and unit normal (container frame), the insertor at
+    ``(R, p)``."""
+    fi, fc = sim.insertor_features, sim.container_features
+    pts, nrm = [], []
+    for c in claimed:
+        if c.kind == "vertex-face":
+            pts.append(R @ fi.vertices[c.insertor] + p)
+            nrm.append(fc.face_normals[c.container])
+        elif c.kind == "face-vertex":
+            pts.append(fc.vertices[c.container])
+            nrm.append(-(R @ fi.face_normals[c.insertor]))
+        else:
+            a1, b1 = fi.vertices[fi.edges[c.insertor]] @ R.T + p
+            a2, b2 = fc.vertices[fc.edges[c.container]]
+            e, f, r = b1 - a1, b2 - a2, a1 - a2
+            ee, ef, ff, re, rf = e @ e, e @ f, f @ f, r @ e, r @ f
+            den = ee * ff - ef * ef
+            u = np.clip((ef * rf - ff * re) / den, 0.0, 1.0) if den > 0 else 0.5
+            pts.append(a1 + u * e)
+            n = _cross3(e, f)
+            norm = float(np.sqrt(n @ n))
+            n = n / norm if norm > 0 else np.asarray(c.normal)
+            nrm.append(n if n @ np.asarray(c.normal) >= 0 else -n)
+    return np.array(pts).reshape(-1, 3), np.array(nrm).reshape(-1, 3)
+
+
+def _cross3(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _radii(points: np.ndarray, size: float) -> np.ndarray:
+    """Matching radius per claimed contact: a tenth of the way to the next distinct claimed
+    point, at most 2 % of the insertor's size, at least a micrometre."""
+    cap = 0.02 * size
+    if points.shape[0] < 2:
+        return np.full(points.shape[0], cap)
+    d = np.linalg.norm(points[:, None] - points[None], axis=2)
+    d[d <= 1e-6] = np.inf  # the same physical point (point_merge) is not a neighbour
+    return np.clip(0.1 * d.min(axis=1), 1e-6, cap)
+
+
+def _contacts(is_insertor: np.ndarray, data):
+    """MuJoCo's insertor-container contacts: positions (world), normals (container into
+    insertor), normal forces (N) and distances (m). ``is_insertor``: per geom."""
+    if data.ncon == 0:
+        return _NONE
+    con = data.contact
+    g1 = np.asarray(con.geom1)
+    first, second = is_insertor[g1], is_insertor[np.asarray(con.geom2)]
+    ins = first ^ second
+    normal = np.asarray(con.frame)[:, :3].copy()
+    normal[first] *= -1  # MuJoCo's normal points from geom1 to geom2
+    address = np.asarray(con.efc_address)
+    force = np.where(address >= 0, np.asarray(data.efc_force)[np.maximum(address, 0)], 0.0)  # elliptic: normal first
+    return np.asarray(con.pos)[ins], normal[ins], force[ins], np.asarray(con.dist)[ins]
+
+
+_NONE = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+
+
+def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
+              realise_tol: float | None = None, speed_per_newton: float | None = None) -> Observation:
+    """Simulate the insertor starting at rest at ``pose`` under a constant ``wrench``.
+
+    Parameters
+    ----------
+    sim : SimulationModel
+    pose : Pose
+        ``insertor2container`` at the start (a realised witness, :mod:`pipeline.realisation`).
+    wrench : array-like, shape (6,)
+        ``[F (N), M (N m)]`` in the insertor frame, torques about ``sim.reference``.
+    claimed : sequence of ContactSpec
+        The contacts the start pose closes.
+    insertion : array-like, shape (3,)
+        The insertion direction of the reference point, container frame (normalised here).
+    sample_every : int
+        Steps between samples.
+    realise_tol : float, optional
+        Metres: largest claimed gap, and deepest other penetration, accepted at the start (default
+        ``options.start_tolerance``).
+    speed_per_newton : float, optional
+        The trial's admittance (:meth:`SimulationOptions.trial_admittance`); default the options'.
+
+    Returns
+    -------
+    Observation
+    """
+    import mujoco
+
+    from ..realisation import exact_gap
+
+    from .model import set_admittance
+
+    model, opts = sim.model, sim.options
+    set_admittance(sim, speed_per_newton or opts.speed_per_newton)
+    tol = realise_tol if realise_tol is not None else opts.start_tolerance
+    u = np.asarray(insertion, dtype=float)
+    u = u / np.linalg.norm(u) if np.linalg.norm(u) > 0 else u
+    w = np.asarray(wrench, dtype=float).reshape(6)
+    claimed = list(claimed)
+    fi, fc = sim.insertor_features, sim.container_features
+    size = float(np.ptp(sim.insertor.vertices, axis=0).max())
+    data = mujoco.MjData(model)
+    R0, p0 = pose.rotation, pose.translation
+    c = sim.reference
+    body = sim.body
+    is_insertor = np.zeros(model.ngeom, dtype=bool)
+    is_insertor[sim.insertor_geoms] = True
+    _place(sim, data, R0, p0)
+    note = ""
+    gaps = [abs(exact_gap(k, pose, fi, fc)) for k in claimed]
+    if gaps and max(gaps) > tol:
+        note = f"a claimed contact is {max(gaps):.3g} m open at the start"
+    pos, nrm, frc, dist = _contacts(is_insertor, data)
+    if not note and dist.size and dist.min() < -tol:
+        note = f"the insertor is {-dist.min():.3g} m inside the container at the start"
+    n_samples = max(1, int(round(opts.duration / opts.timestep)) // sample_every)
+    K = len(claimed)
+    half, last = n_samples // 2, max(1, n_samples // 5)
+    deepest = float(max(0.0, -dist.min())) if dist.size else 0.0
+    # Second half of the trial, per sample: the claimed contacts' forces, and the new ones' by
+    # place (insertor frame, rounded to a hundredth of the insertor's size).
+    claimed_forces = np.zeros((n_samples - half, K))
+    new_forces, new_where = {}, {}
+    blocked = np.zeros(n_samples - half)
+    positions = np.empty((n_samples + 1, 3))
+    positions[0] = data.xpos[body]
+    radius = None
+    for s in range(n_samples):
+        # The body's pose as MuJoCo last computed it (with its contacts): xpos, xmat.
+        R = data.xmat[body].reshape(3, 3)
+        F = R @ w[:3]
+        data.xfrc_applied[body, :3] = F
+        data.xfrc_applied[body, 3:] = R @ w[3:] + _cross3(data.xpos[body] - data.xipos[body], F)
+        mujoco.mj_step(model, data, nstep=sample_every)
+        positions[s + 1] = data.xpos[body]
+        pos, nrm, frc, dist = _contacts(is_insertor, data)
+        if not dist.size:
+            continue
+        deepest = max(deepest, float(-dist.min()))
+        if s < half:
+            continue
+        i = s - half
+        R = data.xmat[body].reshape(3, 3)
+        t = data.xpos[body] - R @ c  # the insertor frame's origin, as MuJoCo computed it
+        owner = np.full(pos.shape[0], -1)
+        if K:
+            cp, cn = _claimed_geometry(sim, claimed, R, t)
+            if radius is None:
+                radius = _radii(cp, size)
+            dd = np.linalg.norm(pos[:, None] - cp[None], axis=2)
+            align = nrm @ cn.T
+            score = np.where((dd <= radius[None]) & (align >= _COS45), dd - 1e-3 * radius[None] * align, np.inf)
+            best = np.argmin(score, axis=1)
+            owner = np.where(np.isfinite(score[np.arange(pos.shape[0]), best]), best, -1)
+            claimed_forces[i] = np.bincount(owner[owner >= 0], weights=frc[owner >= 0], minlength=K)
+        blocked[i] = float(frc[(nrm @ u) <= -0.5].sum())
+        for q in np.flatnonzero((owner < 0) & (frc > 1e-6)):
+            x_ins = R.T @ (pos[q] - t)
+            key = tuple(np.round(x_ins / max(1e-6, 0.01 * size)).astype(int))
+            new_forces.setdefault(key, np.zeros(n_samples - half))[i] += frc[q]
+            new_where[key] = (x_ins, R.T @ nrm[q])
+    # Forces as the quasi-static analysis means them: settled (second half), and smoothed over five
+    # samples (soft contacts sliding fast share their load unevenly from step to step).
+    def smooth(series):
+        k = min(5, series.shape[0])
+        return np.convolve(series, np.ones(k) / k, mode="valid") if series.size else np.zeros(1)
+
+    peaks = np.array([smooth(claimed_forces[:, j]).max() for j in range(K)]) if K else np.zeros(0)
+    final = claimed_forces[-last:].mean(axis=0) if K else np.zeros(0)
+    new = []
+    for key, series in new_forces.items():
+        if series[-last:].mean() > 1e-3 or smooth(series).max() > 1e-2:
+            x_ins, n_ins = new_where[key]
+            new.append({"point": x_ins.tolist(), "normal": n_ins.tolist(), "force": float(smooth(series).max()),
+                        "final_force": float(series[-last:].mean())})
+    largest = max([float(peaks.max()) if K else 0.0] + [c["force"] for c in new])
+    mujoco.mj_kinematics(model, data)  # the end pose (the samples lag one step, all alike)
+    R1 = data.xmat[body].reshape(3, 3).copy()
+    end = Pose(R1, data.xpos[body] - R1 @ c)
+    from scipy.spatial.transform import Rotation
+
+    rotation = float(np.linalg.norm(Rotation.from_matrix(R1 @ R0.T).as_rotvec()))
+    progress = float((positions[-1] - positions[0]) @ u) if u.size else 0.0
+    speed = float((positions[-1] - positions[half]) @ u) / (opts.duration * (n_samples - half) / n_samples)
+    f_hold = 1e-3  # newtons: a claimed contact that ends with less is lost
+    held = tuple(bool(final[j] > f_hold) for j in range(K))
+    finals = tuple({"point": (R1.T @ (x - end.translation)).tolist(), "normal": n.tolist(), "force": float(f)}
+                   for x, n, f in zip(pos, nrm, frc))
+    return Observation(not note, note, progress, speed, rotation, held, tuple(peaks.tolist()),
+                       tuple(final.tolist()), largest, tuple(new), deepest, float(blocked[-last:].mean()), end, finals)
+
+
+def classify(obs: Observation, *, f_max: float | None, progress_threshold: float, rotation_limit: float,
+             duration: float) -> dict:
+    """The outcome of a trial (module docstring) with its evidence.
+
+    Parameters
+    ----------
+    obs : Observation
+    f_max : float or None
+        Newtons; None: no excess-force outcome.
+    progress_threshold : float
+        Metres along the insertion direction over a trial, at the pace of its second half
+        (``speed * duration >= progress_threshold``): the first half lets the contacts settle.
+    rotation_limit : float
+        Radians.
+    duration : float
+        Seconds, the trial's.
+
+    Returns
+    -------
+    dict
+        ``outcome`` (one of :data:`OUTCOMES`), ``lost`` (indices of the claimed contacts that
+        were not held), ``excess`` (bool), ``new_contacts`` (count), ``rotated`` (bool),
+        ``advanced`` (bool: progress, whatever else happened).
+    """
+    lost = [j for j, h in enumerate(obs.held) if not h]
+    excess = f_max is not None and obs.largest_force > f_max * (1.0 + 1e-3)
+    rotated = obs.rotation > rotation_limit
+    # Advancing in the second half of the trial, when the contacts have settled (a settling move
+    # of a few penetration widths does not count).
+    advanced = obs.speed * duration >= progress_threshold
+    if not obs.realised:
+        outcome = "not meaningful"
+    elif excess:
+        outcome = "excess force"
+    elif lost:
+        outcome = "contact lost"
+    elif rotated:
+        outcome = "rotated out"
+    elif advanced:
+        outcome = "progress"
+    else:
+        outcome = "stuck"
+    return {"outcome": outcome, "lost": lost, "excess": bool(excess), "new_contacts": len(obs.new_contacts),
+            "rotated": bool(rotated), "advanced": bool(advanced)}

@@ -1,0 +1,247 @@
+"""The MuJoCo harness (pipeline.simulation): its physics against closed forms, Whitney's planar
+two-point contact against the project's own projection, pipeline simulate on the square peg, and
+bad input."""
+
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco", reason="pipeline[sim] (mujoco) is not installed")
+
+from pipeline.cli import main  # noqa: E402
+from pipeline.parts import extract_features, part_from_arrays  # noqa: E402
+from pipeline.simulation.model import SimulationOptions, build_model  # noqa: E402
+from pipeline.simulation.trial import classify, run_trial  # noqa: E402
+from pipeline.testing import prism_part  # noqa: E402
+from pipeline.trajectory import Pose  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _box(size, centre):
+    import trimesh
+
+    m = trimesh.creation.box(size)
+    m.apply_translation(centre)
+    return part_from_arrays(m.vertices, m.faces, name="box")
+
+
+@pytest.fixture(scope="module")
+def block():
+    """A 2 mm cube resting on a 40 mm plate (top face z = 0), mu = 0.25."""
+    cube = _box([0.002, 0.002, 0.002], [0, 0, 0])
+    plate = _box([0.04, 0.04, 0.002], [0, 0, -0.001])
+    return build_model(cube, plate, mu=0.25, reference=(0, 0, 0), torque_scale=0.002)
+
+
+@pytest.mark.parametrize("force", [(10.0, 0.0, -20.0), (30.0, 10.0, -40.0), (100.0, 0.0, -20.0)])
+@pytest.mark.parametrize("speed_per_newton", [1e-7, 1e-9])
+def test_a_pushed_block_slides_at_the_speed_force_friction_and_damping_give(block, force, speed_per_newton):
+    """Quasi-static sliding: speed = (|F_t| - mu F_n) / c along F_t, with c = 1/speed_per_newton,
+    over three orders of magnitude of the admittance; penetration far below any clearance."""
+    pose = Pose(np.eye(3), np.array([0, 0, 0.001]))
+    obs = run_trial(block, pose, [*force, 0, 0, 0], [], [1, 0, 0], speed_per_newton=speed_per_newton)
+    ft = np.hypot(force[0], force[1])
+    expected = (ft - 0.25 * abs(force[2])) * speed_per_newton * force[0] / ft
+    assert obs.speed == pytest.approx(expected, rel=0.03)
+    assert obs.penetration < 1e-8
+    assert obs.largest_force < abs(force[2])  # the block's four corners share the load
+
+
+def test_a_block_pushed_below_the_friction_limit_sticks(block):
+    pose = Pose(np.eye(3), np.array([0, 0, 0.001]))
+    obs = run_trial(block, pose, [4.5, 0, -20, 0, 0, 0], [], [1, 0, 0])
+    sliding = (10 - 5) * block.options.speed_per_newton  # what 10 N against the same friction would give
+    assert abs(obs.speed) < 2e-3 * sliding  # soft friction creeps, at about a thousandth
+    assert classify(obs, f_max=50, progress_threshold=1e-10, rotation_limit=0.1, duration=0.05)["outcome"] == "stuck"
+
+
+def _whitney(mu=0.25, r=1e-3, L=2e-3, c=2e-4):
+    """A planar peg (width 2r) in a slot (width 2r + c), tilted into two-point contact: the slot's
+    left rim corner on the peg's left wall at height L above its tip, the peg's bottom right
+    corner on the right wall (Whitney's lambda = L / (mu 2 r)). The tilt, 0.1 rad, keeps MuJoCo's
+    normals the wall's: below about 0.07 rad its multi-contact collider reports a corner on a wall
+    with the corner's face normal."""
+    from scipy.optimize import brentq
+
+    w = r + c / 2
+    slot = prism_part([(-4e-3, -8e-3), (4e-3, -8e-3), (4e-3, 0), (w, 0), (w, -6e-3), (-w, -6e-3), (-w, 0),
+                       (-4e-3, 0)], -3e-3, 3e-3, "slot")
+    peg = prism_part([(-r, 0), (r, 0), (r, 6e-3), (-r, 6e-3)], -1e-3, 1e-3, "peg")
+    th = brentq(lambda t: 2 * r * np.cos(t) + L * np.sin(t) - 2 * r - c, 0, 0.2)
+    ct, st = np.cos(th), np.sin(th)
+    R = np.array([[ct, 0, -st], [0, 1, 0], [st, 0, ct]])  # counter-clockwise in x-z (about -y)
+    pose = Pose(R, np.array([w - ct * r, 0.0, -(-st * r + ct * L)]))
+    return peg, slot, pose
+
+
+def test_whitney_two_point_contact_slides_inside_its_region_and_sticks_outside():
+    """lambda = 4: the region of the two contacts' jamming and breaking rows (project's planar
+    constraints, projected), against MuJoCo on a grid of wrenches (insertion force -10 N,
+    lateral force and moment varied): where both contacts hold, the peg slides exactly where the
+    wrench is inside the region (away from its boundary)."""
+    from pipeline.forceconstraints import ForceParameters, combination_force_constraints
+    from pipeline.projection import project
+    from pipeline.statics import planar_quasi_statics_matrix
+
+    mu, r, L = 0.25, 1e-3, 2e-3
+    assert L / (mu * 2 * r) == 4
+    peg, slot, pose = _whitney(mu, r, L)
+    sim = build_model(peg, slot, mu=mu, reference=(0, 0, 0), torque_scale=0.005, planar=(0, 1, 0))
+    # The 2-D model in the peg frame (x, z): contact 1 (rim corner on the left wall) at (-r, L),
+    # contact 2 (bottom right corner on the right wall) at (r, 0), both sliding down.
+    Rt = pose.rotation.T
+    down = (Rt @ [0, 0, -1.0])[[0, 2]]
+    normals = np.array([[1.0, 0.0], (Rt @ [-1.0, 0, 0])[[0, 2]]])
+    slides = [down - (down @ n) * n for n in normals]
+    slides = [m / np.linalg.norm(m) for m in slides]
+    P = combination_force_constraints(normals, slides, ForceParameters(mu=mu, f_min=0.0, f_max=None))
+    region = project(P, planar_quasi_statics_matrix([[-r, L], [r, 0.0]])).region
+    counts = {"inside": 0, "outside": 0}
+    for fx in np.linspace(-20, 20, 9):
+        for m2 in np.linspace(-0.03, 0.03, 9):
+            w2 = np.array([fx, -10.0, m2])  # (Fx, F insertion axis, M about the plane's normal)
+            margin = float((region.offsets - region.normals @ w2).min())
+            # 3-D: the plane's axis x x z = -y, so M_2d = -My.
+            obs = run_trial(sim, pose, [fx, 0, -10.0, 0, -m2, 0], [], [0, 0, -1.0])
+            left = sum(c["force"] for c in obs.final_contacts if c["normal"][0] > 0.9)
+            right = sum(c["force"] for c in obs.final_contacts if c["normal"][0] < -0.9)
+            if left < 1e-3 or right < 1e-3 or abs(margin) < 1e-3:  # rows unit in (N, N, N m)
+                continue  # not in two-point contact any more, or on the region's boundary
+            slid = obs.speed * 0.05 > 0.2 * sim.options.speed_per_newton * 0.05
+            assert slid == (margin > 0), (fx, m2, margin, obs.speed)
+            counts["inside" if margin > 0 else "outside"] += 1
+    assert counts["inside"] >= 10 and counts["outside"] >= 4, counts
+
+
+@pytest.fixture(scope="module")
+def square_simulation(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = main(["simulate", str(ROOT / "configs" / "square_peg.yaml"), "-o", str(out), "--samples", "1",
+                     "--combinations", "6", "-q", "--workers", "2"])
+    assert code == 0
+    return out
+
+
+def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
+    sim = json.loads((square_simulation / "simulation.json").read_text())
+    sched = json.loads((square_simulation / "schedule.json").read_text())
+    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.0"
+    assert len(sim["critical_points"]) == len(sched["critical_points"]) == 3
+    for p in sim["critical_points"]:
+        summary = p["summary"]
+        for key in ("command", "command_all", "baseline", "inside", "outside", "far"):
+            assert set(summary[key]) >= {"trials", "meaningful", "rate"}
+        assert summary["trials"] == len(p["trials"]) > 0
+        assert len(p["simulated_combinations"]) == 6
+        for t in p["trials"]:
+            assert t["kind"] in ("command", "baseline", "inside", "outside", "far")
+            assert len(t["wrench"]) == 6 and t["observed"]["outcome"]
+            meaningful = t["observed"]["outcome"] != "not meaningful"
+            if t["kind"] in ("command", "baseline"):
+                assert (t["push_success"] is not None) == meaningful
+                covered = t["kind"] == "baseline" or t["predicted"]["covered"]
+                assert (t["success"] is not None) == (meaningful and covered)
+            else:
+                assert (t["agrees"] is not None) == meaningful
+    assert "Simulation (MuJoCo)" in (square_simulation / "report.html").read_text()
+
+
+def test_simulate_from_a_schedule_is_the_same_as_from_its_config(square_simulation, tmp_path):
+    """The schedule path: the same trials (seeded), and the schedule's own folder by default."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["simulate", str(square_simulation / "schedule.json"), "-o", str(tmp_path), "--samples", "1",
+                     "--combinations", "6", "-q", "--workers", "1"]) == 0
+    a = json.loads((square_simulation / "simulation.json").read_text())
+    b = json.loads((tmp_path / "simulation.json").read_text())
+    assert [p["trials"] for p in a["critical_points"]] == [p["trials"] for p in b["critical_points"]]
+    assert (tmp_path / "schedule.json").exists()  # written beside it, so that the report belongs with it
+
+
+def test_obviously_wrong_wrenches_fail(square_simulation):
+    """Pulling the peg out, or a large lateral push, at a combination of the seated point: the
+    harness classifies both as failures (contacts lost)."""
+    from pipeline.config import build_parts, build_trajectory, load_config
+    from pipeline.contacts import enlarge_cavity, perturbed_pose
+    from pipeline.realisation import ContactSpec, realise_witness
+
+    sched = json.loads((square_simulation / "schedule.json").read_text())
+    cfg = load_config(ROOT / "configs" / "square_peg.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ins, con = build_parts(cfg)
+        fi, fc = extract_features(ins), extract_features(con)
+    traj = build_trajectory(cfg, ins, con)
+    wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
+    sim = build_model(ins, wide, mu=0.25, insertor_features=fi, container_features=fw)
+    cp = sched["critical_points"][2]
+    pose = Pose(np.array(cp["pose"]["rotation"]), np.array(cp["pose"]["translation"]))
+    u = np.array(cp["twist"][:3]) / np.linalg.norm(cp["twist"][:3])
+    combo = next(c for c in cp["combinations"] if c["dim"] == 6)
+    claimed = [ContactSpec.from_dict(c, pose.rotation) for c in combo["contacts"]]
+    dq, residual = realise_witness(pose, combo["witness"], claimed, fi, fw, length=0.01)
+    assert residual < 1e-12
+    start = perturbed_pose(pose, dq)
+    lateral = np.cross(u, [1.0, 0, 0]) if abs(u[0]) < 0.9 else np.cross(u, [0, 1.0, 0])
+    for wrench in (np.r_[-30 * (pose.rotation.T @ u), 0, 0, 0], np.r_[90 * (pose.rotation.T @ lateral), 0, 0, 0]):
+        obs = run_trial(sim, start, wrench, claimed, u, speed_per_newton=1e-8)
+        cl = classify(obs, f_max=50, progress_threshold=1e-10, rotation_limit=0.02, duration=0.05)
+        assert cl["outcome"] in ("contact lost", "excess force") and cl["lost"], cl
+
+
+def test_simulate_refuses_a_schedule_of_other_parts_and_writes_nothing(square_simulation, tmp_path, capsys):
+    code = main(["simulate", str(square_simulation / "schedule.json"), "--config",
+                 str(ROOT / "configs" / "agh_square.yaml"), "-o", str(tmp_path), "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and "the parts do not match" in err[-1] and "schedule.json" in err[-1]
+    assert not any(tmp_path.iterdir())
+
+
+def test_simulate_refuses_a_schedule_without_witnesses(square_simulation, tmp_path, capsys):
+    data = json.loads((square_simulation / "schedule.json").read_text())
+    del data["critical_points"][1]["combinations"][0]["witness"]
+    bad = tmp_path / "schedule.json"
+    bad.write_text(json.dumps(data))
+    out = tmp_path / "out"
+    assert main(["simulate", str(bad), "-o", str(out), "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "no witness" in err and str(bad) in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_simulate_refuses_a_container_that_needs_too_many_pieces(tmp_path, monkeypatch):
+    """A container whose planar faces give more convex slabs than the harness takes: a MeshError
+    naming the file (exit 2 through the CLI)."""
+    import pipeline.simulation.model as model
+    from pipeline.errors import MeshError
+
+    monkeypatch.setattr(model, "MAX_PIECES", 5)
+    plate = _box([0.04, 0.04, 0.002], [0, 0, -0.001])
+    with pytest.raises(MeshError, match="convex slabs"):
+        build_model(_box([0.002] * 3, [0, 0, 0]), plate, mu=0.25)
+
+
+def test_simulate_without_mujoco_says_how_to_install_it(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    assert main(["simulate", "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'pipeline[sim]'" in err[0]
+
+
+def test_simulation_options_refuse_nonsense():
+    from pipeline.errors import InputError
+    from pipeline.simulation.campaign import CampaignOptions
+
+    with pytest.raises(InputError, match="impedance"):
+        SimulationOptions(impedance=1.0)
+    with pytest.raises(InputError, match="samples"):
+        CampaignOptions(samples=-1)
+    with pytest.raises(InputError, match="duration"):
+        SimulationOptions(duration=1e-4)
