@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from pipeline.config import build_parts, build_trajectory, contact_horizon, load_config
-from pipeline.contacts import (Perturbation, _Problem, contact_states, enlarge_cavity, enumerate_combinations,
+from pipeline.contacts import (Perturbation, contact_states, enlarge_cavity, enumerate_combinations,
                                linearise_contacts, offset_faces, perturbed_pose, problem_symmetries)
+from pipeline.contacts.search import _Problem
 from pipeline.criticalpoints import CriticalPoint, _bvh, critical_points
 from pipeline.distance import point_triangle_distance, segment_segment_distance
 from pipeline.errors import InputError
@@ -526,7 +527,7 @@ def test_batched_roots_match_each_sets_own_root_programs(square):
     """One joint program for many sets' roots gives each set's own root margin: checked against
     scipy's programs of every piece choice, one at a time. Sets whose members cannot close come
     out undecided (NaN) or below the dead threshold, never as closable."""
-    import pipeline.contacts as C
+    import pipeline.contacts.search as C
 
     st = square["states"][0]
     prob = _Problem(list(st.candidates), square["pert"], DEFAULT, "highspy")
@@ -567,7 +568,7 @@ def test_dives_and_batched_roots_do_not_change_the_combinations(square, monkeypa
     sets that the plain search finds, with highspy's programs and with scipy's. (With warm-started highspy programs the
     plain search missed the three-contact set (13, 23, 31) of this fixture, margin 6e-12 m,
     that scipy finds: the programs are now solved from a fresh start.)"""
-    import pipeline.contacts as C
+    import pipeline.contacts.search as C
 
     st = square["states"][0]
     fast, stats_fast = enumerate_combinations(st.candidates, square["pert"], max_size=3)

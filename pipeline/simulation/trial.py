@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..realisation import ContactSpec
+
 from ..trajectory import Pose
 from .model import SimulationModel
 

@@ -1,0 +1,168 @@
+"""Contact states at a critical point: linearised C-surface patches and LP enumeration of the
+point-contact combinations that small configuration errors can produce (paper, section 6).
+
+Model
+-----
+Frames and perturbation. At a critical point the insertor has the nominal pose
+``insertor2container = (R, p)``. A perturbation is a twist ``dq = (dp, dw)``, shape (6,), both
+parts in the **container frame**: ``dp`` (metres) translates the insertor frame origin and ``dw``
+(radians, a rotation vector) rotates the insertor about that origin. The perturbed pose is
+``(expm([dw]x) R, p + dp)`` (:func:`perturbed_pose`), so to first order an insertor point ``x``
+(container frame) moves to ``x + dp + dw x (x - p)``. The perturbation is bounded by a box,
+``Perturbation.lower <= dq <= upper``.
+
+Candidates. Every feature pair of the critical point is a candidate point contact with a contact
+point ``x`` (on the insertor, container frame), a unit normal ``n`` pointing from the container
+into the insertor, and the first-order gap ``g(dq) = g0 + [n, (x - p) x n] . dq``
+(../shared/reference/NOTES.md). ``g0`` is the signed distance along ``n`` between the features'
+supporting planes or lines at the nominal pose, on the parts *with their clearance*: for
+zero-clearance nominal parts like the paper's, a lateral clearance widens the cavity first
+(:func:`enlarge_cavity`).
+
+- vertex-face: insertor vertex ``x``, container face normal ``n``;
+- face-vertex: container vertex ``x``, ``n`` = minus the insertor face normal;
+- edge-edge: the closest points of the two edge lines, ``n = +-(e x f) / |e x f|``, signed to
+  point out of the container.
+
+Patch validity, linearised in dq, with every row a signed distance in metres (positive inside):
+a vertex-face contact point must stay inside the face polygon (one row per boundary edge near
+the point; next to a reflex corner of the polygon the patch is the union of two half-planes,
+kept as two *pieces*), a face-vertex contact inside the insertor face, an edge-edge contact
+inside both segments (rows ``u |e|``, ``(1 - u) |e|``, ``v |f|``, ``(1 - v) |f|``). Applicability
+rows: a vertex-face contact needs its neighbours (other ends of its sharp edges) above the face
+(``n . (x_k - x) >= 0``), a face-vertex contact the container vertex's neighbours below the
+insertor face, an edge-edge contact each part's two faces on its own side of the contact plane
+(the faces' inward directions times the edge length). Edge pairs at a concave edge, parallel
+edges (line contacts, which their endpoints' contacts represent) and points outside their face
+by more than the perturbation's reach are excluded, with the reason recorded.
+
+Obstacles. Besides the candidates, some points and pairs take part in the non-penetration
+constraints only, never as members (*guards*, :func:`linearise_contacts`): points along both
+edges of each parallel pair, against the other edge's faces; points along the edges that leave
+a vertex-face (face-vertex) candidate's vertex towards its face, against that face (an edge can
+pierce a face with both its ends outside); and the feature pairs within the perturbation's
+reach that are beyond the contact horizon (:func:`reachable_obstacles`).
+
+Combinations. A set C of candidates is *possible* when one dq inside the box closes every contact
+in C (``g = 0``, its patch and applicability rows ``>= t``) while every other candidate stays open
+by ``t``: its gap is ``>= t``, or its point is outside its patch by ``t``, or ``t`` under the
+patch's plane and beside it (a vertex below the plane of a face it is not over does not penetrate
+it). C is possible when ``t > tol.margin * reach``. A branch and bound over those disjunctions
+decides it with linear programs (HiGHS), branching first on a relaxation with fewer options (gap
+``>= t``, or beside the patch at all) and on the exact options only at the relaxation's leaves.
+By default it searches depth first and stops at the first leaf with such a margin, whose
+maximiser (the largest margin in that convex cell of the free space) is the combination's
+witness; ``maximise=True`` searches every cell for the largest margin. When the members alone
+cannot close with a positive margin no superset can either (adding closed contacts only removes
+freedom), so the enumeration (apriori style) never examines them.
+
+Symmetry. The signed permutations of the container axes that map the box and every candidate's
+rows onto another candidate's (:func:`problem_symmetries`, checked on the programs) map possible
+sets onto possible sets, witnesses by ``diag(Q, det(Q) Q)``; by default the enumeration searches
+one set per orbit and maps the answers.
+
+Layout: :mod:`.states` (the data: perturbations, contacts, combinations, contact states),
+:mod:`.linearisation` (candidates, their rows, guards and obstacles), :mod:`.search` (the
+margin programs and the enumeration), :mod:`.symmetry` (the problem's symmetries),
+:mod:`.resolution` (what the linearised model can resolve, and witnesses checked as finite
+poses); this module holds the stage's entry points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..parts import Features, Part, extract_features
+from ..criticalpoints import CriticalPoint
+from ..tolerances import DEFAULT, Tolerances
+from ..trajectory import Trajectory
+from .linearisation import enlarge_cavity, linearise_contacts, offset_faces, reachable_obstacles
+from .search import enumerate_combinations
+from .states import (Combination, Contact, ContactStates, Excluded, Perturbation, _signature, contact_graph,
+                     perturbed_pose)
+from .symmetry import Symmetry, problem_symmetries
+
+__all__ = ["Perturbation", "Contact", "Excluded", "Combination", "ContactStates", "enlarge_cavity", "offset_faces",
+           "linearise_contacts", "enumerate_combinations", "contact_states", "contact_states_along", "perturbed_pose",
+           "contact_graph", "Symmetry", "problem_symmetries", "reachable_obstacles"]
+
+
+def contact_states(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
+                   perturbation: Perturbation, *, max_size: int = 6, insertor_features: Features | None = None,
+                   container_features: Features | None = None, tol: Tolerances = DEFAULT,
+                   backend: str = "highspy", maximise: bool = False,
+                   time_limit: float | None = None, symmetry: bool = True) -> ContactStates:
+    """The possible contact combinations at one critical point, with their contact-state graph.
+
+    ``container`` (and ``container_features``) are the container with its clearance
+    (:func:`enlarge_cavity`); see the module docstring for the model. ``maximise``,
+    ``time_limit`` (seconds, per critical point) and ``symmetry``: see
+    :func:`enumerate_combinations`.
+
+    Returns
+    -------
+    ContactStates
+        Empty ``combinations`` with a ``reason`` when there are no candidates or the bounds admit
+        no perturbation; never an exception from the LP solver for such input.
+    """
+    if not isinstance(perturbation, Perturbation):
+        raise InputError(f"perturbation must be a Perturbation, got {type(perturbation).__name__}")
+    base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation,
+                twist=trajectory.twist(critical_point.s))
+    problem = perturbation.problem()
+    empty_stats = {"candidates": 0, "guards": 0, "symmetries": 1, "searched": 0, "examined": 0, "closable": 0,
+                   "possible": 0, "cut": 0, "undecided": 0, "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,
+                   "lps": 0, "batches": 0, "batched_dead": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
+    if problem:
+        return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
+                             **base)
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
+    contacts, excluded, guards = linearise_contacts(insertor, container, critical_point, trajectory, perturbation,
+                                                    insertor_features=fi, container_features=fc, tol=tol)
+    guards = guards + reachable_obstacles(insertor, container, critical_point, trajectory, perturbation,
+                                          insertor_features=fi, container_features=fc, tol=tol)
+    if not contacts:
+        why = "no candidate contacts: no feature pair within the contact horizon" if not excluded else \
+            f"no candidate contacts: all {len(excluded)} feature pairs were excluded (see excluded)"
+        return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
+                             **base)
+    combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
+                                           guards=guards, maximise=maximise, time_limit=time_limit,
+                                           symmetry=symmetry)
+    by_type = {}
+    for c in combos:
+        key = _signature(contacts[i].kind for i in c.contacts)
+        by_type[key] = by_type.get(key, 0) + 1
+    stats["by_type"] = dict(sorted(by_type.items()))
+    reason = None
+    if not combos:
+        reason = ("no combination closes inside the perturbation bounds with a positive margin "
+                  f"(largest gap change over the bounds {stats['reach']:.3g} m)")
+    return ContactStates(candidates=contacts, excluded=excluded, combinations=combos, stats=stats, reason=reason,
+                         **base)
+
+
+def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory, points, perturbation: Perturbation, *,
+                         clearance: float = 0.0, max_size: int = 6, insertor_features: Features | None = None,
+                         container_features: Features | None = None, tol: Tolerances = DEFAULT,
+                         backend: str = "highspy", maximise: bool = False,
+                         time_limit: float | None = None, symmetry: bool = True) -> list:
+    """:func:`contact_states` at every critical point of ``points``, on the container widened by
+    ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`).
+
+    Returns
+    -------
+    list of ContactStates, one per critical point
+    """
+    fi = insertor_features or extract_features(insertor)
+    fc = container_features or extract_features(container)
+    axis = trajectory.twist()[:3]
+    if clearance and np.linalg.norm(axis) == 0:
+        raise InputError("a clearance needs a trajectory that moves (its direction is the insertion axis)")
+    widened, fw = enlarge_cavity(container, fc, axis if np.linalg.norm(axis) else np.array([0.0, 0.0, 1.0]), clearance)
+    return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
+                           container_features=fw, tol=tol, backend=backend, maximise=maximise, time_limit=time_limit,
+                           symmetry=symmetry)
+            for p in points]
