@@ -49,13 +49,13 @@ def run(path):
                                   maximise=cfg.contacts.maximise_margins, time_limit=cfg.contacts.time_limit)
     t["contact states"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    regions = [combination_regions(st, cfg.schedule) for st in states]
+    regions = [combination_regions(st, cfg.schedule.for_insertor(ins)) for st in states]
     t["regions"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    scheduled = [schedule_regions(st, regs, p.event, cfg.schedule) for p, st, regs in zip(points, states, regions)]
+    scheduled = [schedule_regions(st, regs, p.event, cfg.schedule.for_insertor(ins)) for p, st, regs in zip(points, states, regions)]
     t["merge + wrench + guarantee"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    data = schedule_to_dict(scheduled, config=str(path), options=cfg.schedule)
+    data = schedule_to_dict(scheduled, config=str(path), options=cfg.schedule.for_insertor(ins))
     wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
     render_report(data, ins, wide, name=cfg.name)
     t["report"] = time.perf_counter() - t0
@@ -69,7 +69,7 @@ def run(path):
     pipeline.projection._BLOCK_GENERATORS.clear()
     pipeline.forceconstraints._CONTACT_ROWS.clear()
     t0 = time.perf_counter()
-    schedule_along(ins, con, traj, points, build_perturbation(cfg, ins, con), options=cfg.schedule,
+    schedule_along(ins, con, traj, points, build_perturbation(cfg, ins, con), options=cfg.schedule.for_insertor(ins),
                    contacts=dict(clearance=cfg.contacts.clearance, max_size=cfg.contacts.max_size,
                                  maximise=cfg.contacts.maximise_margins, time_limit=cfg.contacts.time_limit),
                    insertor_features=fi, container_features=fc, workers=workers)

@@ -190,7 +190,7 @@ def _contact_options(args, spec) -> dict:
     return dict(clearance=spec.clearance, max_size=given(args.max_size, spec.max_size),
                 maximise=args.maximise_margins or spec.maximise_margins,
                 time_limit=given(args.time_limit, spec.time_limit),
-                symmetry=spec.symmetry and not args.no_symmetry)
+                symmetry=spec.symmetry and not args.no_symmetry, geometric_tolerance=spec.geometric_tolerance)
 
 
 def _positive_int(text: str) -> int:
@@ -303,6 +303,7 @@ def _schedule_run(config, args):
     workers = args.workers or 2 * (os.cpu_count() or 1)
     widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
     fingerprints = part_fingerprints(config)
+    options = config.schedule.for_insertor(insertor)
     report = []  # built a point at a time as the workers finish, while the others compute
     with tqdm(total=len(points), desc="critical points", unit="point", disable=args.quiet, file=sys.stderr) as bar:
         done = [0]
@@ -312,7 +313,7 @@ def _schedule_run(config, args):
                 done[0] += 1
                 bar.set_postfix(combinations=done[0], refresh=False)
                 return
-            point = schedule_to_dict([scheduled], options=config.schedule, parts=fingerprints)
+            point = schedule_to_dict([scheduled], options=options, parts=fingerprints)
             if not report:
                 from .report import Report
 
@@ -320,10 +321,10 @@ def _schedule_run(config, args):
             report[0].add(k, point["critical_points"][0])
             bar.update()
 
-        scheduled = schedule_along(insertor, container, traj, points, pert, options=config.schedule,
+        scheduled = schedule_along(insertor, container, traj, points, pert, options=options,
                                    contacts=_contact_options(args, spec), insertor_features=fi,
                                    container_features=fc, workers=workers, progress=progress)
-    data = schedule_to_dict(scheduled, config=str(config.source), options=config.schedule, parts=fingerprints)
+    data = schedule_to_dict(scheduled, config=str(config.source), options=options, parts=fingerprints)
     if not report:  # no critical points
         from .report import Report
 
@@ -336,10 +337,19 @@ def _print_schedule(config, scheduled, out) -> None:
     for p in scheduled:
         w = "none" if p.command_wrench is None else np.round(p.command_wrench, 4).tolist()
         m = p.merge
-        state = "EMPTY (conflict: combinations " + str(m["conflict"]) + ")" if p.merge["region"].empty else \
-            f"{len(m['merged'])} merged, {len(m['transient'])} transient"
+        if "covers" in m:  # the command merge
+            n = len(p.regions)
+            state = (f"{len(m['covers'])} of {n} predicted to progress" if n else "no contact state above the resolution")
+            if m.get("uncoverable"):
+                state += f", {len(m['uncoverable'])} uncoverable within the wrench bound"
+        elif p.merge["region"].empty:
+            state = f"EMPTY (conflict: combinations {m['conflict']})" if m["conflict"] else "EMPTY"
+        else:
+            state = f"{len(m['merged'])} merged, {len(m['transient'])} transient"
         print(f"  s = {p.s:.6f}: {len(p.regions)} combinations, {state}; command wrench {w} "
               f"[{p.guarantee.get('verdict')}]")
+        if p.note:
+            print(f"      {p.note}")
         if not p.states.stats.get("complete", True):
             print(f"      INCOMPLETE contact states: {p.states.stats['stopped']}")
         if p.partial is not None and p.partial["command_wrench"] is not None:

@@ -36,6 +36,9 @@ container's size, i.e. contact, for zero-clearance nominal parts.
                             #   says it is incomplete (default null: no limit)
       symmetry: true        # search one set per orbit of the problem's symmetries and map the
                             #   answers (same combinations; default true)
+      geometric_tolerance: null  # metres: a state's margin must exceed it, at its witness realised
+                            #   as a finite pose too (default 1e-6 of the container's size);
+                            #   must not exceed the clearance
 
 ``forces`` and ``schedule`` (optional): the wrench schedule (:mod:`pipeline.schedule`)::
 
@@ -43,7 +46,8 @@ container's size, i.e. contact, for zero-clearance nominal parts.
     schedule:
       reference: [0, 0, 0]        # torques about this point, insertor frame, metres
       merge: full-dimensional     # or: all
-      torque_scale: 0.01          # metres, for the command wrench's metric
+      torque_scale: null          # metres, the length of the wrench metric and of the robot's
+                                  #   admittance (default: the insertor's radius about reference)
       force_bound: 100.0          # N, bound on each commanded force component
       torque_bound: 1.0           # N m
       nominal_wrench: null        # [Fx, Fy, Fz, Mx, My, Mz]: command the closest wrench to this ...
@@ -65,7 +69,7 @@ from .parts import UNITS, Part, load_part
 from .trajectory import Pose, Trajectory, find_cavity, nominal_trajectory
 
 __all__ = ["PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
-           "contact_horizon", "build_perturbation", "part_fingerprints"]
+           "contact_horizon", "build_perturbation", "build_schedule_options", "part_fingerprints"]
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,7 @@ class ContactsSpec:
     maximise_margins: bool = False
     time_limit: float | None = None
     symmetry: bool = True
+    geometric_tolerance: float | None = None
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -231,7 +236,7 @@ def _contacts(data, file: Path) -> ContactsSpec:
     if data is None:
         return ContactsSpec()
     d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size", "maximise_margins",
-                                         "time_limit", "symmetry"})
+                                         "time_limit", "symmetry", "geometric_tolerance"})
     size = d.get("max_size", 6)
     if isinstance(size, bool) or not isinstance(size, int) or size < 1:
         raise ConfigError(f"{file}: contacts.max_size must be a positive integer; got {size!r}")
@@ -242,9 +247,14 @@ def _contacts(data, file: Path) -> ContactsSpec:
     symmetry = d.get("symmetry", True)
     if not isinstance(symmetry, bool):
         raise ConfigError(f"{file}: contacts.symmetry must be true or false; got {symmetry!r}")
-    return ContactsSpec(_number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True),
-                        _triple(d.get("translation"), "contacts.translation", file),
-                        _triple(d.get("rotation"), "contacts.rotation", file), size, maximise, limit, symmetry)
+    clearance = _number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True)
+    geometric = _number(d.get("geometric_tolerance"), "contacts.geometric_tolerance (metres)", file, nonnegative=True)
+    if geometric is not None and clearance and geometric > clearance:
+        raise ConfigError(f"{file}: contacts.geometric_tolerance ({geometric:g} m) exceeds contacts.clearance "
+                          f"({clearance:g} m): no contact state inside the cavity could be told apart")
+    return ContactsSpec(clearance, _triple(d.get("translation"), "contacts.translation", file),
+                        _triple(d.get("rotation"), "contacts.rotation", file), size, maximise, limit, symmetry,
+                        geometric)
 
 
 def _schedule(forces, sched, file: Path):
@@ -274,6 +284,7 @@ def _schedule(forces, sched, file: Path):
         kw["nominal_wrench"] = tuple(_number(v, "schedule.nominal_wrench", file) for v in w)
     if "nominal_margin" in g:
         kw["nominal_margin"] = _number(g["nominal_margin"], "schedule.nominal_margin", file, nonnegative=True)
+    kw.setdefault("torque_scale", None)  # the insertor's radius (ScheduleOptions.for_insertor)
     try:
         return ScheduleOptions(forces=params, **kw)
     except InputError as exc:
@@ -347,6 +358,12 @@ def build_perturbation(config: Config, insertor: Part, container: Part):
     radius = float(np.linalg.norm(insertor.vertices, axis=1).max())
     rotation = spec.rotation if spec.rotation is not None else (h / radius,) * 3
     return Perturbation.box(translation, rotation)
+
+
+def build_schedule_options(config: Config, insertor: Part):
+    """The configuration's schedule options with their defaults that depend on the parts filled
+    in (``torque_scale``: the insertor's radius about the reference point)."""
+    return config.schedule.for_insertor(insertor)
 
 
 def part_fingerprints(config: Config) -> dict:

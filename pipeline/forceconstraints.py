@@ -13,10 +13,14 @@ For each contact, as rows ``G f <= h``:
 3. jamming avoidance, sliding along ``m``: ``(-m cos t - n sin t) . f >= 0`` with ``tan t = mu``
    (the paper writes ``sin t = mu``; the friction cone's half-angle has ``tan t = mu``: NOTES.md).
    The reaction must lie on (or beyond) the friction cone's edge that opposes the motion, which is
-   what sliding, rather than sticking, requires. Without a sliding direction (motion along the
-   normal) there is no jamming row;
-4. optionally (``lateral_mu``), lateral slip bounds ``|l . f| <= tan(t') n . f``, ``l = n x m``:
-   two more faces of a friction pyramid, so the contact does not slip sideways.
+   what sliding, rather than sticking, requires. Without a sliding direction (a static contact)
+   there is no jamming row;
+4. the rest of the friction cone, with ``lateral_mu`` (by default ``mu``: the full cone): for a
+   sliding contact, lateral slip bounds ``|l . f| <= lateral_mu n . f``, ``l = n x m``, so that it
+   does not slip sideways; for a static contact, the square pyramid ``|a . f|, |b . f| <=
+   lateral_mu n . f`` around its normal (``a, b`` tangent), which contains its friction cone (the
+   necessary condition for sticking). ``lateral_mu = None`` leaves these rows out (the behaviour
+   before the full cone became the default: the friction across the sliding direction free).
 
 The same rows in the plane (2-D points, normals and sliding directions; wrench ``(Fx, Fy, M)``)
 come from :func:`planar_contact_force_constraints`, which reproduces the paper's section 2.
@@ -35,8 +39,8 @@ from .polyhedron import Polyhedron, check_vector
 __all__ = ["ForceParameters", "contact_force_constraints", "planar_contact_force_constraints",
            "combination_force_constraints", "constraint_labels", "CONSTRAINT_KINDS"]
 
-#: The kinds of contact force constraint, in the order :func:`contact_force_constraints` emits them.
-CONSTRAINT_KINDS = ("breaking", "excess", "jamming", "lateral", "lateral")
+#: The kinds of contact force constraint.
+CONSTRAINT_KINDS = ("breaking", "excess", "jamming", "lateral")
 
 
 @dataclass(frozen=True)
@@ -51,16 +55,21 @@ class ForceParameters:
         Bias normal force, newtons (default 1.0). ``None`` drops the breaking-contact row.
     f_max : float
         Largest normal force, newtons (default 50.0). ``None`` drops the excess-force row.
-    lateral_mu : float or None
-        Friction of the lateral slip rows; None (default) leaves them out.
+    lateral_mu : float, None or "mu"
+        Friction of the lateral slip rows (sliding contacts) and of the cone rows (static ones);
+        ``"mu"`` (the default): the same as ``mu``, the full friction cone; None leaves them out.
     """
 
     mu: float = 0.25
     f_min: float | None = 1.0
     f_max: float | None = 50.0
-    lateral_mu: float | None = None
+    lateral_mu: float | None | str = "mu"
 
     def __post_init__(self):
+        if isinstance(self.lateral_mu, str):
+            if self.lateral_mu != "mu":
+                raise InputError(f"lateral_mu must be a number, None or 'mu'; got {self.lateral_mu!r}")
+            object.__setattr__(self, "lateral_mu", self.mu)
         for name in ("mu",) if self.lateral_mu is None else ("mu", "lateral_mu"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
@@ -89,6 +98,13 @@ def _rows(n, m, lateral, params: ForceParameters):
             tl = math.atan(params.lateral_mu)
             rows += [lateral * math.cos(tl) - n * math.sin(tl), -lateral * math.cos(tl) - n * math.sin(tl)]
             rhs += [0.0, 0.0]
+    elif lateral is not None and params.lateral_mu is not None:
+        # A static contact: the square pyramid around the normal that contains its cone.
+        tl = math.atan(params.lateral_mu)
+        a, b = lateral
+        for d in (a, -a, b, -b):
+            rows.append(d * math.cos(tl) - n * math.sin(tl))
+            rhs.append(0.0)
     dim = n.shape[0]
     return (np.array(rows).reshape(-1, dim), np.array(rhs, dtype=float))
 
@@ -104,6 +120,8 @@ def _kinds(has_sliding: bool, params: ForceParameters, lateral: bool = True) -> 
         out.append("jamming")
         if lateral and params.lateral_mu is not None:
             out += ["lateral", "lateral"]
+    elif lateral and params.lateral_mu is not None:
+        out += ["lateral"] * 4
     return out
 
 
@@ -147,7 +165,8 @@ def contact_force_constraints(normal, sliding, params: ForceParameters = ForcePa
     normal : array-like, shape (3,)
         Unit normal, container into insertor.
     sliding : array-like, shape (3,), or None
-        Unit sliding direction, orthogonal to the normal; None: no jamming (or lateral) rows.
+        Unit sliding direction, orthogonal to the normal; None: a static contact (no jamming row;
+        the cone rows when ``params.lateral_mu`` is set).
     params : ForceParameters
 
     Returns
@@ -156,7 +175,11 @@ def contact_force_constraints(normal, sliding, params: ForceParameters = ForcePa
     h : ndarray, shape (k,)
     """
     n, m = _directions(normal, sliding, 3)
-    return _rows(n, m, None if m is None else np.cross(n, m), params)
+    if m is None:
+        a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        return _rows(n, None, (a, np.cross(n, a)), params)
+    return _rows(n, m, np.cross(n, m), params)
 
 
 def planar_contact_force_constraints(normal, sliding, params: ForceParameters = ForceParameters()):

@@ -26,7 +26,7 @@ import numpy as np
 
 from .errors import BackendError, InputError
 
-__all__ = ["LPResult", "solve_lp"]
+__all__ = ["LPResult", "solve_lp", "solve_qp"]
 
 
 @dataclass(frozen=True)
@@ -220,3 +220,53 @@ def _solve_highspy(c, A_ub, b_ub, A_eq, b_eq, bounds, precise: bool) -> LPResult
         return LPResult("unbounded", None, -np.inf)
     # Fall back on scipy's interface, which retries with HiGHS's other solvers.
     return solve_lp(c, A_ub, b_ub, A_eq, b_eq, bounds, backend="scipy")
+
+
+def solve_qp(hessian_diagonal, c, A_ub, b_ub, bounds=None) -> LPResult:
+    """Minimise ``0.5 x^T diag(hessian_diagonal) x + c @ x`` subject to ``A_ub @ x <= b_ub``
+    (HiGHS's QP solver; the diagonal nonnegative, so the program is convex).
+
+    Parameters
+    ----------
+    hessian_diagonal, c : array-like, shape (n,)
+    A_ub : array-like, shape (m, n)
+    b_ub : array-like, shape (m,)
+    bounds : sequence of (low, high), optional
+        Free variables by default.
+
+    Returns
+    -------
+    LPResult
+        ``value`` is the objective at the optimum.
+    """
+    highspy, h = new_highs(precise=False)
+    q = np.asarray(hessian_diagonal, dtype=float)
+    c = np.asarray(c, dtype=float)
+    A = np.atleast_2d(np.asarray(A_ub, dtype=float))
+    b = np.asarray(b_ub, dtype=float)
+    n = c.size
+    if q.shape != (n,) or np.any(q < 0) or A.shape[1] != n or b.shape != (A.shape[0],):
+        raise InputError(f"solve_qp: inconsistent shapes or a negative Hessian entry (n={n}, A {A.shape}, b {b.shape})")
+    inf = highspy.kHighsInf
+    lo = np.full(n, -inf) if bounds is None else np.array([-inf if a is None else a for a, _ in bounds], dtype=float)
+    hi = np.full(n, inf) if bounds is None else np.array([inf if z is None else z for _, z in bounds], dtype=float)
+    h.addVars(n, lo, hi)
+    h.changeColsCost(n, np.arange(n, dtype=np.int32), c)
+    m = A.shape[0]
+    if m:
+        starts = np.arange(0, n * m, n, dtype=np.int32)
+        index = np.tile(np.arange(n, dtype=np.int32), m)
+        h.addRows(m, np.full(m, -inf), b, n * m, starts, index, A.ravel())
+    nz = np.flatnonzero(q)
+    start = np.searchsorted(nz, np.arange(n + 1)).astype(np.int32)
+    h.passHessian(n, int(nz.size), highspy.HessianFormat.kTriangular, start, nz.astype(np.int32), q[nz])
+    h.run()
+    status = h.getModelStatus()
+    if status == highspy.HighsModelStatus.kInfeasible:
+        return LPResult("infeasible", None, np.inf)
+    if status == highspy.HighsModelStatus.kUnbounded:
+        return LPResult("unbounded", None, -np.inf)
+    if status != highspy.HighsModelStatus.kOptimal:
+        raise BackendError(f"HiGHS QP ended with status {status}")
+    x = np.asarray(h.getSolution().col_value, dtype=float)
+    return LPResult("optimal", x, float(0.5 * x @ (q * x) + c @ x))

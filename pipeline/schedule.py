@@ -45,12 +45,13 @@ from .statics import quasi_statics_matrix
 from .tolerances import DEFAULT, Tolerances
 
 __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledPoint", "combination_region",
-           "wrench_scaling", "unscale_region", "intersect_regions",
+           "wrench_scaling", "unscale_region", "intersect_regions", "merge_command_regions", "explain_conflict",
+           "choose_command", "select_command",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict"]
 
-SCHEMA_VERSION = "1.3"
+SCHEMA_VERSION = "2.0"
 
 
 @dataclass(frozen=True)
@@ -63,30 +64,52 @@ class ScheduleOptions:
     reference : (3,) tuple
         Point the torques are taken about, insertor frame, metres (default the origin; set it to
         the compliance centre to command wrenches there).
-    merge : {"full-dimensional", "all"}
-    torque_scale : float
-        Characteristic length l, metres, of the metric ``|F|^2 + |M|^2 / l^2`` (default 0.01).
+    merge : {"command", "full-dimensional", "all"}
+        ``"command"`` (the default): intersect the combinations' *command regions* (the wrenches
+        under which, with the robot's admittance, each state persists as predicted:
+        :mod:`pipeline.motion`). ``"full-dimensional"`` and ``"all"``: intersect their necessary
+        (projected) regions, as before (6-D ones only, or all).
+    torque_scale : float or None
+        Characteristic length l, metres, of the metric ``|F|^2 + |M|^2 / l^2`` and of the robot's
+        admittance ``diag(I, l^2 I)`` about the reference point (default 0.01; None: the
+        insertor's radius about the reference point, :meth:`for_insertor`, what configurations
+        get when they do not set it). A length well below the insertor's size makes rotations
+        cheap to the admittance, and friction at a contact far from the reference point then
+        turns the insertor away from the contact (friction pulling a contact apart).
     force_bound, torque_bound : float
         The commanded wrench stays within ``|F_i| <= force_bound`` (N) and ``|M_i| <=
         torque_bound`` (N m); defaults 100 N and 1 N m.
     point_merge : float
         Contact points of one combination closer than this (metres, default 1e-6) are one point.
     nominal_wrench : (6,) tuple or None
-        When given, the command wrench is the one closest to it (L1 distance in the scaled
-        coordinates ``(F, M / l)``) among the wrenches at least ``nominal_margin`` (same metric,
-        Euclidean) inside the region, instead of the Chebyshev centre.
+        When given, the command wrench is the one closest to it (Euclidean in the scaled
+        coordinates ``(F, M / l)``) among the wrenches at least ``margin`` inside the region.
+    nominal_force : float or None
+        Newtons: the command closest to a push of this size along the insertion direction (no
+        torque about the reference point); ignored when ``nominal_wrench`` is given.
+    margin : float or None
+        Newtons, in ``(F, M / l)``: how far inside the merged region the command stays (its
+        robustness); None: ``max(1 N, 0.05 f_max)``. When the region is thinner, half its
+        inscribed radius, and the schedule says so.
+    slip_angle : float
+        Radians (default 10 degrees): how far a sliding contact's velocity may turn from its
+        sliding direction in a command region.
     nominal_margin : float
+        Kept for configurations written before ``margin``: used as the margin when given.
     """
 
     forces: ForceParameters = ForceParameters()
     reference: tuple = (0.0, 0.0, 0.0)
-    merge: str = "full-dimensional"
-    torque_scale: float = 0.01
+    merge: str = "command"
+    torque_scale: float | None = 0.01
     force_bound: float = 100.0
     torque_bound: float = 1.0
     point_merge: float = 1e-6
     nominal_wrench: tuple | None = None
     nominal_margin: float = 0.0
+    nominal_force: float | None = None
+    margin: float | None = None
+    slip_angle: float = float(np.radians(10.0))
 
     def __post_init__(self):
         if self.nominal_wrench is not None:
@@ -95,18 +118,50 @@ class ScheduleOptions:
         if not (isinstance(self.nominal_margin, (int, float)) and np.isfinite(self.nominal_margin)
                 and self.nominal_margin >= 0):
             raise InputError(f"nominal_margin must be a nonnegative number; got {self.nominal_margin!r}")
-        if self.merge not in ("full-dimensional", "all"):
-            raise InputError(f"merge must be 'full-dimensional' or 'all'; got {self.merge!r}")
+        if self.merge not in ("command", "full-dimensional", "all"):
+            raise InputError(f"merge must be 'command', 'full-dimensional' or 'all'; got {self.merge!r}")
+        for name in ("nominal_force", "margin"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise InputError(f"{name} must be a nonnegative number of newtons or None; got {v!r}")
+        if not (isinstance(self.slip_angle, (int, float)) and 0 < self.slip_angle < np.pi / 2):
+            raise InputError(f"slip_angle must be between 0 and pi/2 radians; got {self.slip_angle!r}")
+        f = self.forces
+        if self.nominal_force is not None and f.f_max is not None and self.nominal_force > 6 * f.f_max:
+            raise InputError(f"nominal_force ({self.nominal_force} N) is more than six contacts at f_max "
+                             f"({f.f_max} N) can carry")
         for name in ("torque_scale", "force_bound", "torque_bound"):
             v = getattr(self, name)
+            if v is None and name == "torque_scale":
+                continue
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be a positive number; got {v!r}")
         object.__setattr__(self, "reference", tuple(check_vector(self.reference, "reference", size=3).tolist()))
 
+    def for_insertor(self, insertor) -> "ScheduleOptions":
+        """These options with ``torque_scale`` resolved: when None, the insertor's radius about
+        the reference point (the largest distance of a vertex from it, metres)."""
+        if self.torque_scale is not None:
+            return self
+        from dataclasses import replace
+
+        radius = float(np.linalg.norm(insertor.vertices - np.asarray(self.reference), axis=1).max())
+        return replace(self, torque_scale=radius)
+
+    @property
+    def robustness(self) -> float:
+        """The command's margin inside the merged region, newtons in ``(F, M / l)``."""
+        if self.margin is not None:
+            return float(self.margin)
+        if self.nominal_margin:
+            return float(self.nominal_margin)
+        return max(1.0, 0.05 * (self.forces.f_max or 20.0))
+
 
 @dataclass(frozen=True, eq=False)
 class CombinationRegion:
-    """One combination's contact data (insertor frame) and its wrench region."""
+    """One combination's contact data (insertor frame), its necessary region (the projection of
+    its contact force constraints), its compatible motion and its command region."""
 
     index: int
     points: np.ndarray
@@ -115,6 +170,9 @@ class CombinationRegion:
     constraints: Polyhedron
     A: np.ndarray
     region: Polyhedron
+    motion: object = None
+    command: Polyhedron | None = None
+    command_labels: tuple = ()
 
     @property
     def dim(self) -> int:
@@ -123,15 +181,18 @@ class CombinationRegion:
 
 
 def combination_region(points, normals, slidings, options: ScheduleOptions = ScheduleOptions(), index: int = 0,
-                       tol: Tolerances = DEFAULT) -> CombinationRegion:
-    """Project one combination's contact force constraints into wrench space.
+                       tol: Tolerances = DEFAULT, motion=None) -> CombinationRegion:
+    """Project one combination's contact force constraints into wrench space, and, given its
+    compatible motion, its command region (:func:`pipeline.motion.command_region`).
 
     Parameters
     ----------
     points, normals : array-like, shape (n, 3)
         Contact points and normals (container into insertor), insertor frame.
     slidings : sequence of (3,) or None
-        Sliding directions (None: no jamming rows for that contact).
+        Sliding directions (None: a static contact, no jamming row).
+    motion : pipeline.motion.StateMotion, optional
+        The state's compatible motion (its ``slidings`` should be the ones given).
 
     Returns
     -------
@@ -143,8 +204,17 @@ def combination_region(points, normals, slidings, options: ScheduleOptions = Sch
     # the engine's absolute tolerances then leave loose facets (seen on the square peg).
     S = wrench_scaling(options)
     scaled = project(P, S[:, None] * A, method="auto", tol=tol).region
-    return CombinationRegion(index, points, np.asarray(normals, dtype=float), tuple(slidings), P, A,
-                             unscale_region(scaled, S))
+    normals = np.asarray(normals, dtype=float)
+    command, labels = None, ()
+    if motion is not None:
+        from .motion import command_region as _command_region
+
+        f = options.forces
+        command, labels = _command_region(points, normals, slidings, options.reference, options.torque_scale,
+                                          mu=f.mu, f_min=f.f_min, f_max=f.f_max, slip_angle=options.slip_angle,
+                                          twist=motion.twist, scaling=S)
+    return CombinationRegion(index, points, normals, tuple(slidings), P, A, unscale_region(scaled, S), motion,
+                             command, tuple(labels))
 
 
 def _contact_data(points, normals, slidings, options: ScheduleOptions):
@@ -199,14 +269,27 @@ def image_region(source: CombinationRegion, points, normals, slidings, Q, order,
             return None
     W = np.zeros((6, 6))
     W[:3, :3], W[3:, 3:] = Q, np.linalg.det(Q) * Q
-    r = source.region
-    region = Polyhedron.empty_set(6) if r.empty else Polyhedron.trusted(r.normals @ W.T, r.offsets, r.eq_normals @ W.T,
-                                                                       r.eq_offsets)
-    return CombinationRegion(index, points, normals, tuple(slidings), P, A, region)
+
+    def mapped(r):
+        if r is None:
+            return None
+        return Polyhedron.empty_set(6) if r.empty else Polyhedron.trusted(r.normals @ W.T, r.offsets,
+                                                                          r.eq_normals @ W.T, r.eq_offsets)
+
+    motion = source.motion
+    if motion is not None:
+        from .motion import StateMotion
+
+        motion = StateMotion(W @ motion.twist, motion.progress, motion.mode, tuple(slidings))
+    labels = tuple((-1 if j < 0 else int(order[j]), kind) for j, kind in source.command_labels)
+    return CombinationRegion(index, points, normals, tuple(slidings), P, A, mapped(source.region), motion,
+                             mapped(source.command), labels)
 
 
 def wrench_scaling(options: ScheduleOptions) -> np.ndarray:
     """``s``, shape (6,): dimensionless wrench ``s * w`` = (F, M / torque_scale)."""
+    if options.torque_scale is None:
+        raise InputError("torque_scale is not resolved: call ScheduleOptions.for_insertor(insertor) first")
     return np.r_[1.0, 1.0, 1.0, [1.0 / options.torque_scale] * 3]
 
 
@@ -447,6 +530,18 @@ class ScheduledPoint:
     radius: float
     guarantee: dict = field(default_factory=dict)
     partial: dict | None = None
+    note: str | None = None
+
+
+def _nominal_twist(states, options: ScheduleOptions) -> np.ndarray:
+    """The trajectory's twist at the critical point as the motion of the reference point, in the
+    insertor frame ``[v, w]`` (per unit s)."""
+    R, t = states.pose.rotation, states.twist
+    if t is None:
+        raise InputError("the contact states carry no nominal twist (ContactStates.twist)")
+    t = np.asarray(t, dtype=float)
+    v = t[:3] + np.cross(t[3:], R @ np.asarray(options.reference, dtype=float))
+    return np.r_[R.T @ v, R.T @ t[3:]]
 
 
 def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), progress=None,
@@ -454,14 +549,25 @@ def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), pr
     """:func:`combination_region` for every combination of one critical point's contact states
     (:class:`pipeline.contacts.ContactStates`). ``progress``: called once per combination.
 
+    Each combination's contacts slide along the motion its contacts permit
+    (:func:`pipeline.motion.state_motion`: the nominal twist projected onto the twists that keep
+    them all closed), or are static; a state that permits no insertion is a seating state.
+
     A combination that the enumeration mapped from another by a symmetry (``image``) gets that
     one's region mapped (:func:`image_region`) when its contact data map too; otherwise, and
     for the others, the region is projected."""
+    from .motion import state_motion
+
     regions, by_contacts = [], {}
     R = states.pose.rotation
+    nominal = _nominal_twist(states, options)
     for k, combo in enumerate(states.combinations):
         cs = states.contacts_of(combo)
-        data = ([c.point_insertor for c in cs], [c.normal_insertor for c in cs], [c.sliding_direction for c in cs])
+        points = [c.point_insertor for c in cs]
+        normals = [c.normal_insertor for c in cs]
+        motion = state_motion(_snap(np.asarray(points, dtype=float).reshape(-1, 3), options.point_merge), normals,
+                              nominal, options.reference, options.torque_scale)
+        data = (points, normals, list(motion.slidings))
         region = None
         if combo.image is not None and combo.image[0] in by_contacts:
             members, sym = combo.image
@@ -469,7 +575,7 @@ def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), pr
             order = [position[int(sym.permutation[j])] for j in members]
             region = image_region(by_contacts[members], *data, R.T @ sym.matrix @ R, order, options, index=k)
         if region is None:
-            region = combination_region(*data, options, index=k, tol=tol)
+            region = combination_region(*data, options, index=k, tol=tol, motion=motion)
         regions.append(region)
         by_contacts[combo.contacts] = region
         if progress is not None:
@@ -481,18 +587,295 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
                      tol: Tolerances = DEFAULT) -> ScheduledPoint:
     """Merge, command wrench and guarantee from a critical point's combination regions.
 
-    No command wrench is recommended when nothing is merged (no combinations, or only transient
-    ones under the "full-dimensional" policy): the merged region would be all of R^6 and its
-    centre, the zero wrench, would say nothing about any contact state."""
+    With ``merge="command"`` (the default) the combinations' command regions are intersected
+    (:func:`merge_command_regions`), the command wrench is the smallest one at least the
+    schedule's margin inside (:func:`choose_command`), and when the states conflict it covers as
+    many as one wrench can, saying which it leaves out and why. Otherwise the necessary regions
+    are merged as before: no command wrench is recommended when nothing is merged (no
+    combinations, or only transient ones under "full-dimensional"), and a partial one when they
+    conflict."""
+    missing = incompleteness(getattr(states, "stats", {}))
+    if options.merge == "command":
+        merge = merge_command_regions(regions, options, tol)
+        wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol)
+        # "merged": the states whose command regions the merged region intersects; "covers": the
+        # states the chosen command is predicted to move on (or hold), whichever candidate it was.
+        merge["covers"] = [r.index for r in regions if wrench is not None and outcomes[r.index].ok]
+        merge["uncovered"] = [r.index for r in regions if r.index not in set(merge["covers"])]
+        if wrench is not None and regions:
+            merge["outcomes"] = {r.index: outcomes[r.index].to_dict() for r in regions}
+        return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
+                              qualify_guarantee(model_guarantee(wrench, regions, merge, tol), missing), None, note)
     merge = merge_regions(regions, options.merge, tol, scaling=wrench_scaling(options))
     wrench, radius = command_wrench(merge["region"], options, tol) if merge["merged"] else (None, 0.0)
     merged = [r for r in regions if r.index in set(merge["merged"])]
-    missing = incompleteness(getattr(states, "stats", {}))
     partial = partial_command(merged, merge, options, tol)
     if partial is not None:
         partial["guarantee"] = qualify_guarantee(partial["guarantee"], missing)
     return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
                           qualify_guarantee(guarantee(wrench, merged, options, tol), missing), partial)
+
+
+def merge_command_regions(regions, options: ScheduleOptions = ScheduleOptions(), tol: Tolerances = DEFAULT,
+                          weights: dict | None = None) -> dict:
+    """Intersect the combinations' command regions inside the wrench bound.
+
+    A combination whose command region does not meet the bound cannot be held by any wrench
+    the robot may command (``uncoverable``). The others are taken in order of ``weights``
+    (combination index -> weight, larger first; default all equal, in the given order), each
+    kept while the kept ones' regions and the bound still intersect: when they all do, the
+    command covers every anticipated state; otherwise it covers those kept, and the first one
+    left out conflicts with them: a smallest conflicting set (deletion filter) and the
+    constraints that clash (:func:`explain_conflict`) are reported.
+
+    Returns
+    -------
+    dict
+        ``region`` (Polyhedron, physical units: the kept regions and the bound; empty when
+        nothing is kept), ``merged`` (the covered indices), ``uncovered``, ``uncoverable``,
+        ``conflict`` (indices or None), ``explanation`` (list of dict, or None), ``consistent``
+        (= ``merged``) and ``transient`` (empty: every command region is 6-dimensional).
+    """
+    s = wrench_scaling(options)
+    bound = unscale_region(_bound(options), 1.0 / s)
+    local = {r.index: unscale_region(r.command, 1.0 / s) for r in regions if r.command is not None}
+    coverable, uncoverable = [], []
+    for r in regions:
+        if r.index in local and not local[r.index].empty and intersect_regions([local[r.index], bound]).witness(tol) is not None:
+            coverable.append(r)
+        else:
+            uncoverable.append(r.index)
+    w = weights or {}
+    order = sorted(coverable, key=lambda r: -w.get(r.index, 1.0))
+    kept, first = _greedy_consistent(order, local, tol, within=bound)
+    out = {"merged": [r.index for r in kept], "uncovered": [r.index for r in coverable if r not in kept],
+           "uncoverable": uncoverable, "conflict": None, "explanation": None, "transient": []}
+    out["consistent"] = list(out["merged"])
+    if kept:
+        # The rows stacked (no redundancy programs: on the nearly degenerate stacks of many
+        # states they took minutes); the set is the same. What each row asks is kept beside it,
+        # for the command's margin (force rows) and the explanations.
+        stacked = intersect_regions([local[r.index] for r in kept] + [bound])
+        kinds = [kind for r in kept for _, kind in r.command_labels] + ["bound"] * bound.normals.shape[0]
+        out["region"] = unscale_region(stacked, s)
+        out["row_kinds"] = kinds if len(kinds) == stacked.normals.shape[0] else None
+    else:
+        out["region"] = Polyhedron.empty_set(6)
+        out["row_kinds"] = None
+    if first is not None:
+        conflict = list(first)
+        for r in first[:-1]:
+            rest = [q for q in conflict if q is not r]
+            if intersect_regions([local[q.index] for q in rest] + [bound]).is_empty(tol):
+                conflict = rest
+        out["conflict"] = [r.index for r in conflict]
+        out["explanation"] = explain_conflict(conflict, local, bound)
+    return out
+
+
+def _deduplicated(region: Polyhedron) -> Polyhedron:
+    """The same set without repeated rows (rows unit; equal to 1e-12)."""
+    if region.empty or region.normals.shape[0] < 2:
+        return region
+    key = np.round(np.hstack([region.normals, region.offsets[:, None]]), 12)
+    _, first = np.unique(key, axis=0, return_index=True)
+    first = np.sort(first)
+    return Polyhedron.trusted(region.normals[first], region.offsets[first], region.eq_normals, region.eq_offsets)
+
+
+def explain_conflict(conflict, local: dict, bound: Polyhedron) -> list:
+    """The constraints that clash in a conflicting set of command regions: the rows with a
+    positive multiplier in the program that finds the smallest uniform violation of all of
+    them (within the bound). Returns a list of ``{"combination", "contact", "kind",
+    "mode"}`` (contact -1 and kind "backwards" for the rows on the motion itself)."""
+    from .lp import solve_lp
+
+    rows, rhs, owner = [], [], []
+    for r in conflict:
+        reg = local[r.index]
+        rows.append(reg.normals)
+        rhs.append(reg.offsets)
+        owner += [(r.index, k) for k in range(reg.normals.shape[0])]
+    N, d = np.vstack(rows), np.concatenate(rhs)
+    m = N.shape[0]
+    A = np.vstack([np.hstack([N, -np.ones((m, 1))]), np.hstack([bound.normals, np.zeros((bound.normals.shape[0], 1))])])
+    b = np.concatenate([d, bound.offsets])
+    res = solve_lp(np.r_[np.zeros(6), 1.0], A, b, backend="scipy")
+    if not res.optimal or res.ineq_duals is None:
+        return []
+    y = np.abs(res.ineq_duals[:m])
+    out, seen = [], set()
+    labels = {r.index: r.command_labels for r in conflict}
+    modes = {r.index: (r.motion.mode if r.motion is not None else None) for r in conflict}
+    for i in np.flatnonzero(y > 1e-9 * max(1.0, float(y.max()))):
+        idx, k = owner[i]
+        lab = labels[idx][k] if k < len(labels[idx]) else (-1, "?")
+        key = (idx, lab)
+        if key not in seen:
+            seen.add(key)
+            out.append({"combination": int(idx), "contact": int(lab[0]), "kind": lab[1], "mode": modes[idx]})
+    return out
+
+
+def select_command(states, regions, merge: dict, options: ScheduleOptions = ScheduleOptions(),
+                   tol: Tolerances = DEFAULT):
+    """The command wrench of a critical point under the ``"command"`` merge.
+
+    Candidates: the smallest wrench with the schedule's margin inside the merged command
+    region (every state it covers held as it is), the same inside each seating state's command
+    region and the largest states', and plain pushes along the insertion direction (2, 5, 10
+    and 20 N, or ``nominal_force``). Each is judged on every anticipated state by the admittance
+    model, contacts allowed to release (:class:`pipeline.motion.StatePredictor`); the candidate
+    under which most states progress (seating ones: are held) within ``f_max`` is chosen; among
+    equals, the one whose worst covered prediction is furthest from failing (up to the
+    schedule's margin: :attr:`pipeline.motion.Outcome.margin`), then the smallest. The
+    robustness returned is that worst margin.
+
+    Returns
+    -------
+    (wrench (6,) or None, robustness (N), note or None, dict of combination index -> Outcome)
+    """
+    from .motion import StatePredictor
+
+    nominal = _nominal_twist(states, options)
+    if not regions:
+        # Nothing distinct to hold or to steer: the insertor passes this point touching no
+        # contact state the model resolves (all are degenerate, or none is reachable).
+        v = nominal[:3] / np.linalg.norm(nominal[:3]) if np.linalg.norm(nominal[:3]) > 0 else np.zeros(3)
+        force = options.nominal_force or 10.0
+        return (np.r_[force * v, np.zeros(3)], 0.0,
+                f"no contact state above the resolution here: a plain push of {force:g} N along the insertion", {})
+    f = options.forces
+    predictor = StatePredictor(nominal, options.reference, options.torque_scale, mu=f.mu, f_min=f.f_min,
+                               f_max=f.f_max, slip_angle=options.slip_angle)
+    data = {}
+    for r, combo in zip(regions, states.combinations):
+        cs = states.contacts_of(combo)
+        data[r.index] = (combo.contacts, [c.point_insertor for c in cs], [c.normal_insertor for c in cs])
+    candidates = []  # (wrench, robustness, note, preference)
+    if merge["merged"] and not merge["region"].empty:
+        w, rob, note = choose_command(merge["region"], options, nominal, tol, merge.get("row_kinds"))
+        if w is not None:
+            candidates.append((w, rob, note, 0))
+    s = wrench_scaling(options)
+    bound = unscale_region(_bound(options), 1.0 / s)
+    ranked = sorted((r for r in regions if r.command is not None and not r.command.empty),
+                    key=lambda r: (r.motion.mode != "seating", -len(r.points), r.index))
+    for r in ranked[:12]:
+        region = unscale_region(intersect_regions([unscale_region(r.command, 1.0 / s), bound]), s)
+        if region.empty:
+            continue
+        kinds = [kind for _, kind in r.command_labels] + ["bound"] * bound.normals.shape[0]
+        w, rob, note = choose_command(region, options, nominal, tol, kinds)
+        if w is not None:
+            candidates.append((w, 0.0, None, 1))
+    v = nominal[:3] / np.linalg.norm(nominal[:3]) if np.linalg.norm(nominal[:3]) > 0 else np.zeros(3)
+    forces = [options.nominal_force] if options.nominal_force else [1.0, 2.0, 5.0, 10.0, 20.0, 40.0]
+    for force in forces:
+        candidates.append((np.r_[force * v, np.zeros(3)], 0.0, None, 2))
+    best = None
+    want = options.robustness
+    for w, rob, note, pref in candidates:
+        outcomes = {i: predictor.outcome(*data[i], w) for i in data}
+        covered = [o for o in outcomes.values() if o.ok]
+        worst = min((o.margin for o in covered), default=0.0)
+        # Most states covered; then a prediction at least the margin away from failing in each of
+        # them (up to the margin asked); then the smallest wrench.
+        key = (-len(covered), -min(worst, want), float(np.linalg.norm(s * w)), pref)
+        if best is None or key < best[0]:
+            best = (key, w, min(worst, rob) if pref == 0 else worst, note, outcomes)
+    _, w, rob, note, outcomes = best
+    if not any(o.ok for o in outcomes.values()):
+        return None, 0.0, "no candidate wrench makes any anticipated state progress (or hold) within f_max", outcomes
+    return w, rob, note, outcomes
+
+
+MARGIN_KINDS = ("breaking", "excess", "sticking", "sliding")
+"""The rows of a command region that the command keeps its margin from (forces, and sliding
+forward); the others (the slip angle, not moving backwards, the wrench bound) bound where the
+model holds, and the command may come as close to them as it needs."""
+
+
+def choose_command(region: Polyhedron, options: ScheduleOptions, nominal_twist=None, tol: Tolerances = DEFAULT,
+                   row_kinds=None):
+    """The command wrench inside ``region`` (physical units, the bound included): the smallest
+    one (Euclidean in ``(F, M / l)``) at least ``options.robustness`` inside every facet whose
+    kind (``row_kinds``, one per inequality row; default all) is in :data:`MARGIN_KINDS`, or,
+    with ``options.nominal_wrench`` or ``options.nominal_force`` (along the direction of
+    ``nominal_twist``'s translation, insertor frame), the closest one to it.
+
+    Returns
+    -------
+    (wrench (6,) or None, margin (N), note or None)
+        The margin achieved; when the region is thinner than the asked margin, half its
+        inscribed radius, and a note saying so.
+    """
+    from .lp import solve_lp, solve_qp
+
+    if region.empty:
+        return None, 0.0, "the merged region is empty"
+    s = wrench_scaling(options)
+    loc = unscale_region(region, 1.0 / s)
+    N, d = loc.normals, loc.offsets
+    E, e = loc.eq_normals, loc.eq_offsets
+    if E.shape[0]:
+        N = np.vstack([N, E, -E])
+        d = np.concatenate([d, e, -e])
+        norms = np.linalg.norm(N, axis=1)
+        N, d = N / norms[:, None], d / norms
+    u0 = np.zeros(6)
+    if options.nominal_wrench is not None:
+        u0 = s * np.asarray(options.nominal_wrench, dtype=float)
+    elif options.nominal_force is not None and nominal_twist is not None:
+        v = np.asarray(nominal_twist, dtype=float)[:3]
+        if np.linalg.norm(v) > 0:
+            u0 = np.r_[options.nominal_force * v / np.linalg.norm(v), np.zeros(3)]
+    want = options.robustness
+    note = None
+    ineq = N.shape[0] - 2 * E.shape[0]
+    keep = np.ones(ineq) if row_kinds is None or len(row_kinds) != ineq else \
+        np.array([1.0 if k in MARGIN_KINDS else 0.0 for k in row_kinds])
+    which = np.concatenate([keep, np.zeros(2 * E.shape[0])])
+    res = solve_qp(np.full(6, 2.0), -2.0 * u0, N, d - want * which)
+    if not res.optimal:
+        # Thinner than the margin: half the largest margin that fits instead.
+        A = np.hstack([N, which[:, None]])
+        lp = solve_lp(np.r_[np.zeros(6), -1.0], A, d, bounds=[(None, None)] * 6 + [(0.0, None)])
+        radius = float(lp.x[6]) if lp.optimal else 0.0
+        want = 0.5 * radius
+        note = (f"the merged region is thinner than the margin asked ({options.robustness:.3g} N): the command is "
+                f"{want:.3g} N inside it, half the largest margin that fits")
+        res = solve_qp(np.full(6, 2.0), -2.0 * u0, N, d - want * which)
+        if not res.optimal:
+            return None, 0.0, "no wrench inside the merged region was found"
+    return res.x / s, float(want), note
+
+
+def model_guarantee(wrench, regions, merge: dict, tol: Tolerances = DEFAULT) -> dict:
+    """What the command of the ``"command"`` merge promises, per combination: ``predicted`` when
+    the admittance model has the state progress (or hold) within ``f_max`` under it, with the
+    contacts it keeps closed; ``not covered`` with the reason otherwise; and whether the
+    wrench satisfies the paper's necessary conditions (it lies in the combination's projected
+    region, for the contacts kept: ``necessary``). The point's verdict: ``predicted`` when
+    every anticipated state is, ``partly predicted`` when some are, ``none`` without a wrench.
+    A prediction is of the model, not a proof about the physical parts: ``pipeline simulate``
+    checks it."""
+    if wrench is None:
+        return {"verdict": "none", "model": "admittance", "combinations": []}
+    outcomes = merge.get("outcomes", {})
+    per = []
+    for r in regions:
+        o = outcomes.get(r.index)
+        ok = o is not None and o["ok"]
+        inside = bool(r.region.holds_at(np.asarray(wrench, dtype=float), tol)) if not r.region.empty else False
+        per.append({"index": r.index, "verdict": "predicted" if ok else "not covered",
+                    "reason": None if o is None else o["reason"], "necessary": inside})
+    n_ok = sum(p["verdict"] == "predicted" for p in per)
+    if not per:
+        verdict = "no anticipated state"
+    else:
+        verdict = "predicted" if n_ok == len(per) else ("partly predicted" if n_ok else "none")
+    return {"verdict": verdict, "model": "admittance", "combinations": per}
 
 
 def incompleteness(stats: dict) -> str | None:
@@ -517,6 +900,8 @@ def qualify_guarantee(report: dict, missing: str | None) -> dict:
     out = dict(report, incomplete=missing)
     if missing and out["verdict"] == "guaranteed":
         out["verdict"] = "necessary only"
+    if missing and out["verdict"] == "predicted":
+        out["verdict"] = "partly predicted"  # states may be missing: their outcome is unknown
     return out
 
 
@@ -604,6 +989,7 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
         raise InputError(f"workers must be a positive integer; got {workers!r}")
     fi = insertor_features or extract_features(insertor)
     fc = container_features or extract_features(container)
+    options = options.for_insertor(insertor)
     job = dict(insertor=insertor, container=container, trajectory=trajectory, points=list(points),
                perturbation=perturbation, options=options, contacts=dict(contacts or {}), fi=fi, fc=fc, tol=tol)
     workers = min(workers, len(job["points"]))
@@ -681,26 +1067,50 @@ def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = Sch
         "options": {"mu": options.forces.mu, "f_min": options.forces.f_min, "f_max": options.forces.f_max,
                     "lateral_mu": options.forces.lateral_mu, "merge": options.merge,
                     "torque_scale": options.torque_scale, "force_bound": options.force_bound,
-                    "torque_bound": options.torque_bound},
+                    "torque_bound": options.torque_bound, "margin": options.robustness,
+                    "nominal_force": options.nominal_force, "nominal_wrench": options.nominal_wrench,
+                    "slip_angle": options.slip_angle},
         "critical_points": [],
     }
     for p in points:
         combos = []
         for r, combo in zip(p.regions, p.states.combinations):
             cs = p.states.contacts_of(combo)
-            combos.append({"index": r.index, "type": p.states.signature(combo),
-                           "contacts": [c.to_dict() for c in cs], "witness": combo.witness.tolist(),
-                           "margin": combo.margin, "dim": r.dim, "region": r.region.to_dict()})
+            contacts = []
+            for c, m in zip(cs, r.slidings):
+                d = c.to_dict()
+                d["sliding_direction"] = None if m is None else np.asarray(m, dtype=float).tolist()
+                contacts.append(d)
+            entry = {"index": r.index, "type": p.states.signature(combo), "contacts": contacts,
+                     "witness": combo.witness.tolist(), "margin": combo.margin,
+                     "exact_margin": getattr(combo, "exact_margin", None), "dim": r.dim, "region": r.region.to_dict()}
+            if r.motion is not None:
+                entry.update(mode=r.motion.mode, motion=r.motion.to_dict(),
+                             command_region=None if r.command is None else r.command.to_dict(),
+                             command_labels=[list(x) for x in r.command_labels])
+            outcome = p.merge.get("outcomes", {}).get(r.index)
+            if outcome is not None:
+                entry["command_outcome"] = outcome
+            combos.append(entry)
         m = p.merge
+        stats = p.states.stats
         out["critical_points"].append({
             "s": p.s, "pose": p.pose.to_dict(), "event": p.event,
             "twist": None if p.states.twist is None else np.asarray(p.states.twist).tolist(),
-            "perturbation": p.states.perturbation.to_dict(), "combinations": combos,
-            "merged": m["merged"], "transient": m["transient"], "conflict": m["conflict"],
-            "consistent": m["consistent"], "region": m["region"].to_dict(),
+            "perturbation": p.states.perturbation.to_dict(),
+            "resolution": {"resolution": stats.get("resolution"), "linearisation_error": stats.get("linearisation_error"),
+                           "geometric_tolerance": stats.get("geometric_tolerance")},
+            "degenerate": {"count": stats.get("degenerate", 0), "unrealised": len(stats.get("unrealised", [])),
+                           "sets": stats.get("degenerate_sets", [])[:50], "unrealised_sets": stats.get("unrealised", [])[:50]},
+            "combinations": combos,
+            "merged": m["merged"], "covers": m.get("covers", m["merged"]), "uncovered": m.get("uncovered", []),
+            "uncoverable": m.get("uncoverable", []), "transient": m["transient"], "conflict": m["conflict"],
+            "explanation": m.get("explanation"), "consistent": m["consistent"], "region": m["region"].to_dict(),
             "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),
-            "robustness": p.radius, "guarantee": p.guarantee, "partial": _partial_dict(p.partial),
-            "contact_stats": {k: v for k, v in p.states.stats.items() if k != "undecided_sets"},
+            "command_note": p.note, "robustness": p.radius, "guarantee": p.guarantee,
+            "partial": _partial_dict(p.partial),
+            "contact_stats": {k: v for k, v in stats.items() if k not in ("undecided_sets", "degenerate_sets",
+                                                                          "unrealised")},
             "reason": p.states.reason,
         })
     return out

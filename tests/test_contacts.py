@@ -18,6 +18,7 @@ from pipeline.parts import extract_features
 from pipeline.tolerances import DEFAULT
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+RAW = dict(geometric_tolerance=0.0, verify=False)  # the enumeration alone, at the round-off floor
 
 
 def _setup(name, clearance=None):
@@ -35,10 +36,13 @@ def _setup(name, clearance=None):
 
 @pytest.fixture(scope="module")
 def square():
-    """The paper's square peg at a tenth of the configured bounds (second-order error << clearance)."""
+    """The paper's square peg at a tenth of the configured bounds, enumerated at the round-off
+    floor (no geometric tolerance, witnesses not verified): the search's own semantics, which
+    these tests check; the resolution has tests of its own."""
     cfg, ins, con, wide, fi, fw, traj, cps = _setup("square_peg.yaml", clearance=1e-7)
     pert = Perturbation.box(1e-5, 2e-3)
-    states = [contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw) for cp in cps]
+    states = [contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw,
+                             **RAW) for cp in cps]
     return dict(ins=ins, con=con, wide=wide, fi=fi, fw=fw, traj=traj, cps=cps, pert=pert, states=states)
 
 
@@ -144,7 +148,8 @@ def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
     pert = build_perturbation(cfg, ins, con)
     checked = 0
     for cp in cps:
-        st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=symmetry)
+        st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=symmetry,
+                            **RAW)
         for combo in st.combinations:
             clear, bound, pose = _realises(ins, wide, fw, cp.pose, combo.witness)
             assert clear, st.signature(combo)
@@ -165,7 +170,7 @@ def test_factory_witnesses_realise_with_the_pairs_the_box_can_reach():
     cfg, ins, con, wide, fi, fw, traj, cps = _setup("factory_round.yaml")
     pert = build_perturbation(cfg, ins, con)
     cp = cps[1]
-    st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, max_size=1,
+    st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, max_size=1, **RAW,
                         time_limit=5.0)
     assert st.stats["guards"] > 5 * len(st.candidates) // 2  # the reachable pairs are there
     for combo in st.combinations:
@@ -253,7 +258,7 @@ def test_combinations_are_invariant_under_the_parts_symmetry(config, order, kept
     h = contact_horizon(cfg, con)
     pert = Perturbation.box(1e-5 if h < 1e-6 else h, 2e-3)
     # Without the symmetry reduction, which would make the answer symmetric by construction.
-    st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=False)
+    st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, symmetry=False, **RAW)
     assert st.combinations and st.stats["searched"] == st.stats["examined"]
     origin = cp.pose.translation * (np.arange(3) != axis_index)  # on the insertion axis
     found = _combos(st, [c.contacts for c in st.combinations], origin)
@@ -280,7 +285,7 @@ def test_symmetry_reduction_finds_the_same_combinations_with_valid_witnesses(con
     from pipeline.config import build_perturbation
 
     pert = build_perturbation(cfg, ins, con)
-    st = contact_states(ins, wide, cps[0], traj, pert, insertor_features=fi, container_features=fw, max_size=3)
+    st = contact_states(ins, wide, cps[0], traj, pert, insertor_features=fi, container_features=fw, max_size=3, **RAW)
     guards = _guards(ins, wide, cps[0], traj, pert, fi, fw)
     plain, plain_stats = enumerate_combinations(st.candidates, pert, max_size=3, symmetry=False, guards=guards)
     assert st.stats["symmetries"] == kept and st.stats["searched"] < st.stats["examined"] / 2
@@ -513,8 +518,12 @@ def test_contact_states_along_and_cli(tmp_path, capsys):
 
     data = json.loads(capsys.readouterr().out)
     assert len(data["critical_points"]) == 3
-    first = data["critical_points"][0]
+    # At the entry every state of these bounds is below the resolution (the base lies in the
+    # rim's plane): reported as degenerate; the seated point has states.
+    assert data["critical_points"][0]["stats"]["degenerate"] > 0
+    first = data["critical_points"][2]
     assert first["combinations"] and all(len(c["contacts"]) <= 2 for c in first["combinations"])
+    assert all(c["margin"] > first["stats"]["geometric_tolerance"] for c in first["combinations"])
     assert {"witness", "margin", "contacts", "type"} <= set(first["combinations"][0])
     assert {"type", "point", "normal", "sliding_direction"} <= set(first["combinations"][0]["contacts"][0])
     bad = tmp_path / "bad.yaml"

@@ -13,7 +13,7 @@ from pipeline.projection import project
 from pipeline.statics import planar_quasi_statics_matrix
 from pipeline.testing import assert_same_region
 
-JAMMING_ONLY = dict(f_min=None, f_max=None)
+JAMMING_ONLY = dict(f_min=None, f_max=None, lateral_mu=None)
 
 
 def _canonical_rows(P):
@@ -25,7 +25,7 @@ def _canonical_rows(P):
 def test_section5_rows_are_the_papers_constraints_as_stated():
     mu, f_min, f_max = 0.3, 0.2, 2.0
     P = combination_force_constraints([[0, 0, -1], [-1, 0, 0], [1, 0, 0]], [[0, -1, 0], [0, -1, 0], [0, 0, -1]],
-                                      ForceParameters(mu, f_min, f_max))
+                                      ForceParameters(mu, f_min, f_max, lateral_mu=None))
     paper, _ = square_peg_three_point(mu, f_min, f_max, "text")
     assert _canonical_rows(P) == _canonical_rows(paper)
 
@@ -83,7 +83,7 @@ def test_one_point_regions_are_the_vertical_edges_x_equals_plus_minus_one_over_m
 def test_jamming_row_is_zero_on_the_cone_edge_opposing_motion_and_violated_inside():
     mu = 0.4
     n, m = np.array([0, 0, 1.0]), np.array([1.0, 0, 0])
-    G, h = contact_force_constraints(n, m, ForceParameters(mu, f_min=None, f_max=None))
+    G, h = contact_force_constraints(n, m, ForceParameters(mu, **JAMMING_ONLY))
     edge = n - mu * m  # reaction on the cone's edge, friction opposing the motion
     sticking = n - 0.5 * mu * m  # inside the cone: the contact sticks (jams)
     assert G @ edge == pytest.approx([0.0], abs=1e-12)
@@ -98,8 +98,20 @@ def test_rows_and_lateral_faces():
     f = np.array([-0.6, 0.1, 2.0])  # on the motion-opposing edge (f_t = -mu f_n), small lateral part
     assert np.all(G @ f <= h + 1e-12)
     assert not np.all(G @ np.array([-0.6, 1.5, 2.0]) <= h)  # too much lateral force
-    G2, h2 = contact_force_constraints([0, 0, 1], None, p)  # no sliding direction: no jamming rows
-    assert G2.shape == (2, 3)
+    G2, h2 = contact_force_constraints([0, 0, 1], None, p)  # static: no jamming row, the cone's pyramid
+    assert G2.shape == (6, 3) and h2.tolist() == [-1.0, 10.0, 0.0, 0.0, 0.0, 0.0]
+    inside = np.array([0.3, -0.3, 1.0])  # |f_t| per axis below 0.5 f_n
+    assert np.all(G2 @ inside <= h2 + 1e-12)
+    a = G2[2] + G2[3]  # opposite faces: their sum is -2 sin(t) n
+    assert a == pytest.approx(-2 * math.sin(math.atan(0.5)) * np.array([0, 0, 1.0]))
+    tangents = G2[2:] + math.sin(math.atan(0.5)) * np.array([0, 0, 1.0])
+    for d in tangents:  # a force at 0.6 f_n along a face's tangent violates that face; 0.4 f_n does not
+        d = d / np.linalg.norm(d)
+        assert not np.all(G2 @ (np.array([0, 0, 2.0]) + 1.2 * d) <= h2)
+        assert np.all(G2 @ (np.array([0, 0, 2.0]) + 0.8 * d) <= h2 + 1e-12)
+    G3, _ = contact_force_constraints([0, 0, 1], None, ForceParameters(0.3, 1.0, 10.0, lateral_mu=None))
+    assert G3.shape == (2, 3)
+    assert ForceParameters(0.3).lateral_mu == 0.3  # the default "mu": the full cone
     t = math.atan(0.3)
     assert G[2] == pytest.approx([math.cos(t), 0, math.sin(t)])
 

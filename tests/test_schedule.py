@@ -22,7 +22,7 @@ SECTION5 = dict(normals=[[0, 0, -1.0], [-1.0, 0, 0], [1.0, 0, 0]], slidings=[[0,
 
 
 def _section5(mu=0.25, f_min=0.0, f_max=1.0):
-    opts = ScheduleOptions(forces=ForceParameters(mu, f_min, f_max))
+    opts = ScheduleOptions(forces=ForceParameters(mu, f_min, f_max, lateral_mu=None))  # the paper's rows
     return combination_region(SQUARE_PEG_POINTS, SECTION5["normals"], SECTION5["slidings"], opts), opts
 
 
@@ -103,7 +103,7 @@ def test_no_command_wrench_when_nothing_is_merged():
 
     flat = CombinationRegion(0, np.zeros((1, 3)), np.eye(3)[:1], (None,), Polyhedron.whole_space(3), np.zeros((6, 3)),
                              Polyhedron(np.zeros((0, 6)), np.zeros(0), np.eye(6)[:1], np.array([5.0])))
-    point = schedule_regions(SimpleNamespace(s=0.5, pose=None), [flat])
+    point = schedule_regions(SimpleNamespace(s=0.5, pose=None), [flat], options=ScheduleOptions(merge="full-dimensional"))
     assert point.merge["merged"] == [] and point.merge["transient"] == [0]
     assert point.command_wrench is None and point.guarantee["verdict"] == "none"
     # Not vacuous: with the "all" policy the flat region is merged and gets a wrench on it.
@@ -192,30 +192,34 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
-    assert data["schema"] == "pipeline.schedule" and data["version"] == "1.3"
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "2.0"
     assert set(data["parts"]) == {"insertor", "container", "clearance"}
     assert data["parts"]["insertor"]["sha256"] != data["parts"]["container"]["sha256"]
-    cp = data["critical_points"][0]
-    assert {"s", "pose", "event", "twist", "perturbation", "combinations", "region", "command_wrench",
-            "guarantee"} <= set(cp)
-    assert np.linalg.norm(cp["twist"][:3]) > 0
-    assert {"normals", "offsets", "eq_normals", "eq_offsets", "empty"} <= set(cp["region"])
-    assert {"contacts", "witness", "margin", "region"} <= set(cp["combinations"][0])
-    merged = [c for c in cp["combinations"] if c["index"] in cp["merged"]]
-    assert all(c["dim"] == 6 for c in merged)
-    assert all(c["dim"] < 6 for c in cp["combinations"] if c["index"] in cp["transient"])
-    if cp["command_wrench"] is not None:  # inside every merged region
-        for c in merged:
-            P = Polyhedron.from_dict(c["region"])
-            assert P.contains(np.array(cp["command_wrench"]))
-    for point in data["critical_points"]:  # a partial wrench holds every combination it covers
-        part = point["partial"]
-        if not point["region"]["empty"]:
-            assert part is None
-        if part is not None and part["command_wrench"] is not None:
-            regions = {c["index"]: Polyhedron.from_dict(c["region"]) for c in point["combinations"]}
-            assert part["covers"] and all(regions[i].contains(np.array(part["command_wrench"])) for i in part["covers"])
-            assert set(part["covers"]) | set(part["uncovered"]) == set(point["merged"])
+    assert data["options"]["merge"] == "command" and data["options"]["torque_scale"] > 0
+    seen = 0
+    for cp in data["critical_points"]:
+        assert {"s", "pose", "event", "twist", "perturbation", "combinations", "region", "command_wrench", "guarantee",
+                "covers", "uncovered", "uncoverable", "resolution", "degenerate"} <= set(cp)
+        assert np.linalg.norm(cp["twist"][:3]) > 0
+        assert cp["command_wrench"] is not None  # every point gets a command, a plain push at the least
+        indices = {c["index"] for c in cp["combinations"]}
+        assert set(cp["covers"]) | set(cp["uncovered"]) == indices and not set(cp["covers"]) & set(cp["uncovered"])
+        if not cp["combinations"]:
+            assert cp["command_note"] and cp["guarantee"]["verdict"] == "no anticipated state"
+            continue
+        seen += 1
+        for c in cp["combinations"]:
+            assert {"contacts", "witness", "margin", "exact_margin", "region", "mode", "command_region",
+                    "command_labels", "command_outcome"} <= set(c)
+            assert c["margin"] > cp["resolution"]["geometric_tolerance"]  # a state above the resolution
+            assert c["exact_margin"] > cp["resolution"]["geometric_tolerance"]
+            assert c["command_outcome"]["ok"] == (c["index"] in cp["covers"])
+            command = Polyhedron.from_dict(c["command_region"])
+            assert len(c["command_labels"]) == command.normals.shape[0]
+        verdict = cp["guarantee"]["verdict"]
+        assert verdict == ("predicted" if len(cp["covers"]) == len(indices) else
+                           "partly predicted" if cp["covers"] else "none")
+    assert seen >= 1
     blocker = tmp_path / "file"
     blocker.write_text("x")
     capsys.readouterr()
@@ -393,9 +397,9 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys, mo
     runs, heard = {}, {}
     for workers in (1, 2):
         events = []
-        out = schedule_along(ins, con, traj, points, pert, options=cfg.schedule, contacts=contacts, workers=workers,
+        out = schedule_along(ins, con, traj, points, pert, options=cfg.schedule.for_insertor(ins), contacts=contacts, workers=workers,
                              progress=lambda *e: events.append(e))
-        data = schedule_to_dict(out, options=cfg.schedule)
+        data = schedule_to_dict(out, options=cfg.schedule.for_insertor(ins))
         for cp in data["critical_points"]:
             cp["contact_stats"].pop("seconds")
         runs[workers], heard[workers] = data, events
@@ -408,8 +412,9 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys, mo
         assert events.count(("combination",)) == n > 0
         assert sorted(e[1] for e in events if e[0] == "point") == list(range(len(points)))
     # Polyhedra come back from a worker read-only, as they were made.
-    region = pickle.loads(pickle.dumps(out[0].regions[0].region))
-    assert not region.normals.flags.writeable and region.empty == out[0].regions[0].region.empty
+    with_regions = next(p for p in out if p.regions)
+    region = pickle.loads(pickle.dumps(with_regions.regions[0].region))
+    assert not region.normals.flags.writeable and region.empty == with_regions.regions[0].region.empty
     with pytest.raises(InputError, match="workers"):
         schedule_along(ins, con, traj, points, pert, workers=0)
     with pytest.raises(SystemExit):
@@ -447,7 +452,15 @@ def test_regions_mapped_by_the_symmetry_equal_projected_ones(monkeypatch):
     monkeypatch.setattr(schedule, "combination_region", lambda *a, **k: projected.append(1) or real(*a, **k))
     mapped_total = 0
     for a, b in zip(with_sym, without):
-        assert [c.contacts for c in a.combinations] == [c.contacts for c in b.combinations]
+        # Below the linearisation's resolution a state is kept on the exact check of the witness
+        # found for it, which the two searches find differently: a state one run has and the
+        # other lacks must be one whose witness the other's check refused.
+        sa, sb = {c.contacts for c in a.combinations}, {c.contacts for c in b.combinations}
+        refused_a = {tuple(u[0]) for u in a.stats["unrealised"]}
+        refused_b = {tuple(u[0]) for u in b.stats["unrealised"]}
+        assert sa - sb <= refused_b and sb - sa <= refused_a
+        assert len(sa ^ sb) <= 0.5 * len(sa | sb)
+        assert all(c.margin < a.stats["resolution"] for c in a.combinations if c.contacts in sa ^ sb)
         projected.clear()
         ra = schedule.combination_regions(a)
         # Images whose contact data do not map are projected (the square peg's entry has pairs
@@ -457,11 +470,15 @@ def test_regions_mapped_by_the_symmetry_equal_projected_ones(monkeypatch):
         assert 0 < mapped <= images and mapped > len(a.combinations) / 2
         mapped_total += mapped
         rb = schedule.combination_regions(b)
-        for x, y in zip(ra, rb):
+        by_contacts = {c.contacts: r for c, r in zip(b.combinations, rb)}
+        for c, x in zip(a.combinations, ra):
+            if c.contacts not in by_contacts:
+                continue
+            y = by_contacts[c.contacts]
             assert_same_region(x.region, y.region)
             assert np.allclose(x.A, y.A) and np.allclose(x.points, y.points)
             assert_same_region(x.constraints, y.constraints)
-    assert mapped_total > 300
+    assert mapped_total > 150  # 212 of the 244 states (entry 12 + 12, seated 220)
     # A reference point that the symmetries move: nothing can be mapped, all are projected.
     off = ScheduleOptions(reference=(0.003, 0.002, 0.001))
     projected.clear()
@@ -470,3 +487,26 @@ def test_regions_mapped_by_the_symmetry_equal_projected_ones(monkeypatch):
     direct = [real(r.points, r.normals, r.slidings, off, index=r.index) for r in regions[:20]]
     for x, y in zip(regions, direct):
         assert_same_region(x.region, y.region)
+
+
+def test_choose_command_is_the_smallest_wrench_with_the_margin_from_the_force_rows():
+    """In a box of wrenches whose force rows ask a margin and whose bound rows do not, the command
+    is the smallest wrench the margin inside the force rows, checked against the closed form."""
+    from pipeline.schedule import choose_command
+
+    opts = ScheduleOptions(torque_scale=1.0, margin=0.5)
+    lo, hi = np.array([2.0, -1, -1, -1, -1, -1]), np.array([5.0, 1, 1, 1, 1, 1])
+    box = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.concatenate([hi, -lo]))
+    kinds = ["excess"] + ["bound"] * 5 + ["breaking"] + ["bound"] * 5
+    w, margin, note = choose_command(box, opts, row_kinds=kinds)
+    assert note is None and margin == 0.5
+    assert w == pytest.approx([2.5, 0, 0, 0, 0, 0], abs=1e-7)  # 0.5 N inside the breaking row, nothing else moved
+    w_all, _, _ = choose_command(box, opts)  # every row asks the margin: still the smallest, now 0.5 inside all
+    assert w_all == pytest.approx([2.5, 0, 0, 0, 0, 0], abs=1e-7)
+    thin = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.concatenate([[2.4, 1, 1, 1, 1, 1], [-2.0, 1, 1, 1, 1, 1]]))
+    w, margin, note = choose_command(thin, opts, row_kinds=kinds)  # 0.4 N wide: half the largest margin, 0.1
+    assert margin == pytest.approx(0.1, abs=1e-7) and "thinner" in note
+    assert w[0] == pytest.approx(2.1, abs=1e-7)
+    near, _, _ = choose_command(box, ScheduleOptions(torque_scale=1.0, margin=0.5, nominal_wrench=(4, 0, 0, 0, 3, 0)),
+                                row_kinds=kinds)
+    assert near == pytest.approx([4, 0, 0, 0, 1, 0], abs=1e-6)  # closest to the nominal one inside the box

@@ -70,6 +70,8 @@ poses); this module holds the stage's entry points.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..errors import InputError
@@ -92,13 +94,27 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                    perturbation: Perturbation, *, max_size: int = 6, insertor_features: Features | None = None,
                    container_features: Features | None = None, tol: Tolerances = DEFAULT,
                    backend: str = "highspy", maximise: bool = False,
-                   time_limit: float | None = None, symmetry: bool = True) -> ContactStates:
+                   time_limit: float | None = None, symmetry: bool = True, geometric_tolerance: float | None = None,
+                   verify: bool = True, clearance: float = 0.0) -> ContactStates:
     """The possible contact combinations at one critical point, with their contact-state graph.
 
     ``container`` (and ``container_features``) are the container with its clearance
     (:func:`enlarge_cavity`); see the module docstring for the model. ``maximise``,
     ``time_limit`` (seconds, per critical point) and ``symmetry``: see
     :func:`enumerate_combinations`.
+
+    What counts as a state (:mod:`.resolution`): a combination whose linear margin exceeds
+    ``geometric_tolerance`` (metres; default 1e-6 of the container's size) and, with ``verify``
+    (the default), whose witness realised as a finite pose closes its contacts, leaves the
+    insertor nowhere inside the container, and keeps every other pair of features more than the
+    geometric tolerance apart (its *exact margin*, ``Combination.exact_margin``). Combinations
+    that close with smaller linear margins are *degenerate* (``stats["degenerate"]``,
+    ``stats["degenerate_sets"]``); those whose witnesses fail the exact check are dropped and
+    listed in ``stats["unrealised"]`` with the reason. ``stats["resolution"]`` is the
+    linearisation's second-order error over the box plus the geometric tolerance: the linear
+    margins are trusted beyond it, and checked exactly below it. ``clearance`` (metres, the one
+    the container was widened by): when positive and smaller than the geometric tolerance, an
+    InputError says so.
 
     Returns
     -------
@@ -113,7 +129,9 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     problem = perturbation.problem()
     empty_stats = {"candidates": 0, "guards": 0, "symmetries": 1, "searched": 0, "examined": 0, "closable": 0,
                    "possible": 0, "cut": 0, "undecided": 0, "undecided_sets": [], "complete": True, "stopped": None, "unexamined": 0,
-                   "lps": 0, "batches": 0, "batched_dead": 0, "reach": 0.0, "seconds": 0.0, "by_type": {}}
+                   "lps": 0, "batches": 0, "batched_dead": 0, "reach": 0.0, "seconds": 0.0, "by_type": {},
+                   "resolution": 0.0, "linearisation_error": 0.0, "geometric_tolerance": 0.0, "degenerate": 0,
+                   "degenerate_sets": [], "degenerate_unchecked": 0, "unrealised": []}
     if problem:
         return ContactStates(candidates=(), excluded=(), combinations=(), stats=empty_stats, reason=problem,
                              **base)
@@ -128,9 +146,59 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
             f"no candidate contacts: all {len(excluded)} feature pairs were excluded (see excluded)"
         return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
                              **base)
+    from .resolution import default_geometric_tolerance, resolution, verify_witnesses
+
+    geometric = default_geometric_tolerance(container) if geometric_tolerance is None else float(geometric_tolerance)
+    if not (np.isfinite(geometric) and geometric >= 0):
+        raise InputError(f"geometric_tolerance must be a nonnegative number of metres; got {geometric_tolerance!r}")
+    limit, error = resolution(contacts, critical_point.pose, perturbation, fi, fc, geometric)
+    if clearance > 0 and geometric > clearance:
+        raise InputError(f"the geometric tolerance ({geometric:.3g} m, contacts.geometric_tolerance) exceeds the "
+                         f"clearance ({clearance:.3g} m, contacts.clearance): no contact state inside the cavity "
+                         f"could be told apart")
     combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
                                            guards=guards, maximise=maximise, time_limit=time_limit,
-                                           symmetry=symmetry)
+                                           symmetry=symmetry, resolution=geometric)
+    stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
+    if verify and combos:
+        size = float(np.ptp(insertor.vertices, axis=0).max())
+        checked = verify_witnesses(insertor, container, critical_point.pose, contacts, combos,
+                                   insertor_features=fi, container_features=fc, length=size,
+                                   geometric_tolerance=geometric)
+
+        def source(c):
+            return c.contacts if c.image is None else c.image[0]
+
+        from .resolution import refine_witness
+
+        # Witnesses that fail as finite poses: found again by sequential linearisation at their
+        # own poses, then checked once more (their orbit images follow their representative).
+        refined = {}
+        for c in combos:
+            if c.image is None and checked[c.contacts][1] is not None:
+                dq, t = refine_witness(insertor, container, critical_point, trajectory, perturbation, contacts, c,
+                                       insertor_features=fi, container_features=fc, tol=tol,
+                                       geometric_tolerance=geometric, backend=backend)
+                if dq is not None:
+                    again = verify_witnesses(insertor, container, critical_point.pose, contacts,
+                                             [replace(c, witness=dq, margin=t)], insertor_features=fi,
+                                             container_features=fc, length=size, geometric_tolerance=geometric)
+                    if again[c.contacts][1] is None:
+                        checked[c.contacts] = again[c.contacts]
+                        refined[c.contacts] = (dq, t)
+        kept = []
+        for c in combos:
+            m, why = checked[source(c)]
+            if why is None:
+                if source(c) in refined:
+                    dq, t = refined[source(c)]
+                    witness = dq if c.image is None else c.image[1].twist @ dq
+                    c = replace(c, witness=witness, margin=t)
+                kept.append(replace(c, exact_margin=m))
+            else:
+                stats["unrealised"].append([list(c.contacts), why])
+        combos = tuple(kept)
+        stats["possible"] = len(combos)
     by_type = {}
     for c in combos:
         key = _signature(contacts[i].kind for i in c.contacts)
@@ -148,9 +216,11 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
                          clearance: float = 0.0, max_size: int = 6, insertor_features: Features | None = None,
                          container_features: Features | None = None, tol: Tolerances = DEFAULT,
                          backend: str = "highspy", maximise: bool = False,
-                         time_limit: float | None = None, symmetry: bool = True) -> list:
+                         time_limit: float | None = None, symmetry: bool = True,
+                         geometric_tolerance: float | None = None, verify: bool = True) -> list:
     """:func:`contact_states` at every critical point of ``points``, on the container widened by
-    ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`).
+    ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`); the
+    resolution must not exceed that clearance (:func:`contact_states`).
 
     Returns
     -------
@@ -164,5 +234,6 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
     widened, fw = enlarge_cavity(container, fc, axis if np.linalg.norm(axis) else np.array([0.0, 0.0, 1.0]), clearance)
     return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
                            container_features=fw, tol=tol, backend=backend, maximise=maximise, time_limit=time_limit,
-                           symmetry=symmetry)
+                           symmetry=symmetry, geometric_tolerance=geometric_tolerance, verify=verify,
+                           clearance=clearance)
             for p in points]

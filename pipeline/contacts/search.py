@@ -34,12 +34,14 @@ BATCH_PENALTY = 1e3
 """Cost per unit of a gap equality's slack in :meth:`_Problem.batch_roots` (scaled units)."""
 BATCH_SIZE = 32
 """Sets per program of :meth:`_Problem.batch_roots`."""
+DEGENERATE_CHECKS = 2000
+"""Sets below the resolution checked again at the round-off floor (:func:`enumerate_combinations`)."""
 
 
 class _Problem:
     """The candidates' rows stacked for the margin LPs."""
 
-    def __init__(self, contacts, perturbation: Perturbation, tol: Tolerances, backend: str):
+    def __init__(self, contacts, perturbation: Perturbation, tol: Tolerances, backend: str, resolution: float = 0.0):
         self.contacts = contacts
         self.K = len(contacts)
         self.lower, self.upper = perturbation.lower, perturbation.upper
@@ -52,7 +54,10 @@ class _Problem:
         # Largest change of any gap over the box: the scale of margins.
         change = np.abs(self.G) @ half + np.abs(self.G @ center)
         self.reach = float(change.max()) if self.K else 0.0
-        self.tol = tol.margin * max(self.reach, 1e-300)
+        # Margins are decided against the resolution (what the linearised model resolves,
+        # :mod:`.resolution`); ``low``, the round-off floor, is kept for the programs' slacks.
+        self.low = tol.margin * max(self.reach, 1e-300)
+        self.tol = max(self.low, float(resolution))
         self.scale = self.reach if self.reach > 0 else 1.0
         self.gap = tol.margin_gap
         self.cap = max(self.reach, float(np.abs(self.g0).max()) if self.K else 0.0) + self.tol
@@ -142,7 +147,7 @@ class _Problem:
         ``tol.margin_gap`` of a positive margin (or ``tol.margin * 1e-3`` absolute)."""
         if best_t == -np.inf:
             return -np.inf
-        return best_t + max(self.tol * 1e-3, self.gap * best_t)
+        return best_t + max(self.low * 1e-3, self.gap * best_t)
 
     def incremental_solver(self):
         """A highspy solver of this problem's own (the shared one in pipeline.lp gets a new model
@@ -479,7 +484,7 @@ class _Problem:
             # a patch's boundary is not open by t).
             q, refine, violation = -1, False, None
             for exact in (False, True):
-                violation = t - self.openness(dq, exact) - self.tol * 1e-3
+                violation = t - self.openness(dq, exact) - self.low * 1e-3
                 violation[skip] = -np.inf
                 if choices:
                     done = [k for k, c in choices.items() if not exact or any(h != "beside" for h, _ in c)]
@@ -616,7 +621,7 @@ class _IncrementalLP:
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
                            backend: str = "highspy", guards=(), maximise: bool = False,
-                           time_limit: float | None = None, symmetry: bool = True) -> tuple:
+                           time_limit: float | None = None, symmetry: bool = True, resolution: float = 0.0) -> tuple:
     """All possible combinations of the candidate contacts, up to ``max_size`` contacts.
 
     The search grows sets one contact at a time. Turning a non-member into a member only adds
@@ -651,6 +656,14 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         mapped witness and the same margin; the image of an impossible or undecided one is
         too. The same sets as without (a test compares them); the counts in the stats are of
         all sets, ``searched`` of those searched.
+    resolution : float
+        Metres: a set is possible when its margin exceeds this (and the round-off floor
+        ``tol.margin`` times the reach); see :mod:`.resolution`. Sets whose members close with a
+        positive margin that do not reach it are checked once more at the round-off floor
+        (at most ``DEGENERATE_CHECKS`` of them): those possible there are *degenerate*, listed
+        in ``stats["degenerate_sets"]`` as ``[contacts, margin]`` and counted (orbits
+        included) in ``stats["degenerate"]``; ``stats["degenerate_unchecked"]`` counts the
+        representatives left unchecked.
 
     Returns
     -------
@@ -663,7 +676,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     start = time.perf_counter()
     stopped, unexamined = None, 0
     K = len(contacts)
-    prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend)
+    prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend, resolution)
+    below = []  # representatives that close with a positive margin but not above the resolution
     group = problem_symmetries(contacts, perturbation, guards, tol) if symmetry and K else ()
     perms = [s.permutation[:K] for s in group[1:]]
 
@@ -713,15 +727,19 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
             searched += 1
             r, x = roots.pop(members, (np.nan, None))
             if r <= 0.5 * prob.tol / prob.scale:  # NaN: undecided, searched below
-                # The members cannot close with a positive margin even ignoring every other
-                # candidate (decided in a batch, with room for the solver's tolerance).
+                # The members cannot close with a margin above the resolution even ignoring every
+                # other candidate (decided in a batch, with room for the solver's tolerance).
                 dead.add(members)
                 batched_dead += len(images)
+                if r > 0.5 * prob.low / prob.scale:
+                    below.append(members)
                 continue
             t, dq, root, branched, limited = prob.best_margin(members, maximise=maximise, hint=hints.pop(members, None),
                                                               roots=x)
             if limited and t <= prob.tol:
                 undecided_sets += list(images)
+            if t <= prob.tol and root > prob.low and not limited:
+                below.append(members)
             if root <= prob.tol:  # no superset can do better than the members alone
                 dead.add(members)
                 continue
@@ -748,9 +766,26 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         if not level:
             break
     found.sort(key=lambda c: (c.size, c.contacts))
+    degenerate, degenerate_sets = 0, []
+    if prob.tol > prob.low and below:
+        # Below the resolution: possible at the round-off floor? (A second search per set.)
+        prob.tol, threshold = prob.low, prob.tol
+        try:
+            for members in below[:DEGENERATE_CHECKS]:
+                if time_limit is not None and time.perf_counter() - start > time_limit:
+                    break
+                t, _, _, _, _ = prob.best_margin(members, maximise=False)
+                if t > prob.low:
+                    images = orbit(members) if perms else {members: None}
+                    degenerate += len(images)
+                    degenerate_sets += [[list(image), float(t)] for image in images]
+        finally:
+            prob.tol = threshold
     stats = {"candidates": K, "guards": len(guards), "symmetries": max(len(group), 1), "searched": searched,
              "examined": examined, "closable": closable, "possible": len(found),
              "cut": cut, "undecided": len(undecided_sets), "undecided_sets": [list(u) for u in undecided_sets],
              "lps": prob.lps, "batches": batches, "batched_dead": batched_dead, "reach": prob.reach,
-             "complete": stopped is None, "stopped": stopped, "unexamined": unexamined, "seconds": time.perf_counter() - start}
+             "complete": stopped is None, "stopped": stopped, "unexamined": unexamined,
+             "resolution": prob.tol, "degenerate": degenerate, "degenerate_sets": degenerate_sets[:200],
+             "degenerate_unchecked": max(0, len(below) - DEGENERATE_CHECKS), "seconds": time.perf_counter() - start}
     return tuple(found), stats

@@ -143,12 +143,17 @@ class Combination:
         ``(contacts, symmetry)`` when the combination was not searched but mapped from the
         searched one ``contacts`` by ``symmetry`` (:class:`Symmetry`; see
         :func:`enumerate_combinations`), else None.
+    exact_margin : float or None
+        Metres: at the witness realised as a finite pose, the smallest distance between two
+        features other than the claimed ones (:func:`pipeline.contacts.resolution.exact_margin`);
+        None when not checked.
     """
 
     contacts: tuple
     witness: np.ndarray
     margin: float
     image: tuple | None = None
+    exact_margin: float | None = None
 
     @property
     def size(self) -> int:

@@ -79,6 +79,9 @@ class CampaignOptions:
         Newtons: progress means advancing at least what this unbalanced force moves the
         insertor over a trial (``speed_per_newton * progress_force * duration``); None: a fifth
         of ``band``.
+    regions : {"command", "necessary"}
+        Which region of each combination the agreement trials sample: its command region (the
+        default, where the schedule has one) or its necessary (projected) region.
     """
 
     samples: int = 4
@@ -87,8 +90,11 @@ class CampaignOptions:
     push: float = 10.0
     combinations: int | None = None
     progress_force: float | None = None
+    regions: str = "command"
 
     def __post_init__(self):
+        if self.regions not in ("command", "necessary"):
+            raise InputError(f"regions must be 'command' or 'necessary'; got {self.regions!r}")
         if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 0:
             raise InputError(f"samples must be a nonnegative integer; got {self.samples!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
@@ -228,7 +234,7 @@ def facet_constraints(P: Polyhedron, A_local: np.ndarray, normal: np.ndarray, la
 def _command(point: dict):
     """The point's command wrench and the combinations it covers, or (None, [])."""
     if point.get("command_wrench") is not None:
-        return np.asarray(point["command_wrench"], dtype=float), list(point.get("covers", point["merged"]))
+        return np.asarray(point["command_wrench"], dtype=float), list(point.get("covers") or point["merged"])
     partial = point.get("partial")
     if partial and partial.get("command_wrench") is not None:
         return np.asarray(partial["command_wrench"], dtype=float), list(partial["covers"])
@@ -247,40 +253,54 @@ def _insertion(point: dict, reference) -> np.ndarray:
     return u / norm if norm > 0 else u
 
 
-def _success(cl: dict, obs, seating: bool, keep_contacts: bool) -> bool:
+def _success(cl: dict, obs, seating: bool, keep_contacts, progress: bool = True) -> bool:
+    """``keep_contacts``: False (any may be lost), True (all), or the indices that must hold."""
     if cl["outcome"] == "not meaningful" or cl["excess"]:
         return False
-    if keep_contacts and cl["lost"]:
+    must = set(range(len(obs.held))) if keep_contacts is True else set(keep_contacts or ())
+    if must & set(cl["lost"]):
         return False
-    if seating:
-        return not cl["lost"]
+    if seating or not progress:
+        return not must or not (must & set(cl["lost"]))
     return cl["advanced"] or (not keep_contacts and obs.blocked > 1e-3)
 
 
-def _agrees(kind: str, predicted: dict, cl: dict, obs, f_max) -> bool | None:
+def _agrees(kind: str, predicted: dict, cl: dict, obs, f_max, moving: float = 0.0, sim_slip: float = 0.176,
+            mu: float = 0.25) -> bool | None:
     if cl["outcome"] == "not meaningful":
         return None
     if kind == "inside":
         ok = not cl["excess"] and not cl["lost"]
         return ok if predicted["outcome"] == "held" else ok and cl["advanced"]
     failed = cl["excess"] or cl["lost"] or not cl["advanced"]
-    if kind == "far":
-        return bool(failed)
+    slides = obs.slides
     for j, what in predicted["constraints"]:
         if what == "breaking" and j in cl["lost"]:
             return True
-        if what == "excess" and (cl["excess"] or (f_max is not None and obs.contact_forces[j] > f_max)):
+        if what == "excess" and (cl["excess"] or (f_max is not None and 0 <= j < len(obs.final_forces)
+                                                  and obs.final_forces[j] > f_max)):
             return True
-        if what == "jamming" and not cl["advanced"]:
+        if what in ("jamming", "backwards") and not cl["advanced"]:
             return True
-        if what == "lateral" and failed:
+        if what == "sliding" and (not cl["advanced"] or (0 <= j < len(slides) and slides[j]["along"] is not None
+                                                          and slides[j]["along"] < moving)):
+            return True  # the contact does not slide forward (jams, or runs backwards)
+        if what == "slip" and 0 <= j < len(slides) and slides[j]["along"] is not None and \
+                slides[j]["across"] > sim_slip * max(slides[j]["along"], 0.0) + moving:
+            return True  # it slides off its predicted direction by more than the slip angle
+        if what == "sticking" and 0 <= j < len(slides) and (slides[j]["across"] > moving or (
+                j < len(obs.friction_ratio) and obs.friction_ratio[j] > mu / np.sqrt(2.0))):
+            return True  # a static contact slips, or its friction leaves the pyramid inside its cone
+        if what in ("lateral", "unstable") and failed:
             return True
     return False
 
 
 def _observed(obs, cl) -> dict:
     return {"outcome": cl["outcome"], "progress": obs.progress, "speed": obs.speed, "held": list(obs.held),
-            "lost": cl["lost"], "largest_force": obs.largest_force, "contact_forces": list(obs.contact_forces),
+            "lost": cl["lost"], "largest_force": obs.largest_force, "settled_force": obs.settled_force,
+            "contact_forces": list(obs.contact_forces), "final_forces": list(obs.final_forces),
+            "slides": list(obs.slides), "friction_ratio": list(obs.friction_ratio),
             "new_contacts": obs.new_contacts and [c for c in obs.new_contacts] or [], "rotation": obs.rotation,
             "penetration": obs.penetration, "blocked": obs.blocked, "note": obs.note}
 
@@ -302,6 +322,7 @@ class _PointContext:
     covers: tuple
     params: object
     schedule_options: object
+    slip_angle: float = float(np.radians(10.0))
 
 
 def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign: CampaignOptions) -> _PointContext:
@@ -320,7 +341,8 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
                          s, _box(options, s), f_max, band, campaign.progress_force or band / 5.0, rotation_limit,
                          _insertion(point, sim.reference), command, tuple(covers), params,
                          ScheduleOptions(forces=params, reference=tuple(sim.reference.tolist()),
-                                         torque_scale=options["torque_scale"]))
+                                         torque_scale=options["torque_scale"]),
+                         float(options.get("slip_angle") or np.radians(10.0)))
 
 
 def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, campaign: CampaignOptions,
@@ -346,12 +368,21 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
     _, P, A = _contact_data([c["point"] for c in contacts], [c["normal"] for c in contacts], slidings,
                             ctx.schedule_options)
     labels = constraint_labels(slidings, ctx.params)
-    region = _local(Polyhedron.from_dict(combo["region"]), s)
-    held = {"outcome": "held" if seating else "progress"}
+    # The combination's command region when the schedule has one (the wrenches under which the
+    # state persists as the admittance model predicts); else its necessary region.
+    which = "command_region" if combo.get("command_region") and campaign.regions == "command" else "region"
+    region = _local(Polyhedron.from_dict(combo[which]), s)
+    row_labels = [tuple(x) for x in combo.get("command_labels", [])] if which == "command_region" else None
+    held = {"outcome": "held" if seating else "progress", "region": which}
     plan = []
     covered = ctx.command is not None and combo["index"] in ctx.covers
     if ctx.command is not None:
-        plan.append(("command", ctx.command, dict(held, covered=covered)))
+        promised = combo.get("command_outcome")
+        predicted = dict(held, covered=covered)
+        if promised is not None:
+            predicted.update(outcome="held" if promised["mode"] == "seating" else "progress",
+                             active=promised["active"], model=promised)
+        plan.append(("command", ctx.command, predicted))
     plan.append(("baseline", np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)], held))
     inside, thin = sample_inside(region, ctx.box, campaign.samples, ctx.band, rng)
     plan += [("inside", x / s, dict(held, thin=thin)) for x in inside]
@@ -363,7 +394,9 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             crossed = [q for q in range(nf) if region.normals[q] @ near > region.offsets[q] + 1e-12] or [facet]
             cons = []
             for q in crossed:
-                cons += [c for c in facet_constraints(P, A_local, region.normals[q], labels) if c not in cons]
+                found = [list(row_labels[q])] if row_labels is not None and q < len(row_labels) else \
+                    facet_constraints(P, A_local, region.normals[q], labels)
+                cons += [c for c in found if c not in cons]
             plan.append(("outside", near / s, {"outcome": "violation", "facets": crossed, "constraints": cons}))
             if j == 0:
                 plan.append(("far", far / s, {"outcome": "violation", "facets": [facet], "constraints": cons}))
@@ -378,7 +411,7 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             entry["observed"] = {"outcome": "not meaningful",
                                  "note": f"the witness was not realised (largest gap {residual:.3g} m after Newton steps)"}
         else:
-            obs = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn)
+            obs = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, slidings=slidings)
             cl = classify(obs, f_max=ctx.f_max, progress_threshold=threshold, rotation_limit=ctx.rotation_limit,
                           duration=sim.options.duration)
             entry["observed"] = _observed(obs, cl)
@@ -388,10 +421,14 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
                     # excess force) for both, so that they compare; the command's promise
                     # (its contacts kept too) where it covers the combination.
                     entry["push_success"] = _success(cl, obs, seating, keep_contacts=False)
-                    entry["success"] = _success(cl, obs, seating, keep_contacts=True) if kind == "command" and \
-                        covered else (entry["push_success"] if kind == "baseline" else None)
+                    if kind == "command" and covered:
+                        promise = predicted.get("active", True)  # the contacts the command keeps closed
+                        entry["success"] = _success(cl, obs, predicted["outcome"] == "held", promise)
+                    elif kind == "baseline":
+                        entry["success"] = entry["push_success"]
                 else:
-                    entry["agrees"] = _agrees(kind, predicted, cl, obs, ctx.f_max)
+                    entry["agrees"] = _agrees(kind, predicted, cl, obs, ctx.f_max, threshold / sim.options.duration,
+                                              sim_slip=np.tan(ctx.slip_angle), mu=ctx.params.mu)
         entry.update(speed_per_newton=spn, progress_threshold=threshold)
         trials.append(entry)
         if progress is not None:
@@ -544,7 +581,7 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
             "model": sim.describe(),
             "campaign": {"samples": campaign.samples, "seed": campaign.seed, "band": campaign.band,
                          "push": campaign.push, "combinations": campaign.combinations,
-                         "progress_force": campaign.progress_force},
+                         "progress_force": campaign.progress_force, "regions": campaign.regions},
             "critical_points": records,
             "summary": summarise(every, sum(seconds), wall=time.perf_counter() - t0)}
 

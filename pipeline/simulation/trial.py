@@ -14,7 +14,7 @@ most 2 % of the insertor's size) with a normal within 45 degrees of its normal; 
 
 ``not meaningful``  the start pose was not realised (a claimed contact open, or the insertor
                     inside the container elsewhere, at the start);
-``excess force``    a contact force above ``f_max``;
+``excess force``    a contact force above ``f_max`` once settled (the last fifth of the trial);
 ``contact lost``    a claimed contact carried no force at the end, or opened (which are listed);
 ``rotated out``     the insertor turned by more than the trial's rotation limit;
 ``progress``        the reference point advanced along the insertion direction, in the second
@@ -79,6 +79,18 @@ class Observation:
     final_contacts : tuple of dict
         MuJoCo's contacts at the last sample: ``point`` (insertor frame, metres), ``normal``
         (container frame, container into insertor) and ``force`` (N).
+    settled_force : float
+        The largest normal force of any contact over the last fifth of the trial, newtons: what
+        the excess-force outcome is judged on (the peaks of ``largest_force`` include the load's
+        step-to-step sharing among the soft contacts of a fast slide).
+    friction_ratio : tuple of float
+        Per claimed contact: its friction force over its normal force, over the last fifth of
+        the trial (0 when it carries no load).
+    slides : tuple of dict
+        With predicted sliding directions (:func:`run_trial`), per claimed contact: ``along``,
+        the speed of its point along that direction in its tangent plane (m/s; None for a
+        static contact), and ``across``, the speed across it (all of it for a static one), over
+        the second half of the trial.
     """
 
     realised: bool
@@ -95,12 +107,17 @@ class Observation:
     blocked: float
     end_pose: Pose
     final_contacts: tuple = ()
+    slides: tuple = ()
+    settled_force: float = 0.0
+    friction_ratio: tuple = ()
 
     def to_dict(self) -> dict:
         return {"realised": self.realised, "note": self.note, "progress": self.progress, "speed": self.speed,
                 "rotation": self.rotation, "held": list(self.held), "contact_forces": list(self.contact_forces),
                 "final_forces": list(self.final_forces), "largest_force": self.largest_force,
                 "new_contacts": list(self.new_contacts), "penetration": self.penetration, "blocked": self.blocked,
+                "slides": list(self.slides), "settled_force": self.settled_force,
+                "friction_ratio": list(self.friction_ratio),
                 "end_pose": self.end_pose.to_dict()}
 
 
@@ -171,6 +188,24 @@ def _radii(points: np.ndarray, size: float) -> np.ndarray:
     return np.clip(0.1 * d.min(axis=1), 1e-6, cap)
 
 
+def _friction(is_insertor: np.ndarray, data) -> np.ndarray:
+    """Per insertor-container contact (in the order of :func:`_contacts`), its friction force
+    (world frame, newtons): elliptic cones, condim 3, so rows ``address + 1`` and ``+ 2`` of
+    ``efc_force`` along the contact frame's two tangents. (Only its size and direction in the
+    tangent plane are used, so MuJoCo's sign convention between the two geoms does not matter.)"""
+    if data.ncon == 0:
+        return np.zeros((0, 3))
+    con = data.contact
+    ins = is_insertor[np.asarray(con.geom1)] ^ is_insertor[np.asarray(con.geom2)]
+    address = np.asarray(con.efc_address)
+    frame = np.asarray(con.frame).reshape(-1, 3, 3)
+    efc = np.asarray(data.efc_force)
+    ok = (address >= 0) & (np.asarray(con.dim) >= 3)
+    f = np.zeros((len(address), 2))
+    f[ok] = np.stack([efc[address[ok] + 1], efc[address[ok] + 2]], axis=1)
+    return (f[:, :1] * frame[:, 1] + f[:, 1:] * frame[:, 2])[ins]
+
+
 def _contacts(is_insertor: np.ndarray, data):
     """MuJoCo's insertor-container contacts: positions (world), normals (container into
     insertor), normal forces (N) and distances (m). ``is_insertor``: per geom."""
@@ -191,7 +226,7 @@ _NONE = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
 
 
 def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
-              realise_tol: float | None = None, speed_per_newton: float | None = None) -> Observation:
+              realise_tol: float | None = None, speed_per_newton: float | None = None, slidings=None) -> Observation:
     """Simulate the insertor starting at rest at ``pose`` under a constant ``wrench``.
 
     Parameters
@@ -209,9 +244,13 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
         Steps between samples.
     realise_tol : float, optional
         Metres: largest claimed gap, and deepest other penetration, accepted at the start (default
-        ``options.start_tolerance``).
+        ``options.start_tolerance``, or twice the model's surface error when that is larger).
     speed_per_newton : float, optional
         The trial's admittance (:meth:`SimulationOptions.trial_admittance`); default the options'.
+    slidings : sequence of (3,) or None, optional
+        Per claimed contact, the sliding direction the schedule predicts (insertor frame; None:
+        static): the observation then says how each contact's point moved relative to it over
+        the second half (``Observation.slides``).
 
     Returns
     -------
@@ -225,7 +264,9 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
 
     model, opts = sim.model, sim.options
     set_admittance(sim, speed_per_newton or opts.speed_per_newton)
-    tol = realise_tol if realise_tol is not None else opts.start_tolerance
+    # At the start, MuJoCo's float32 mesh vertices can put the insertor inside by up to the
+    # surface error: that much is not a failed realisation.
+    tol = realise_tol if realise_tol is not None else max(opts.start_tolerance, 2.0 * sim.surface_error)
     u = np.asarray(insertion, dtype=float)
     u = u / np.linalg.norm(u) if np.linalg.norm(u) > 0 else u
     w = np.asarray(wrench, dtype=float).reshape(6)
@@ -249,10 +290,12 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     n_samples = max(1, int(round(opts.duration / opts.timestep)) // sample_every)
     K = len(claimed)
     half, last = n_samples // 2, max(1, n_samples // 5)
+    half_pose = (data.xmat[body].reshape(3, 3).copy(), data.xpos[body].copy())
     deepest = float(max(0.0, -dist.min())) if dist.size else 0.0
     # Second half of the trial, per sample: the claimed contacts' forces, and the new ones' by
     # place (insertor frame, rounded to a hundredth of the insertor's size).
     claimed_forces = np.zeros((n_samples - half, K))
+    claimed_friction = np.zeros((n_samples - half, K, 3))
     new_forces, new_where = {}, {}
     blocked = np.zeros(n_samples - half)
     positions = np.empty((n_samples + 1, 3))
@@ -266,6 +309,8 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
         data.xfrc_applied[body, 3:] = R @ w[3:] + _cross3(data.xpos[body] - data.xipos[body], F)
         mujoco.mj_step(model, data, nstep=sample_every)
         positions[s + 1] = data.xpos[body]
+        if s + 1 == half:
+            half_pose = (data.xmat[body].reshape(3, 3).copy(), data.xpos[body].copy())
         pos, nrm, frc, dist = _contacts(is_insertor, data)
         if not dist.size:
             continue
@@ -286,6 +331,9 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             best = np.argmin(score, axis=1)
             owner = np.where(np.isfinite(score[np.arange(pos.shape[0]), best]), best, -1)
             claimed_forces[i] = np.bincount(owner[owner >= 0], weights=frc[owner >= 0], minlength=K)
+            fr = _friction(is_insertor, data)
+            for q in np.flatnonzero(owner >= 0):
+                claimed_friction[i, owner[q]] += fr[q]
         blocked[i] = float(frc[(nrm @ u) <= -0.5].sum())
         for q in np.flatnonzero((owner < 0) & (frc > 1e-6)):
             x_ins = R.T @ (pos[q] - t)
@@ -300,6 +348,8 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
 
     peaks = np.array([smooth(claimed_forces[:, j]).max() for j in range(K)]) if K else np.zeros(0)
     final = claimed_forces[-last:].mean(axis=0) if K else np.zeros(0)
+    tangential = np.linalg.norm(claimed_friction[-last:].mean(axis=0), axis=1) if K else np.zeros(0)
+    friction_ratio = tuple(float(t_ / f_) if f_ > 1e-6 else 0.0 for t_, f_ in zip(tangential, final))
     new = []
     for key, series in new_forces.items():
         if series[-last:].mean() > 1e-3 or smooth(series).max() > 1e-2:
@@ -307,6 +357,7 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             new.append({"point": x_ins.tolist(), "normal": n_ins.tolist(), "force": float(smooth(series).max()),
                         "final_force": float(series[-last:].mean())})
     largest = max([float(peaks.max()) if K else 0.0] + [c["force"] for c in new])
+    settled = max([float(final.max()) if K else 0.0] + [c["final_force"] for c in new])
     mujoco.mj_kinematics(model, data)  # the end pose (the samples lag one step, all alike)
     R1 = data.xmat[body].reshape(3, 3).copy()
     end = Pose(R1, data.xpos[body] - R1 @ c)
@@ -319,8 +370,32 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     held = tuple(bool(final[j] > f_hold) for j in range(K))
     finals = tuple({"point": (R1.T @ (x - end.translation)).tolist(), "normal": n.tolist(), "force": float(f)}
                    for x, n, f in zip(pos, nrm, frc))
+    slides = ()
+    if slidings is not None and K:
+        # How each claimed contact's point (the insertor's material point there) moved over the
+        # second half, in its tangent plane: along the predicted sliding direction and across.
+        Rh, ph = half_pose
+        th = ph - Rh @ c
+        span = opts.duration * (n_samples - half) / n_samples
+        cp_end, cn_end = _claimed_geometry(sim, claimed, R1, end.translation)
+        out = []
+        for j, m in enumerate(slidings):
+            x_ins = R1.T @ (cp_end[j] - end.translation)
+            d = (R1 @ x_ins + end.translation) - (Rh @ x_ins + th)
+            n = cn_end[j]
+            tang = d - (d @ n) * n
+            if m is None:
+                out.append({"along": None, "across": float(np.linalg.norm(tang)) / span})
+                continue
+            mw = R1 @ np.asarray(m, dtype=float)
+            mw = mw - (mw @ n) * n
+            mw /= max(np.linalg.norm(mw), 1e-300)
+            along = float(tang @ mw)
+            out.append({"along": along / span, "across": float(np.linalg.norm(tang - along * mw)) / span})
+        slides = tuple(out)
     return Observation(not note, note, progress, speed, rotation, held, tuple(peaks.tolist()),
-                       tuple(final.tolist()), largest, tuple(new), deepest, float(blocked[-last:].mean()), end, finals)
+                       tuple(final.tolist()), largest, tuple(new), deepest, float(blocked[-last:].mean()), end, finals,
+                       slides, settled, friction_ratio)
 
 
 def classify(obs: Observation, *, f_max: float | None, progress_threshold: float, rotation_limit: float,
@@ -348,7 +423,7 @@ def classify(obs: Observation, *, f_max: float | None, progress_threshold: float
         ``advanced`` (bool: progress, whatever else happened).
     """
     lost = [j for j, h in enumerate(obs.held) if not h]
-    excess = f_max is not None and obs.largest_force > f_max * (1.0 + 1e-3)
+    excess = f_max is not None and obs.settled_force > f_max * (1.0 + 1e-3)
     rotated = obs.rotation > rotation_limit
     # Advancing in the second half of the trial, when the contacts have settled (a settling move
     # of a few penetration widths does not count).

@@ -7,12 +7,18 @@ pycddlib) and by the LP referee (every facet valid and tight, no direction where
 overreaches), and every merged region against the intersection of its combinations. Only then
 is the compact form (critical points, combination types and contact points, canonical region
 rows, merge results) written.
+
+Since version 0.6 (schedule schema 2.0) the regions include each contact's lateral friction rows
+and the sliding directions of the admittance model (pipeline.motion), and a combination is a
+state only above the model's resolution: at this configuration's entry points (clearance 0.1 um,
+bounds 10 um and 2 mrad) every combination's margin is below it, so those points have none.
 """
 
 from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 import warnings
 from pathlib import Path
 
@@ -44,7 +50,9 @@ def compute():
     states = contact_states_along(ins, con, traj, points, build_perturbation(cfg, ins, con),
                                   clearance=cfg.contacts.clearance, max_size=MAX_SIZE, insertor_features=fi,
                                   container_features=fc)
-    return [schedule_point(st, p.event, cfg.schedule) for p, st in zip(points, states)]
+    # The paper's merge of the necessary regions (the command merge is judged by simulation).
+    options = replace(cfg.schedule.for_insertor(ins), merge="full-dimensional")
+    return [schedule_point(st, p.event, options) for p, st in zip(points, states)]
 
 
 def compact(scheduled) -> dict:
