@@ -42,6 +42,15 @@ def write_atomic(path, text: str) -> Path:
     return path
 
 
+PRETTY_JSON_LIMIT = 1_000_000
+"""Characters: JSON up to this size is written indented; larger files compactly (the indenting
+encoder is pure Python, ten times slower, and a schedule of thousands of facets is not read by
+eye)."""
+
+
 def write_json(path, data) -> Path:
-    """:func:`write_atomic` of ``json.dumps(data, indent=2)``."""
-    return write_atomic(path, json.dumps(data, indent=2) + "\n")
+    """:func:`write_atomic` of ``json.dumps(data)``, indented by 2 when it is small."""
+    text = json.dumps(data, separators=(",", ":"))
+    if len(text) <= PRETTY_JSON_LIMIT:
+        text = json.dumps(data, indent=2)
+    return write_atomic(path, text + "\n")

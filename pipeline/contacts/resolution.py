@@ -271,7 +271,7 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
             return None, 0.0
         members = tuple(sorted(where[key] for key in members_pairs))
         prob = _Problem(list(cands) + list(guards), box, tol, backend, geometric_tolerance)
-        t, step, _, _, _ = prob.best_margin(members, maximise=True)
+        t, step, _, _, _ = prob.best_margin(members)
         if step is None or not t > prob.tol:
             return None, 0.0
         dq = dq + np.asarray(step, dtype=float)

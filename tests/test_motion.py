@@ -1,0 +1,107 @@
+"""The admittance model (pipeline.motion): compatible motion and modes, the command region against
+closed forms, and the predicted outcome against an independent quadratic program."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import nnls
+
+from pipeline.errors import InputError
+from pipeline.motion import StatePredictor, admittance_solution, command_region, state_motion
+
+DOWN = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])  # the nominal twist: insertion along -z
+ORIGIN = np.zeros(3)
+
+
+def test_a_floor_contact_is_seating_and_a_wall_contact_slides_along_the_insertion():
+    floor = state_motion([[0.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]], DOWN, ORIGIN, 0.01)
+    assert floor.mode == "seating" and floor.slidings == (None,) and floor.progress < 1e-9
+    wall = state_motion([[0.01, 0.0, 0.0]], [[-1.0, 0.0, 0.0]], DOWN, ORIGIN, 0.01)
+    assert wall.mode == "sliding" and wall.progress == pytest.approx(1.0)
+    assert wall.slidings[0] == pytest.approx([0.0, 0.0, -1.0])
+    # A 45-degree chamfer: the translations that keep it closed keep half the insertion speed.
+    n = np.array([-1.0, 0.0, 1.0]) / math.sqrt(2.0)
+    chamfer = state_motion([[0.01, 0.0, 0.0]], [n], DOWN, ORIGIN, 0.01)
+    assert chamfer.mode == "sliding" and chamfer.progress == pytest.approx(0.5)
+    v = chamfer.twist[:3] + np.cross(chamfer.twist[3:], [0.01, 0.0, 0.0])
+    assert v @ n == pytest.approx(0.0, abs=1e-12)  # the contact stays closed under the compatible motion
+    with pytest.raises(InputError, match="nominal twist is zero"):
+        state_motion([[0.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]], np.zeros(6), ORIGIN, 0.01)
+
+
+def test_one_sliding_contact_region_is_the_closed_form():
+    """A wall contact at the reference point (normal +x, sliding -z): the normal force is -Fx, and
+    the insertor slides down when Fz < -mu lam; with no torque about the point the rest is free
+    but for the slip angle (Fy within tan(slip) of the downward speed)."""
+    mu, f_min, f_max, slip = 0.3, 1.0, 20.0, math.radians(10.0)
+    region, labels = command_region([[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]], [[0.0, 0.0, -1.0]], ORIGIN, 0.01, mu=mu,
+                                    f_min=f_min, f_max=f_max, slip_angle=slip)
+    assert {k for _, k in labels} == {"breaking", "excess", "sliding", "slip"}
+    rng = np.random.default_rng(0)
+    agree = 0
+    for W in rng.uniform([-30, -5, -30, -0.1, -0.1, -0.1], [5, 5, 10, 0.1, 0.1, 0.1], size=(2000, 6)):
+        lam = -W[0]
+        down = -(W[2] + mu * lam)  # speed along the sliding direction per unit damping
+        across = W[1]
+        expected = f_min <= lam <= f_max and down > 0 and abs(across) <= math.tan(slip) * down
+        agree += region.contains(W) == expected
+    assert agree == 2000
+
+
+def test_a_static_contact_pair_holds_a_wrench_by_the_elastic_law():
+    """Two floor contacts, seating: a symmetric push shares its force equally; the tangential
+    force of a static contact is what keeps it in place (sum of the two equals the lateral push)."""
+    pts, ns = [[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0]], [[0.0, 0.0, 1.0]] * 2
+    sol = admittance_solution(pts, ns, [None, None], ORIGIN, 0.01, 0.5)
+    W = np.array([0.2, 0.0, -10.0, 0.0, 0.0, 0.0])
+    assert sol.L @ W == pytest.approx([5.0, 5.0])
+    tangential = sol.Q @ W  # per static contact, its two tangent multipliers
+    assert np.linalg.norm(sol.T @ W) < 1e-9  # held: no motion
+    # The tangential multipliers balance the lateral push (tangent frames as in the module).
+    from pipeline.motion import _tangents
+
+    total = sum(t[0] * _tangents(np.array(n), None)[0] + t[1] * _tangents(np.array(n), None)[1]
+                for t, n in zip(tangential.reshape(2, 2), ns))
+    assert total[:2] == pytest.approx([-0.2, 0.0], abs=1e-9)
+
+
+def _frictionless_reference(points, normals, W, length):
+    """The quasi-static admittance motion without friction by a general solver: ``t`` minimises
+    ``0.5 t C t - W t`` with every contact's normal velocity nonnegative. Its dual is a
+    nonnegative least-squares problem (Lawson-Hanson, scipy): the forces ``lam >= 0`` minimise
+    ``|C^-1/2 (W + J^T lam)|``, and ``t = C^-1 (W + J^T lam)``."""
+    C = np.r_[1.0, 1.0, 1.0, [length ** 2] * 3]
+    r = np.asarray(points) - ORIGIN
+    J = np.hstack([normals, np.cross(r, normals)])
+    root = np.sqrt(C)
+    lam, _ = nnls(J.T / root[:, None], -W / root)
+    t = (W + J.T @ lam) / C
+    assert np.all(J @ t >= -1e-9 * np.linalg.norm(W))  # primal feasible: no contact penetrates
+    return t, lam
+
+
+def test_predicted_contacts_and_forces_match_the_frictionless_quadratic_program():
+    """Without friction the predictor's choice of closed contacts (the largest subset that
+    presses while the others separate) is the solution of the admittance's quadratic program:
+    the same contacts press, with the same forces."""
+    length = 0.01
+    # A peg in a slot, two wall contacts at different heights and one on the chamfer.
+    points = np.array([[0.01, 0.0, 0.0], [-0.01, 0.0, 0.02], [0.0, 0.01, 0.01]])
+    normals = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -0.6, 0.8]])
+    predictor = StatePredictor(DOWN, ORIGIN, length, mu=0.0, f_min=1e-6, f_max=None, slip_angle=math.radians(89.0))
+    rng = np.random.default_rng(1)
+    checked, sizes = 0, set()
+    for W in rng.normal(0.0, [5, 5, 5, 0.05, 0.05, 0.05], size=(60, 6)):
+        t, lam = _frictionless_reference(points, normals, W, length)
+        out = predictor.outcome((0, 1, 2), points, normals, W)
+        pressing = tuple(i for i in range(3) if lam[i] > 1e-5)
+        if any(1e-7 < x < 1e-4 for x in lam):
+            continue  # at a switch of the active set: either answer is right to round-off
+        assert set(out.active) == set(pressing), (W, lam, out)
+        assert len(out.forces) == len(out.active)  # the closed subset: every contact in it presses
+        for i, f in zip(sorted(out.active), out.forces):
+            assert f == pytest.approx(lam[i], rel=1e-4, abs=1e-6)
+        checked += 1
+        sizes.add(len(pressing))
+    assert checked >= 40 and {0, 1, 2} <= sizes  # free, one and two pressing contacts all met
