@@ -38,8 +38,8 @@ def main() -> int:
     configs = [Path(c) for c in args.configs] or sorted((ROOT / "configs").glob("*.yaml"))
     print("| configuration | s | combinations simulated | command success (covered) | command, baseline's criterion "
           "(all) | baseline push (10 N) | inside agrees | outside agrees | far outside agrees | not meaningful "
-          "| ms per trial | wall (schedule + trials) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| inside samples of thin regions (not counted) | ms per trial | wall (schedule + trials) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for cfg in configs:
         with tempfile.TemporaryDirectory() as out:
             cmd = [sys.executable, "-m", "pipeline.cli", "simulate", str(cfg), "-o", out, "-q",
@@ -63,7 +63,7 @@ def main() -> int:
                   f"{_rate(summary['command_all'], 'success')} | "
                   f"{_rate(summary['baseline'], 'success')} | {_rate(summary['inside'], 'agree')} | "
                   f"{_rate(summary['outside'], 'agree')} | {_rate(summary['far'], 'agree')} | "
-                  f"{summary['not_meaningful']} of {summary['trials']} | "
+                  f"{summary['not_meaningful']} of {summary['trials']} | {summary['inside'].get('thin', 0)} | "
                   f"{'-' if per is None else f'{per * 1e3:.1f}'} | {f'{wall:.1f} s' if s == 'all' else ''} |")
     return 0
 

@@ -340,8 +340,9 @@ def _print_schedule(config, scheduled, out) -> None:
         if "covers" in m:  # the command merge
             n = len(p.regions)
             state = (f"{len(m['covers'])} of {n} predicted to progress" if n else "no contact state above the resolution")
-            if m.get("uncoverable"):
-                state += f", {len(m['uncoverable'])} uncoverable within the wrench bound"
+            hopeless = set(m.get("uncoverable", [])) - set(m["covers"])
+            if hopeless:
+                state += f" ({len(hopeless)} of the others held by no wrench within the bound)"
         elif p.merge["region"].empty:
             state = f"EMPTY (conflict: combinations {m['conflict']})" if m["conflict"] else "EMPTY"
         else:
@@ -479,13 +480,13 @@ def _print_simulation(config, result: dict, out: Path) -> None:
     print(f"  container {model['container_pieces']} convex slabs ({model['slab_thickness'] * 1e3:.3g} mm), "
           f"insertor {model['insertor_pieces']} piece(s); surface error {model['surface_error']:.2g} m")
     print(f"  {'s':>9}  {'command (covered)':>17}  {'command (all)':>16}  {'baseline push':>16}  {'inside agrees':>16}  "
-          f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}")
+          f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}  {'thin':>5}")
     for p in result["critical_points"]:
         s = p["summary"]
         print(f"  {p['s']:9.6f}  {_pct(s['command'], 'success'):>17}  {_pct(s['command_all'], 'success'):>16}  "
               f"{_pct(s['baseline'], 'success'):>16}  "
               f"{_pct(s['inside'], 'agree'):>16}  {_pct(s['outside'], 'agree'):>16}  {_pct(s['far'], 'agree'):>14}  "
-              f"{s['not_meaningful']:>5} of {s['trials']:<6}")
+              f"{s['not_meaningful']:>5} of {s['trials']:<6}  {s['inside'].get('thin', 0):>5}")
     t = result["summary"]
     per = t["seconds_per_trial"]
     print(f"  {t['trials']} trials, {per * 1e3:.1f} ms each" if per else "  no trials")

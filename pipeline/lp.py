@@ -55,6 +55,11 @@ class LPResult:
         return self.status == "optimal"
 
 
+FALLBACK_TIME_LIMIT = 2.0
+"""Seconds per attempt of the scipy fallback (programs here are solved in milliseconds; an
+attempt that takes longer is stuck, and the next method is tried)."""
+
+
 def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend: str = "highspy",
              precise: bool = False) -> LPResult:
     """Minimise ``c @ x`` subject to ``A_ub @ x <= b_ub`` and ``A_eq @ x == b_eq``.
@@ -97,12 +102,16 @@ def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None, backend
     # Retry with HiGHS's other solvers, then without presolve: on a region with two rows 1e-7
     # from parallel and the objective along one of them, every solver with presolve stopped with
     # "Not Set" while the interior point method without presolve solved it.
-    attempts = [("highs", {}), ("highs-ipm", {}), ("highs-ds", {}),
-                ("highs-ipm", {"presolve": False}), ("highs-ds", {"presolve": False})]
+    # Each attempt is limited in time: on a 17 x 7 program of the AGH square peg's contact states
+    # (entries from 1e-19 to 14, nearly infeasible) the interior point method with presolve ran
+    # for minutes while the simplex stopped at once with "unknown" and the interior point method
+    # without presolve proved it infeasible in 5 ms.
+    attempts = [("highs", {}), ("highs-ds", {}), ("highs-ipm", {"presolve": False}),
+                ("highs-ds", {"presolve": False}), ("highs-ipm", {})]
     for method, options in attempts:
         try:
             res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method=method,
-                          options=options)
+                          options=dict(options, time_limit=FALLBACK_TIME_LIMIT))
         except ValueError as exc:  # scipy's shape and value checks
             raise BackendError(f"HiGHS rejected the linear program: {exc}") from exc
         if res.status in (0, 2, 3):

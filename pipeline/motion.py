@@ -287,15 +287,27 @@ def command_rows(points, normals, slidings, reference, length: float, *, mu: flo
             h.append(float(f_max))
             labels.append((i, "excess"))
     tan_slip = math.tan(slip_angle)
+    ca, sa = math.cos(slip_angle), math.sin(slip_angle)
     for i, (r, n, m) in enumerate(zip(points, normals, slidings)):
         if m is None:
             continue
         a, b = _tangents(n, m)
         Va = _rows(r[None], a[None], reference)[0] @ sol.T  # velocity along m per unit W
-        Vb = _rows(r[None], b[None], reference)[0] @ sol.T
-        G += [-Va, Vb - tan_slip * Va, -Vb - tan_slip * Va]
-        h += [0.0, 0.0, 0.0]
-        labels += [(i, "sliding"), (i, "slip"), (i, "slip")]
+        G.append(-Va)
+        h.append(0.0)
+        labels.append((i, "sliding"))
+        # On a slip facet the contact slides at the slip angle from m, and its friction opposes
+        # that velocity, not m: the facet's row is solved with the friction turned by the
+        # angle, so that the facet is where the model's contact really slides at that angle.
+        for sign in (1.0, -1.0):
+            turned = list(slidings)
+            turned[i] = ca * a + sign * sa * b
+            T = admittance_solution(points, normals, turned, reference, length, mu).T
+            Va_t = _rows(r[None], a[None], reference)[0] @ T
+            Vb_t = _rows(r[None], b[None], reference)[0] @ T
+            G.append(sign * Vb_t - tan_slip * Va_t)
+            h.append(0.0)
+            labels.append((i, "slip"))
     cone = mu / math.sqrt(2.0)  # a square pyramid inscribed in the friction cone
     for j, i in enumerate(sol.static):
         for q in (sol.Q[2 * j], sol.Q[2 * j + 1]):
@@ -412,6 +424,7 @@ class StatePredictor:
         self.f_min, self.f_max = f_min, f_max
         self.tan_slip = math.tan(slip_angle)
         self._cache = {}
+        self._turned = {}
 
     def _mode(self, keys, points, normals):
         key = tuple(keys)
@@ -421,6 +434,25 @@ class StatePredictor:
             sol = admittance_solution(points, normals, motion.slidings, self.reference, self.length, self.mu)
             hit = self._cache[key] = (motion, sol)
         return hit
+
+    def _slips(self, key, A, j, motion, points, normals, W, sign) -> bool:
+        """Whether contact ``A[j]`` slides beyond the slip angle on the side ``sign`` of its
+        sliding direction, its friction turned to that angle (as the facet of
+        :func:`command_rows`). ``key``: the subset's contact keys, for the cache."""
+        n, m = normals[A[j]], motion.slidings[j]
+        a, b = _tangents(n, m)
+        T = self._turned.get((key, j, sign))
+        if T is None:
+            alpha = math.atan(self.tan_slip)
+            turned = list(motion.slidings)
+            turned[j] = math.cos(alpha) * a + sign * math.sin(alpha) * b
+            T = self._turned[(key, j, sign)] = admittance_solution(points[A], normals[A], turned, self.reference,
+                                                                   self.length, self.mu).T
+        r = points[A[j]][None]
+        t = T @ W
+        va = float(_rows(r, a[None], self.reference)[0] @ t)
+        vb = float(_rows(r, b[None], self.reference)[0] @ t)
+        return sign * vb > self.tan_slip * va + 1e-12 * (abs(va) + abs(vb))
 
     def outcome(self, keys, points, normals, wrench) -> Outcome:
         """The outcome of the state with contacts ``keys`` (hashable ids, one per contact; the
@@ -451,10 +483,11 @@ class StatePredictor:
                 scale = float(np.linalg.norm(t[:3]) + self.length * np.linalg.norm(t[3:])) or 1.0
                 if rest and np.any(J[rest] @ t < -1e-9 * scale):
                     continue  # a released contact would close again: not this subset
-                return self._judge(A, motion, sol if A else None, lam, t, points, normals, W)
+                return self._judge(A, motion, sol if A else None, lam, t, points, normals, W,
+                                   tuple(keys[i] for i in A))
         return Outcome(False, (), "free", (), "no consistent set of closed contacts")
 
-    def _judge(self, A, motion, sol, lam, t, points, normals, W) -> Outcome:
+    def _judge(self, A, motion, sol, lam, t, points, normals, W, key=()) -> Outcome:
         forces = tuple(float(x) for x in lam)
         speed = self.nominal[:3]
         u = speed / np.linalg.norm(speed) if np.linalg.norm(speed) > 0 else speed
@@ -479,18 +512,23 @@ class StatePredictor:
             if va < 0:
                 return Outcome(False, tuple(A), motion.mode, forces, f"contact {i} would slide backwards (jammed)")
             margins.append(va)
-            if abs(vb) > self.tan_slip * va + 1e-12 * (abs(va) + abs(vb)):
+            if abs(vb) > self.tan_slip * va + 1e-12 * (abs(va) + abs(vb)) and \
+                    self._slips(key, A, j, motion, points, normals, W, 1.0 if vb > 0 else -1.0):
                 return Outcome(False, tuple(A), motion.mode, forces,
                                f"contact {i} would slip sideways, off its sliding direction")
         cone = self.mu / math.sqrt(2.0)
+        floor = self.f_min if self.f_min is not None else 0.0
         for j, i in enumerate(sol.static):
             tau = sol.Q[2 * j: 2 * j + 2] @ W
+            if lam[i] < floor:
+                # Touching with less than the bias force: not promised, and its friction (at most
+                # mu f_min) may give way in a micro-slip without moving the insertor.
+                continue
             if np.any(np.abs(tau) > cone * lam[i] + 1e-9 * max(1.0, abs(lam[i]))):
                 return Outcome(False, tuple(A), motion.mode, forces, f"static contact {A[i]} would slip")
             margins.append(float(cone * lam[i] - np.abs(tau).max()))
         Cw = np.r_[1.0, 1.0, 1.0, [self.length ** 2] * 3]
         if motion.mode == "sliding" and float(t @ (Cw * motion.twist)) <= 0:
             return Outcome(False, tuple(A), motion.mode, forces, "the insertor would not move along the insertion")
-        floor = self.f_min if self.f_min is not None else 0.0
         kept = tuple(i for j, i in enumerate(A) if lam[j] >= floor)
         return Outcome(True, kept, motion.mode, forces, None, min(margins) if margins else 0.0)

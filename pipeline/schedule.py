@@ -761,7 +761,7 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
     bound = unscale_region(_bound(options), 1.0 / s)
     ranked = sorted((r for r in regions if r.command is not None and not r.command.empty),
                     key=lambda r: (r.motion.mode != "seating", -len(r.points), r.index))
-    for r in ranked[:12]:
+    for r in ranked[:CANDIDATE_STATES]:
         region = unscale_region(intersect_regions([unscale_region(r.command, 1.0 / s), bound]), s)
         if region.empty:
             continue
@@ -788,6 +788,11 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
     if not any(o.ok for o in outcomes.values()):
         return None, 0.0, "no candidate wrench makes any anticipated state progress (or hold) within f_max", outcomes
     return w, rob, note, outcomes
+
+
+CANDIDATE_STATES = 8
+"""How many states' own command regions give candidate commands in :func:`select_command`
+(seating states first, then those with the most contacts)."""
 
 
 MARGIN_KINDS = ("breaking", "excess", "sticking", "sliding")

@@ -33,7 +33,8 @@ def test_a_floor_contact_is_seating_and_a_wall_contact_slides_along_the_insertio
 def test_one_sliding_contact_region_is_the_closed_form():
     """A wall contact at the reference point (normal +x, sliding -z): the normal force is -Fx, and
     the insertor slides down when Fz < -mu lam; with no torque about the point the rest is free
-    but for the slip angle (Fy within tan(slip) of the downward speed)."""
+    but for the slip angle: the friction turned to the slip angle on the slip facets makes them
+    exact (the tangential force (Fy, -Fz) within the angle)."""
     mu, f_min, f_max, slip = 0.3, 1.0, 20.0, math.radians(10.0)
     region, labels = command_region([[0.0, 0.0, 0.0]], [[1.0, 0.0, 0.0]], [[0.0, 0.0, -1.0]], ORIGIN, 0.01, mu=mu,
                                     f_min=f_min, f_max=f_max, slip_angle=slip)
@@ -43,8 +44,9 @@ def test_one_sliding_contact_region_is_the_closed_form():
     for W in rng.uniform([-30, -5, -30, -0.1, -0.1, -0.1], [5, 5, 10, 0.1, 0.1, 0.1], size=(2000, 6)):
         lam = -W[0]
         down = -(W[2] + mu * lam)  # speed along the sliding direction per unit damping
-        across = W[1]
-        expected = f_min <= lam <= f_max and down > 0 and abs(across) <= math.tan(slip) * down
+        # Friction opposes the velocity, so a point slides along the applied tangential force
+        # (Fy, -Fz): within the slip angle of -z when |Fy| <= tan(slip) (-Fz).
+        expected = f_min <= lam <= f_max and down > 0 and abs(W[1]) <= math.tan(slip) * -W[2]
         agree += region.contains(W) == expected
     assert agree == 2000
 

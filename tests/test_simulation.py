@@ -148,8 +148,11 @@ def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
                 assert (t["push_success"] is not None) == meaningful
                 covered = t["kind"] == "baseline" or t["predicted"]["covered"]
                 assert (t["success"] is not None) == (meaningful and covered)
+            elif t.get("excluded"):  # an inside sample of a region thinner than the band
+                assert t["kind"] == "inside" and t["predicted"]["thin"] and t["agrees"] is None
             else:
                 assert (t["agrees"] is not None) == meaningful
+        assert summary["inside"]["thin"] == sum(bool(t.get("excluded")) for t in p["trials"])
     assert "Simulation (MuJoCo)" in (square_simulation / "report.html").read_text()
 
 

@@ -161,10 +161,13 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                                            symmetry=symmetry, resolution=geometric)
     stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
     if verify and combos:
+        from .resolution import collision_objects
+
         size = float(np.ptp(insertor.vertices, axis=0).max())
+        objects = collision_objects(insertor, container, fc, geometric)
         checked = verify_witnesses(insertor, container, critical_point.pose, contacts, combos,
                                    insertor_features=fi, container_features=fc, length=size,
-                                   geometric_tolerance=geometric)
+                                   geometric_tolerance=geometric, objects=objects)
 
         def source(c):
             return c.contacts if c.image is None else c.image[0]
@@ -176,16 +179,33 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         refined = {}
         for c in combos:
             if c.image is None and checked[c.contacts][1] is not None:
-                dq, t = refine_witness(insertor, container, critical_point, trajectory, perturbation, contacts, c,
-                                       insertor_features=fi, container_features=fc, tol=tol,
-                                       geometric_tolerance=geometric, backend=backend)
-                if dq is not None:
+                last = [None]
+
+                def passes(dq, t, c=c):
                     again = verify_witnesses(insertor, container, critical_point.pose, contacts,
                                              [replace(c, witness=dq, margin=t)], insertor_features=fi,
-                                             container_features=fc, length=size, geometric_tolerance=geometric)
+                                             container_features=fc, length=size, geometric_tolerance=geometric,
+                                             objects=objects)
+                    last[0] = again[c.contacts][1]
                     if again[c.contacts][1] is None:
                         checked[c.contacts] = again[c.contacts]
                         refined[c.contacts] = (dq, t)
+                        return True
+                    return False
+
+                # First without the far obstacles (cheap), then with them when the witness found
+                # penetrates, or comes too close to, the container elsewhere.
+                for obstacles in (False, True):
+                    if obstacles and not (last[0] and ("elsewhere" in last[0] or "another pair" in last[0])):
+                        break
+                    dq, t = refine_witness(insertor, container, critical_point, trajectory, perturbation, contacts,
+                                           c, insertor_features=fi, container_features=fc, tol=tol,
+                                           geometric_tolerance=geometric, backend=backend, accept=passes,
+                                           obstacles=obstacles)
+                    if dq is not None and c.contacts not in refined:
+                        passes(dq, t)
+                    if c.contacts in refined:
+                        break
         kept = []
         for c in combos:
             m, why = checked[source(c)]

@@ -152,9 +152,23 @@ def exact_margin(insertor: Part, container: Part, pose: Pose, claimed, *, insert
     return best
 
 
+def collision_objects(insertor: Part, container: Part, container_features: Features, geometric_tolerance: float):
+    """python-fcl objects of the insertor and of the container eroded by the geometric tolerance
+    (:func:`verify_witnesses`' penetration check), both at the identity."""
+    import fcl
+
+    from ..criticalpoints import _bvh
+    from .linearisation import offset_faces
+
+    fc = container_features
+    eroded, _ = offset_faces(container, fc, np.full(fc.face_normals.shape[0], float(geometric_tolerance)))
+    return (fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform()),
+            fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform()))
+
+
 def verify_witnesses(insertor: Part, container: Part, pose: Pose, contacts, combinations, *,
                      insertor_features: Features, container_features: Features, length: float,
-                     geometric_tolerance: float) -> dict:
+                     geometric_tolerance: float, objects=None) -> dict:
     """Check each searched combination's witness as a finite pose.
 
     The witness is realised by Newton steps that close its contacts' exact gaps
@@ -178,6 +192,8 @@ def verify_witnesses(insertor: Part, container: Part, pose: Pose, contacts, comb
         Metres, the metric of the Newton steps.
     geometric_tolerance : float
         Metres.
+    objects : tuple, optional
+        :func:`collision_objects` of the same parts and tolerance, made once for many calls.
 
     Returns
     -------
@@ -187,16 +203,12 @@ def verify_witnesses(insertor: Part, container: Part, pose: Pose, contacts, comb
     """
     import fcl
 
-    from ..criticalpoints import _bvh
     from ..realisation import ContactSpec, feature_distance, realise_witness
-    from .linearisation import offset_faces
     from .states import perturbed_pose
 
     fi, fc = insertor_features, container_features
     geo = float(geometric_tolerance)
-    eroded, _ = offset_faces(container, fc, np.full(fc.face_normals.shape[0], geo))
-    body = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
-    walls = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
+    body, walls = objects or collision_objects(insertor, container, fc, geo)
     out = {}
     for combo in combinations:
         if combo.image is not None:
@@ -230,11 +242,17 @@ def verify_witnesses(insertor: Part, container: Part, pose: Pose, contacts, comb
 
 def refine_witness(insertor: Part, container: Part, critical_point, trajectory, perturbation: Perturbation,
                    contacts, combination, *, insertor_features: Features, container_features: Features, tol,
-                   geometric_tolerance: float, backend: str = "highspy", iterations: int = 3):
+                   geometric_tolerance: float, backend: str = "highspy", iterations: int = 3, accept=None,
+                   obstacles: bool = True):
     """A witness of the combination found again by sequential linearisation: the candidates
     (and obstacles) linearised at the finite pose of the current witness, the margin program of
     the combination solved there within the original box, and the step added, until the
-    realised pose passes :func:`verify_witnesses`' checks.
+    realised pose passes :func:`verify_witnesses`' checks. ``accept``: called with each
+    iterate ``(dq, margin)``, returns True to stop there (the caller's exact check; by default
+    the iteration runs until its steps are small). ``obstacles``: whether the feature pairs
+    beyond the contact horizon within the box's reach (:func:`.linearisation.reachable_obstacles`)
+    constrain the programs; without them each step is several times cheaper, and the exact check
+    still refuses a witness that penetrates elsewhere.
 
     Near a degenerate configuration (a corner at a rim, where the critical point of an entry
     sits) the linear model at the nominal pose misplaces a contact by its second-order error;
@@ -264,8 +282,9 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
         box = _Box(np.minimum(perturbation.lower - dq, 0.0), np.maximum(perturbation.upper - dq, 0.0))
         cands, _, guards = linearise_contacts(insertor, container, cp, trajectory, box, insertor_features=fi,
                                               container_features=fc, tol=tol)
-        guards = guards + reachable_obstacles(insertor, container, cp, trajectory, box, insertor_features=fi,
-                                              container_features=fc, tol=tol)
+        if obstacles:
+            guards = guards + reachable_obstacles(insertor, container, cp, trajectory, box, insertor_features=fi,
+                                                  container_features=fc, tol=tol)
         where = {(c.kind, c.pair.insertor, c.pair.container): k for k, c in enumerate(cands)}
         if any(key not in where for key in members_pairs):
             return None, 0.0
@@ -276,5 +295,7 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
             return None, 0.0
         dq = dq + np.asarray(step, dtype=float)
         if float(np.abs(step).max()) <= 1e-3 * float(np.abs(dq).max() + 1e-300):
+            return dq, float(t)
+        if accept is not None and accept(dq, float(t)):
             return dq, float(t)
     return dq, float(t)

@@ -20,13 +20,21 @@ All in the dimensionless wrench coordinates ``(F, M / torque_scale)`` of the sch
 - a sliding state (the default) inside its region: *progress with its contacts held* (and no
   force above ``f_max``); a seating state (``mode: seating``) inside its region: *held* (its
   contacts held, no force above ``f_max``);
-- outside a facet: *the crossed facet's constraint violated*, that is, a failure of one of the
+- outside a facet: *the crossed facet's constraint violated*. With the command regions (the
+  default, ``regions="command"``) each facet's row says what it asks (``command_labels``):
+  ``breaking`` -> that contact lost; ``excess`` -> a force above ``f_max``; ``sliding`` -> the
+  contact does not slide forward; ``slip`` -> it slides off its direction by more than the slip
+  angle; ``sticking`` -> a static contact slips or its friction leaves the inscribed pyramid;
+  ``backwards`` -> no progress. With the necessary regions (``regions="necessary"``), the
   contact force constraints whose multipliers are positive on the facet's preimage (the LP that
-  attains the facet): a breaking-contact row -> that contact lost; an excess-force row -> a force
-  above ``f_max``; a jamming row -> no progress; a lateral row -> any failure.
+  attains the facet): breaking -> lost, excess -> above ``f_max``, jamming -> no progress,
+  lateral -> any failure.
 
 A trial whose start pose MuJoCo does not realise (a claimed contact open, or the insertor inside
-the container elsewhere) is *not meaningful*, counted apart and never as agreement.
+the container elsewhere) is *not meaningful*, counted apart and never as agreement. Inside
+samples of a region thinner than ``band`` (no point is that far inside every facet) lie on its
+facets, where either outcome is within the model's error: they are run and recorded with
+``excluded``, and counted as ``thin`` in the summary, not in the agreement.
 
 Success. The baseline's criterion, ``push_success`` of the command and baseline trials alike:
 progress, or resting on something ahead (a contact whose normal opposes the insertion carrying
@@ -426,6 +434,11 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
                         entry["success"] = _success(cl, obs, predicted["outcome"] == "held", promise)
                     elif kind == "baseline":
                         entry["success"] = entry["push_success"]
+                elif kind == "inside" and predicted.get("thin"):
+                    # A region thinner than the band has no point the band inside it: its samples
+                    # lie on its facets, where either answer is within the model's error. They
+                    # are run and recorded, not counted (summary "thin").
+                    entry["excluded"] = "the region is thinner than the band"
                 else:
                     entry["agrees"] = _agrees(kind, predicted, cl, obs, ctx.f_max, threshold / sim.options.duration,
                                               sim_slip=np.tan(ctx.slip_angle), mu=ctx.params.mu)
@@ -501,7 +514,8 @@ def summarise(trials, seconds: float = 0.0, wall: float | None = None) -> dict:
     for kind in ("inside", "outside", "far"):
         ts = [t for t in pick(kind) if t["agrees"] is not None]
         ok = sum(bool(t["agrees"]) for t in ts)
-        out[kind] = {"trials": len(pick(kind)), "meaningful": len(ts), "agree": ok, "rate": _rate(ok, len(ts))}
+        out[kind] = {"trials": len(pick(kind)), "meaningful": len(ts), "agree": ok, "rate": _rate(ok, len(ts)),
+                     "thin": sum(bool(t.get("excluded")) for t in pick(kind))}
     return out
 
 
