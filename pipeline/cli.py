@@ -19,18 +19,22 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 from contextlib import contextmanager
 from pathlib import Path
-
-import numpy as np
 
 from .errors import InputError, PipelineError
 
 __all__ = ["main"]
 
 
-def _fmt_rows(normals, offsets, eq_normals=np.zeros((0, 1)), eq_offsets=np.zeros(0)) -> str:
+def _fmt_rows(normals, offsets, eq_normals=None, eq_offsets=None) -> str:
+    import numpy as np
+
+    eq_normals = np.zeros((0, 1)) if eq_normals is None else eq_normals
+    eq_offsets = np.zeros(0) if eq_offsets is None else eq_offsets
+
     def clean(v):  # no "-0.0000" in the output
         return np.round(np.asarray(v, dtype=float), 4) + 0.0
 
@@ -44,6 +48,8 @@ def _fmt_rows(normals, offsets, eq_normals=np.zeros((0, 1)), eq_offsets=np.zeros
 
 
 def _cmd_paper(args) -> int:
+    import numpy as np
+
     from .paper import reproduce
 
     data = reproduce(args.mu, args.L, args.r)
@@ -75,18 +81,42 @@ def _cmd_paper(args) -> int:
     return 0
 
 
-def _load_problem(path: Path):
+def _read_json(path: Path, what: str):
+    """A JSON file's data; every way of not being one is an InputError naming the file."""
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, not {what}")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise InputError(f"{path}: no such file") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.start}), not {what}") from exc
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+
+
+def _load_problem(path: Path):
+    data = _read_json(path, "a projection problem")
     if not isinstance(data, dict):
         raise InputError(f"{path}: expected an object with fields N, d, A")
     for key in ("N", "d", "A"):
         if key not in data:
             raise InputError(f"{path}: missing field {key!r}")
+    unknown = sorted(set(data) - {"N", "d", "A", "name", "description"})
+    if unknown:
+        raise InputError(f"{path}: unknown field(s) {', '.join(map(repr, unknown))} (expected N, d, A)")
+
+    def numbers(value, key):
+        if isinstance(value, bool):  # JSON true/false would pass as 1/0
+            raise InputError(f"{path}: field {key!r} must hold numbers; found {str(value).lower()}")
+        if isinstance(value, list):
+            for v in value:
+                numbers(v, key)
+
+    for key in ("N", "d", "A"):
+        numbers(data[key], key)
     return data
 
 
@@ -94,6 +124,8 @@ def _cmd_project(args) -> int:
     from .output import write_json
     from .projection import project
 
+    if args.output and Path(args.output).is_dir():
+        raise InputError(f"-o {args.output}: is a folder; give the file to write, e.g. -o {Path(args.output) / 'image.json'}")
     data = _load_problem(Path(args.problem))
     try:
         res = project(data["N"], data["d"], data["A"], method=args.method)
@@ -135,6 +167,8 @@ def _load_setup(path):
 
 
 def _cmd_trajectory(args) -> int:
+    import numpy as np
+
     config, insertor, container, traj = _load_setup(args.config)
     samples = [{"s": s, "pose": traj.pose(s).to_dict()} for s in np.linspace(0.0, 1.0, args.samples)]
     data = {"config": str(config.source), "name": config.name, "frame": "insertor2container",
@@ -151,6 +185,8 @@ def _cmd_trajectory(args) -> int:
 
 
 def _critical_points(config, insertor, container, traj):
+    import numpy as np
+
     from .config import contact_horizon
     from .criticalpoints import critical_points, critical_points_sampled
     from .parts import extract_features
@@ -165,6 +201,8 @@ def _critical_points(config, insertor, container, traj):
 
 
 def _cmd_critical_points(args) -> int:
+    import numpy as np
+
     config, insertor, container, traj = _load_setup(args.config)
     horizon, method, points, _, _ = _critical_points(config, insertor, container, traj)
     if args.json:
@@ -203,6 +241,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
 def _nonnegative_int(text: str) -> int:
     try:
         value = int(text)
@@ -214,11 +262,11 @@ def _nonnegative_int(text: str) -> int:
 
 
 def _add_contact_arguments(parser) -> None:
-    parser.add_argument("--max-size", type=int, default=None,
+    parser.add_argument("--max-size", type=_positive_int, default=None,
                         help="largest combination (default: the configuration's, 6)")
     parser.add_argument("--maximise-margins", action="store_true",
                         help="give each combination its largest margin (same combinations, slower)")
-    parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+    parser.add_argument("--time-limit", type=_positive_float, default=None, metavar="SECONDS",
                         help="stop each critical point's enumeration after this long and say so "
                              "(default: the configuration's, no limit)")
     parser.add_argument("--no-symmetry", action="store_true",
@@ -227,6 +275,8 @@ def _add_contact_arguments(parser) -> None:
 
 
 def _cmd_contacts(args) -> int:
+    import numpy as np
+
     from .config import build_perturbation
     from .contacts import contact_states_along
 
@@ -292,10 +342,14 @@ def _schedule_run(config, args):
     from .contacts import enlarge_cavity
     from .schedule import schedule_along, schedule_to_dict
 
+    from .processes import check_interrupted
+
+    check_interrupted()  # a Ctrl-C that an import swallowed
     with _mesh_warnings_to_stderr():
         insertor, container = build_parts(config)
     traj = build_trajectory(config, insertor, container)
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
+    check_interrupted()
     pert = build_perturbation(config, insertor, container)
     spec = config.contacts
     # Default: two processes per core (schedule_along uses at most one per point; the points'
@@ -333,6 +387,8 @@ def _schedule_run(config, args):
 
 
 def _print_schedule(config, scheduled, out) -> None:
+    import numpy as np
+
     print(f"{config.name}: {len(scheduled)} critical points -> {out / 'schedule.json'}, {out / 'report.html'}")
     for p in scheduled:
         w = "none" if p.command_wrench is None else np.round(p.command_wrench, 4).tolist()
@@ -361,26 +417,18 @@ def _print_schedule(config, scheduled, out) -> None:
 
 def _cmd_run(args) -> int:
     from .config import load_config
-    from .output import write_atomic, write_json
+    from .output import json_text, write_files
 
     out = _output_folder(args.output)
     config = load_config(args.config or _default_config())
     data, scheduled, _, _, report = _schedule_run(config, args)
-    write_json(out / "schedule.json", data)
-    write_atomic(out / "report.html", report.html())
+    write_files({out / "schedule.json": json_text(data), out / "report.html": report.html()})
     _print_schedule(config, scheduled, out)
     return 0
 
 
 def _load_schedule(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such file") from exc
-    except (UnicodeDecodeError, IsADirectoryError) as exc:
-        raise InputError(f"{path}: not a schedule.json file ({exc.__class__.__name__})") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+    data = _read_json(path, "a schedule.json file")
     if not isinstance(data, dict) or data.get("schema") != "pipeline.schedule":
         raise InputError(f"{path}: not a schedule (no schema 'pipeline.schedule')")
     version = tuple(int(x) for x in str(data.get("version", "0")).split(".")[:2])
@@ -417,7 +465,7 @@ def _cmd_simulate(args) -> int:
 
     from .config import build_parts, build_trajectory, load_config
     from .contacts import enlarge_cavity
-    from .output import write_atomic, write_json
+    from .output import json_text, write_files
     from .parts import extract_features
     from .simulation.campaign import CampaignOptions, simulate_schedule
     from .simulation.model import build_model, require_mujoco
@@ -460,11 +508,10 @@ def _cmd_simulate(args) -> int:
                 bar.update()
 
         result = simulate_schedule(schedule, sim, campaign, workers=workers, progress=progress)
-    if write_schedule:
-        write_json(out / "schedule.json", schedule)
-    write_json(out / "simulation.json", result)
     report.simulation(result)
-    write_atomic(out / "report.html", report.html())
+    files = {out / "schedule.json": json_text(schedule)} if write_schedule else {}
+    files.update({out / "simulation.json": json_text(result), out / "report.html": report.html()})
+    write_files(files)
     _print_simulation(config, result, out)
     return 0
 
@@ -494,6 +541,7 @@ def _print_simulation(config, result: dict, out: Path) -> None:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pipeline", description="Plan the forces of robotic insertions from CAD.")
+    p.add_argument("--version", action="version", version=f"pipeline {_version()}")
     sub = p.add_subparsers(dest="command", required=True)
     pp = sub.add_parser("paper", help="recompute the reference paper's worked examples")
     pp.add_argument("--mu", type=float, default=0.25, help="friction coefficient of section 2 (default 0.25)")
@@ -549,16 +597,37 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
-        return args.func(args)
+        return version("pipeline")
+    except PackageNotFoundError:
+        from . import __version__
+
+        return __version__
+
+
+def main(argv=None) -> int:
+    from .processes import check_interrupted, install_handlers
+
+    install_handlers()  # first: Ctrl-C during the imports below must stop the run too
+    try:
+        args = _parser().parse_args(argv)
+        code = args.func(args)
+        check_interrupted()
+        return code
     except PipelineError as exc:
         print(f"pipeline: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: outputs untouched (pipeline.output)
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"pipeline: interrupted ({signal.Signals(signum).name}); no output written", file=sys.stderr)
+        return 128 + signum
     except BrokenPipeError:  # output piped into `head` and the like
         sys.stderr.close()
         return 0
+
 
 
 if __name__ == "__main__":

@@ -42,17 +42,24 @@ container's size, i.e. contact, for zero-clearance nominal parts.
 
 ``forces`` and ``schedule`` (optional): the wrench schedule (:mod:`pipeline.schedule`)::
 
-    forces: {mu: 0.25, f_min: 1.0, f_max: 50.0, lateral_mu: null}   # newtons; the defaults
+    forces: {mu: 0.25, f_min: 1.0, f_max: 50.0, lateral_mu: mu}   # newtons; the defaults
+                                  #   (lateral_mu: mu is the full friction cone, null the paper's rows)
     schedule:
       reference: [0, 0, 0]        # torques about this point, insertor frame, metres
-      merge: full-dimensional     # or: all
+      merge: command              # or: full-dimensional, all (the paper's merge of necessary regions)
+      nominal_force: null         # N: the push along the insertion the command should be closest to
+      margin: null                # N: how far inside the command regions (default max(1, 5 % f_max))
+      slip_angle: 0.1745          # radians: a sliding contact may slip this far off its direction
       torque_scale: null          # metres, the length of the wrench metric and of the robot's
                                   #   admittance (default: the insertor's radius about reference)
       force_bound: 100.0          # N, bound on each commanded force component
       torque_bound: 1.0           # N m
       nominal_wrench: null        # [Fx, Fy, Fz, Mx, My, Mz]: command the closest wrench to this ...
-      nominal_margin: 0.0         # ... that stays this far inside (metric |F|^2 + |M|^2 / l^2) Lengths in the ``trajectory``
-section are metres. Every error is a
+      nominal_margin: 0.0         # ... that stays this far inside (metric |F|^2 + |M|^2 / l^2)
+
+Lengths in the ``trajectory`` section are metres. Numbers may be written ``1e-4`` as well as
+``1.0e-4`` (YAML 1.1 reads the first as text; this loader does not), and a key given twice is an
+error. Every error is a
 :class:`~pipeline.errors.ConfigError` naming the file and the field (``trajectory.start.translation``).
 Unknown fields are errors too, so that a misspelt option is not silently ignored.
 """
@@ -263,13 +270,19 @@ def _schedule(forces, sched, file: Path):
 
     f = _fields(forces or {}, "forces", file, {"mu", "f_min", "f_max", "lateral_mu"})
     g = _fields(sched or {}, "schedule", file, {"reference", "merge", "torque_scale", "force_bound", "torque_bound",
-                                                "nominal_wrench", "nominal_margin"})
+                                                "nominal_wrench", "nominal_margin", "nominal_force", "margin",
+                                                "slip_angle"})
     try:
-        params = ForceParameters(**{k: (None if v is None else _number(v, f"forces.{k}", file)) for k, v in f.items()})
+        params = ForceParameters(**{k: (v if v is None or (k == "lateral_mu" and v == "mu")
+                                        else _number(v, f"forces.{k}", file)) for k, v in f.items()})
     except InputError as exc:
         raise ConfigError(f"{file}: forces: {exc}") from exc
     kw = {k: _number(v, f"schedule.{k}", file, positive=True) for k, v in g.items() if k in
-          ("torque_scale", "force_bound", "torque_bound")}
+          ("torque_scale", "force_bound", "torque_bound", "slip_angle")}
+    kw.update({k: _number(v, f"schedule.{k} (newtons)", file, nonnegative=True) for k, v in g.items()
+               if k in ("nominal_force", "margin")})
+    if kw.get("slip_angle", 0) is None:
+        del kw["slip_angle"]
     if "reference" in g:
         ref = g["reference"]
         if not (isinstance(ref, list) and len(ref) == 3):
@@ -291,6 +304,73 @@ def _schedule(forces, sched, file: Path):
         raise ConfigError(f"{file}: schedule: {exc}") from exc
 
 
+def read_yaml(path):
+    """Read a YAML file with this project's loader: ``1e-4`` is a number and a key given twice is an error.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file: missing, a directory, not UTF-8, not valid YAML, or a duplicate key.
+    """
+    import yaml
+
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not a YAML file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{path}: no such file") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}); is it the right file?") from exc
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
+    try:
+        return yaml.load(text, Loader=_loader())
+    except yaml.YAMLError as exc:
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        mark = getattr(exc, "problem_mark", None)
+        if "given twice" in what:
+            raise ConfigError(f"{path}: {what}") from exc
+        raise ConfigError(f"{path}: not valid YAML ({what}" + (f", line {mark.line + 1}" if mark else "") + ")") from exc
+
+
+_LOADER = None
+
+
+def _loader():
+    """A SafeLoader that reads YAML 1.2 floats (``1e-4``) and refuses duplicate keys."""
+    global _LOADER
+    if _LOADER is not None:
+        return _LOADER
+    import re
+
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    def mapping(loader, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    "while reading a mapping", node.start_mark,
+                    f"key {key!r} given twice (lines {seen[key] + 1} and {key_node.start_mark.line + 1})",
+                    key_node.start_mark)
+            seen[key] = key_node.start_mark.line
+        return loader.construct_mapping(node, deep=deep)
+
+    Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
+    Loader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"), list("-+0123456789"))
+    _LOADER = Loader
+    return Loader
+
+
 def load_config(path) -> Config:
     """Read and validate a configuration file.
 
@@ -299,15 +379,8 @@ def load_config(path) -> Config:
     ConfigError
         Naming the file and the field.
     """
-    import yaml
-
     file = Path(path).resolve()
-    try:
-        data = yaml.safe_load(file.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: no such file") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    data = read_yaml(path)
     d = _fields(data, "", file, {"name", "insertor", "container", "trajectory", "contact_horizon", "contacts",
                                  "forces", "schedule"}, {"insertor", "container"})
     name = d.get("name", file.stem)

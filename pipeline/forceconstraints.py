@@ -76,8 +76,9 @@ class ForceParameters:
                 raise InputError(f"{name} must be a finite nonnegative number; got {v!r}")
         for name in ("f_min", "f_max"):
             v = getattr(self, name)
-            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise InputError(f"{name} must be a finite number of newtons or None; got {v!r}")
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                                      and v >= 0):
+                raise InputError(f"{name} must be a nonnegative number of newtons or None; got {v!r}")
         if self.f_min is not None and self.f_max is not None and self.f_min > self.f_max:
             raise InputError(f"f_min ({self.f_min}) must not exceed f_max ({self.f_max})")
 

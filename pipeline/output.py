@@ -1,4 +1,13 @@
-"""Writing results: atomically, so that a failure never leaves a half-written file."""
+"""Writing results: atomically, so that a failure never leaves a half-written file.
+
+Every file is written to a temporary file in its own folder (``.NAME.PID.XXXX.tmp``) and renamed
+over the target. Files that belong together (``schedule.json`` and ``report.html``) are written
+as one unit by :func:`write_files`: under an exclusive lock on the folder (``flock``, so two runs
+into one folder take turns), all temporary files first, then the renames with SIGINT and SIGTERM
+held back, so that an interrupt cannot fall between them. Temporary files left by killed runs
+(their process is gone) are removed by the next write into the folder. Nothing is written after
+Ctrl-C or SIGTERM, even if an import swallowed the interrupt (:mod:`pipeline.processes`).
+"""
 
 from __future__ import annotations
 
@@ -9,23 +18,43 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["write_atomic", "write_json"]
+__all__ = ["write_atomic", "write_files", "write_json", "json_text"]
 
 
-def write_atomic(path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename.
-
-    Raises
-    ------
-    InputError
-        When the folder does not exist or cannot be written.
-    """
-    path = Path(path)
+def _folder(path: Path) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"output folder {str(folder)!r} does not exist")
+    return folder
+
+
+def _alive(pid: int) -> bool:
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale(folder: Path) -> None:
+    """Remove the temporary files of writers that are no longer running."""
+    for tmp in folder.glob(".*.tmp"):
+        parts = tmp.name.split(".")
+        pid = next((int(p) for p in parts if p.isdigit()), None)
+        if pid is not None and pid != os.getpid() and not _alive(pid):
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+
+
+def _temporary(path: Path, text: str) -> str:
+    """Write ``text`` to a new temporary file beside ``path``; its name."""
+    folder = _folder(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=folder)
     except OSError as exc:
         raise InputError(f"cannot write to {str(folder)!r}: {exc.strerror}") from exc
     try:
@@ -34,12 +63,82 @@ def write_atomic(path, text: str) -> Path:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; give the file ordinary permissions
-        os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
         raise
-    return path
+    return tmp
+
+
+def write_files(files: dict) -> list[Path]:
+    """Write several files as one unit: each atomically, all or none replaced, one writer at a time.
+
+    Parameters
+    ----------
+    files : dict
+        ``{path: text}``; the paths may be in different folders, each folder is locked.
+
+    Raises
+    ------
+    InputError
+        When a folder does not exist or a file cannot be written (a full disk, a directory in
+        the way); no target has been replaced then.
+    pipeline.processes.Interrupted
+        When Ctrl-C or SIGTERM arrived before the renames (no target replaced).
+    """
+    import fcntl
+    import signal
+
+    from .processes import check_interrupted
+
+    items = [(Path(p), text) for p, text in files.items()]
+    paths = [p for p, _ in items]
+    folders = sorted({str(_folder(p).resolve()) for p in paths})
+    locks = []
+    tmps: list[str] = []
+    try:
+        for f in folders:
+            fd = os.open(f, os.O_RDONLY)
+            locks.append(fd)
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            _remove_stale(Path(f))
+        check_interrupted()
+        for p in paths:
+            if p.is_dir():
+                raise InputError(f"cannot write {str(p)!r}: a folder of that name is in the way")
+        for p, text in items:
+            tmps.append(_temporary(p, text))
+        check_interrupted()
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            for tmp, p in zip(tmps, paths):
+                try:
+                    os.replace(tmp, p)
+                except OSError as exc:
+                    raise InputError(f"cannot write {str(p)!r}: {exc.strerror or exc}") from exc
+            tmps = []
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+    finally:
+        for tmp in tmps:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        for fd in locks:
+            os.close(fd)
+    return paths
+
+
+def write_atomic(path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Raises
+    ------
+    InputError
+        When the folder does not exist or the file cannot be written.
+    """
+    return write_files({Path(path): text})[0]
 
 
 PRETTY_JSON_LIMIT = 1_000_000
@@ -48,9 +147,14 @@ encoder is pure Python, ten times slower, and a schedule of thousands of facets 
 eye)."""
 
 
-def write_json(path, data) -> Path:
-    """:func:`write_atomic` of ``json.dumps(data)``, indented by 2 when it is small."""
+def json_text(data) -> str:
+    """``json.dumps(data)``, indented by 2 when it is small, with a final newline."""
     text = json.dumps(data, separators=(",", ":"))
     if len(text) <= PRETTY_JSON_LIMIT:
         text = json.dumps(data, indent=2)
-    return write_atomic(path, text + "\n")
+    return text + "\n"
+
+
+def write_json(path, data) -> Path:
+    """:func:`write_atomic` of :func:`json_text`."""
+    return write_atomic(path, json_text(data))

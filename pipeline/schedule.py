@@ -40,6 +40,7 @@ import numpy as np
 from .errors import BackendError, InfeasibleError, InputError, UnboundedError
 from .forceconstraints import ForceParameters, combination_force_constraints
 from .polyhedron import Polyhedron, check_vector
+from .processes import can_fork, worker_pool
 from .projection import project
 from .statics import quasi_statics_matrix
 from .tolerances import DEFAULT, Tolerances
@@ -986,7 +987,6 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
     list of ScheduledPoint, in the order of ``points``
     """
     import multiprocessing
-    import sys
 
     from .parts import extract_features
 
@@ -1000,21 +1000,21 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
     workers = min(workers, len(job["points"]))
     # Forking only on Linux: macOS offers fork, but its system libraries are not safe to fork
     # (Python itself spawns there by default), and spawning re-imports everything per worker.
-    if workers <= 1 or not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods():
+    if workers <= 1 or not can_fork():
         out = []
         for k in range(len(job["points"])):
             out.append(_schedule_one(job, k, None if progress is None else (lambda: progress("combination"))))
             if progress is not None:
                 progress("point", k, out[-1])
         return out
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, wait
 
     ctx = multiprocessing.get_context("fork")
     queue = ctx.SimpleQueue() if progress is not None else None
     global _ALONG
     _ALONG = (job, queue)  # forked workers inherit it: nothing is pickled on the way in
     try:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with worker_pool(workers) as pool:
             futures = {pool.submit(_schedule_forked, k): k for k in range(len(job["points"]))}
             pending, results = set(futures), {}
             while pending:

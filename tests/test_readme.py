@@ -22,4 +22,5 @@ def test_readme_schedule_example_runs(capsys):
         os.chdir(cwd)
     lines = [l for l in capsys.readouterr().out.splitlines() if l.startswith("s = ")]
     assert len(lines) == 3  # the square peg's three critical points
-    assert all("combinations, wrench [" in l for l in lines)  # a (partial) command wrench at each
+    assert all(re.search(r"states, command \[[^\]]+\] covers \d+ \[(predicted|partly predicted|no anticipated state)\]", l)
+               for l in lines), lines  # a command wrench (six numbers) at each, and its verdict

@@ -405,7 +405,8 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys, mo
         runs[workers], heard[workers] = data, events
     import sys
 
-    assert contexts == (["fork"] if sys.platform.startswith("linux") else [])  # the second run forked (Linux)
+    assert set(contexts) == ({"fork"} if sys.platform.startswith("linux") else set())  # the second run forked (Linux)
+    assert bool(contexts) == sys.platform.startswith("linux")
     assert runs[1] == runs[2]
     n = sum(len(cp["combinations"]) for cp in runs[1]["critical_points"])
     for events in heard.values():

@@ -54,6 +54,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..polyhedron import Polyhedron
+from ..processes import can_fork, worker_pool
 from ..realisation import ContactSpec, realise_witness
 from ..trajectory import Pose
 from .model import SimulationModel
@@ -543,7 +544,6 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
         Schema ``pipeline.simulation`` (docs/simulation.md).
     """
     import multiprocessing
-    import sys
 
     if not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise InputError(f"workers must be a positive integer; got {workers!r}")
@@ -556,15 +556,14 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
     contexts = [_context(sim, k, p, options, campaign) for k, p in enumerate(points)]
     results = {}
     seconds = [0.0] * len(points)
-    forking = workers > 1 and len(jobs) > 1 and sys.platform.startswith("linux") and \
-        "fork" in multiprocessing.get_all_start_methods()
+    forking = workers > 1 and len(jobs) > 1 and can_fork()
     if not forking:
         for k, c in jobs:
             t1 = time.perf_counter()
             results[(k, c)] = combination_trials(sim, contexts[k], points[k]["combinations"][c], campaign, progress)
             seconds[k] += time.perf_counter() - t1
     else:
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+        from concurrent.futures import FIRST_COMPLETED, wait
 
         global _JOB
         ctx = multiprocessing.get_context("fork")
@@ -572,7 +571,7 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
         _JOB = (sim, contexts, points, campaign, queue)
         chunks = [jobs[i::workers * 4] for i in range(min(len(jobs), workers * 4))]
         try:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            with worker_pool(workers) as pool:
                 pending = {pool.submit(_forked_trials, chunk) for chunk in chunks}
                 while pending:
                     done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
