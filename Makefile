@@ -12,7 +12,7 @@ $(BIN)/python:
 
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,sim]'
+	$(BIN)/python -m pip install --quiet -e '.[test,sim,cad]'
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -142,18 +142,21 @@ def _cmd_project(args) -> int:
 
 @contextmanager
 def _mesh_warnings_to_stderr():
-    """Print every MeshRepairWarning raised inside the block as one line on stderr."""
+    """Print every MeshRepairWarning and GeometryWarning raised inside the block as one line on stderr."""
     import warnings
 
+    from .errors import GeometryWarning
     from .parts import MeshRepairWarning
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MeshRepairWarning)
+        warnings.simplefilter("always", GeometryWarning)
         try:
             yield
         finally:
             for w in caught:
-                print(f"pipeline: mesh: {w.message}", file=sys.stderr)
+                kind = "geometry" if issubclass(w.category, GeometryWarning) else "mesh"
+                print(f"pipeline: {kind}: {w.message}", file=sys.stderr)
 
 
 def _load_setup(path):
@@ -163,7 +166,64 @@ def _load_setup(path):
     config = load_config(path)
     with _mesh_warnings_to_stderr():
         insertor, container = build_parts(config)
-    return config, insertor, container, build_trajectory(config, insertor, container)
+        traj = build_trajectory(config, insertor, container)
+    return config, insertor, container, traj
+
+
+def _inspect(path: str, unit: str, union: bool) -> dict:
+    """What ``pipeline inspect`` reports of one mesh file: as loaded, as repaired, its features."""
+    import warnings
+
+    import numpy as np
+
+    from .parts import MeshRepairWarning, extract_features, load_part
+    from .trajectory import part_axis
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MeshRepairWarning)
+        part = load_part(path, unit, union=union)
+        features = extract_features(part)
+    mesh = part.trimesh()
+    moments = np.asarray(mesh.principal_inertia_components, dtype=float)
+    try:
+        axis = np.round(part_axis(part), 6).tolist()
+    except PipelineError:
+        axis = None
+    convex = [bool(c) for c in features.edge_convex]
+    return {"file": str(path), "unit": unit, "triangles": int(len(part.faces)), "vertices": int(len(part.vertices)),
+            "repairs": [str(w.message).split(": ", 1)[-1] for w in caught], "closed": bool(mesh.is_watertight),
+            "bodies": 1, "volume_mm3": float(mesh.volume) * 1e9,
+            "size_mm": (np.ptp(part.vertices, axis=0) * 1e3).round(6).tolist(),
+            "bounds_mm": (np.asarray(mesh.bounds) * 1e3).round(6).tolist(),
+            "centre_of_mass_mm": (np.asarray(mesh.center_mass) * 1e3).round(6).tolist(),
+            "principal_moments": (moments / max(moments.max(), 1e-300)).round(6).tolist(), "axis": axis,
+            "features": {"faces": int(len(features.face_normals)), "edges": int(len(features.edges)),
+                         "convex_edges": int(sum(convex)), "concave_edges": int(len(convex) - sum(convex)),
+                         "vertices": int(len(features.feature_vertices))}}
+
+
+def _cmd_inspect(args) -> int:
+    reports = [_inspect(m, args.unit, args.union) for m in args.mesh]
+    if args.json:
+        print(json.dumps(reports if len(reports) > 1 else reports[0], indent=2))
+        return 0
+    for r in reports:
+        f = r["features"]
+        print(f"{r['file']} ({r['unit']}): {r['triangles']} triangles, {r['vertices']} vertices, "
+              f"{'closed' if r['closed'] else 'open'}, one solid")
+        for text in r["repairs"]:
+            print(f"  repaired: {text}")
+        size = " x ".join(f"{x:.4g}" for x in r["size_mm"])
+        print(f"  size {size} mm, volume {r['volume_mm3']:.6g} mm^3, centre of mass {r['centre_of_mass_mm']} mm")
+        largest = max(r["size_mm"]) * 1e-3
+        if not 1e-4 <= largest <= 5.0:
+            other = "m" if r["unit"] == "mm" else "mm"
+            print(f"  NOTE: {largest:.3g} m across is not a plausible part: is the file in {other}? (--unit {other})")
+        axis = r["axis"] if r["axis"] is not None else "none (equal moments: give trajectory.axis)"
+        print(f"  principal moments (relative) {r['principal_moments']}; symmetry axis {axis}")
+        print(f"  features: {f['faces']} faces, {f['edges']} sharp edges ({f['convex_edges']} convex, "
+              f"{f['concave_edges']} concave), {f['vertices']} vertices")
+    return 0
 
 
 def _cmd_trajectory(args) -> int:
@@ -187,8 +247,8 @@ def _cmd_trajectory(args) -> int:
 def _critical_points(config, insertor, container, traj):
     import numpy as np
 
-    from .config import contact_horizon
-    from .criticalpoints import critical_points, critical_points_sampled
+    from .config import contact_horizon, path_tolerance
+    from .criticalpoints import critical_points, critical_points_sampled, penetration_depth
     from .parts import extract_features
 
     horizon = contact_horizon(config, container)
@@ -197,6 +257,12 @@ def _critical_points(config, insertor, container, traj):
         fi, fc = extract_features(insertor), extract_features(container)
     find = critical_points_sampled if rotates else critical_points
     points = find(insertor, container, traj, horizon, insertor_features=fi, container_features=fc)
+    tol = path_tolerance(config, container)
+    for p in points:  # never compute contact states at a penetrating pose
+        depth = penetration_depth(insertor, container, p.pose)
+        if depth > tol:
+            raise InputError(f"{config.source}: at the critical point s = {p.s:.6g} the insertor is {depth * 1e3:.4g} mm "
+                             "inside the container; check the trajectory and the parts")
     return horizon, ("sampled" if rotates else "exact"), points, fi, fc
 
 
@@ -347,7 +413,7 @@ def _schedule_run(config, args):
     check_interrupted()  # a Ctrl-C that an import swallowed
     with _mesh_warnings_to_stderr():
         insertor, container = build_parts(config)
-    traj = build_trajectory(config, insertor, container)
+        traj = build_trajectory(config, insertor, container)
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
     check_interrupted()
     pert = build_perturbation(config, insertor, container)
@@ -480,7 +546,7 @@ def _cmd_simulate(args) -> int:
         out = _output_folder(args.output or str(source.parent))
         with _mesh_warnings_to_stderr():
             insertor, container = build_parts(config)
-        traj = build_trajectory(config, insertor, container)
+            traj = build_trajectory(config, insertor, container)
         with _mesh_warnings_to_stderr():
             fi, fc = extract_features(insertor), extract_features(container)
         widened, fw = enlarge_cavity(container, fc, traj.twist()[:3], config.contacts.clearance)
@@ -554,6 +620,12 @@ def _parser() -> argparse.ArgumentParser:
     pj.add_argument("--method", default="auto", help="auto, ktuple, dd or block (default auto)")
     pj.add_argument("-o", "--output", help="write the result here (atomically) instead of printing it")
     pj.set_defaults(func=_cmd_project)
+    pi = sub.add_parser("inspect", help="what a mesh file loads as: repairs, size, axis, features")
+    pi.add_argument("mesh", nargs="+", help="mesh files (STL, OBJ, PLY, OFF, GLB)")
+    pi.add_argument("--unit", default="mm", choices=["mm", "m"], help="the files' length unit (default mm)")
+    pi.add_argument("--union", action="store_true", help="join touching bodies into one solid (manifold3d)")
+    pi.add_argument("--json", action="store_true", help="print JSON instead of a summary")
+    pi.set_defaults(func=_cmd_inspect)
     pt = sub.add_parser("trajectory", help="the nominal trajectory of a configuration (YAML)")
     pt.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
     pt.add_argument("--samples", type=int, default=5, help="poses to print along the trajectory (default 5)")

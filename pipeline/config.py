@@ -3,7 +3,7 @@
 Format (paths are relative to the configuration file)::
 
     name: square peg-in-hole, paper figure 4     # optional
-    insertor:  {mesh: ../meshes/square_peg/square_peg.stl, unit: mm}
+    insertor:  {mesh: ../meshes/square_peg/square_peg.stl, unit: mm}   # union: true joins touching bodies
     container: {mesh: ../meshes/square_peg/square_hole_block.stl, unit: mm}
     trajectory:                                  # optional; default {mode: auto}
       mode: auto            # auto: from the parts' symmetry (pipeline.trajectory.nominal_trajectory)
@@ -81,10 +81,12 @@ __all__ = ["PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config"
 
 @dataclass(frozen=True)
 class PartSpec:
-    """A part entry: mesh file (absolute path) and its length unit."""
+    """A part entry: mesh file (absolute path), its length unit, and whether to join touching
+    bodies into one solid (``union: true``, manifold3d)."""
 
     mesh: Path
     unit: str
+    union: bool = False
 
 
 @dataclass(frozen=True)
@@ -173,15 +175,20 @@ def _number(value, where: str, file: Path, *, positive=False, nonnegative=False)
 
 
 def _part(data, where: str, file: Path) -> PartSpec:
-    d = _fields(data, where, file, {"mesh", "unit"}, {"mesh", "unit"})
+    d = _fields(data, where, file, {"mesh", "unit", "union"}, {"mesh", "unit"})
+    union = d.get("union", False)
+    if not isinstance(union, bool):
+        raise ConfigError(f"{file}: {where}.union must be true or false; got {union!r}")
     if not isinstance(d["mesh"], str) or not d["mesh"]:
         raise ConfigError(f"{file}: {where}.mesh must be a file path; got {d['mesh']!r}")
     if d["unit"] not in UNITS:
         raise ConfigError(f"{file}: {where}.unit must be one of {', '.join(UNITS)}; got {d['unit']!r}")
     mesh = (file.parent / d["mesh"]).resolve()
+    if mesh.is_dir():
+        raise ConfigError(f"{file}: {where}.mesh: {mesh} is a directory, not a mesh file")
     if not mesh.is_file():
         raise ConfigError(f"{file}: {where}.mesh: no such file {mesh}")
-    return PartSpec(mesh, d["unit"])
+    return PartSpec(mesh, d["unit"], union)
 
 
 def _pose(data, where: str, file: Path) -> Pose:
@@ -392,29 +399,162 @@ def load_config(path) -> Config:
                   _contacts(d.get("contacts"), file), _schedule(d.get("forces"), d.get("schedule"), file))
 
 
+SIZE_RANGE = (1e-4, 5.0)
+"""Metres: parts smaller or larger than this across are refused as a units mistake (a
+millimetre mesh declared in metres is an 8 m peg; metres declared as millimetres, 8 um)."""
+
+
+def _size(part: Part) -> float:
+    return float(np.ptp(part.vertices, axis=0).max())
+
+
 def build_parts(config: Config) -> tuple[Part, Part]:
-    """Load the configuration's insertor and container (mesh errors name the file)."""
-    ins = load_part(config.insertor.mesh, config.insertor.unit, name="insertor")
-    con = load_part(config.container.mesh, config.container.unit, name="container")
+    """Load the configuration's insertor and container (mesh errors name the file).
+
+    Raises
+    ------
+    ConfigError
+        When a part's size is implausible for its declared unit (:data:`SIZE_RANGE`).
+    """
+    ins = load_part(config.insertor.mesh, config.insertor.unit, name="insertor", union=config.insertor.union)
+    con = load_part(config.container.mesh, config.container.unit, name="container", union=config.container.union)
+    factor = UNITS
+    for part, spec, where in ((ins, config.insertor, "insertor"), (con, config.container, "container")):
+        size = _size(part)
+        if not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]:
+            raw = size / factor.get(spec.unit, 1.0)
+            likely = [u for u, f in factor.items() if SIZE_RANGE[0] * 10 <= raw * f <= SIZE_RANGE[1] / 5 and u != spec.unit]
+            hint = f"; is the mesh in {' or '.join(likely)}? set {where}.unit: {likely[0]}" if likely else ""
+            raise ConfigError(f"{config.source}: {where}.unit: with unit {spec.unit!r} the {where} is {size:.4g} m "
+                              f"across, not a plausible part{hint}")
     return ins, con
 
 
-def build_trajectory(config: Config, insertor: Part, container: Part) -> Trajectory:
-    """The configuration's nominal trajectory."""
+def path_tolerance(config: Config, container: Part) -> float:
+    """Metres: interpenetration below this is touching (zero-clearance parts) or round-off: the
+    contact states' geometric tolerance (default 1e-6 of the container's size), and at least the
+    configured clearance (which widens the cavity afterwards)."""
+    geo = config.contacts.geometric_tolerance
+    return max(1e-6 * _size(container) if geo is None else geo, config.contacts.clearance)
+
+
+def _penetration_text(hits, traj: Trajectory, insertor: Part, container: Part, tol: float) -> str:
+    """Where and how far the insertor enters the container along ``traj`` (hits of path_penetrations)."""
+    from .criticalpoints import penetration_depth
+
+    s0, d0 = hits[0]
+    if s0 == 0:
+        return f"the insertor is {d0 * 1e3:.4g} mm inside the container at the start pose"
+    lo, hi = max(0.0, s0 - 1.0 / 63), s0  # the samples are 64 apart in s; the entry is between
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if penetration_depth(insertor, container, traj.pose(mid)) > tol else (mid, hi)
+    s_end = hits[-1][0]
+    travel = traj.length
+    end = "the goal pose" if s_end == 1 else f"s = {s_end:.4g}"
+    text = f"the insertor enters the container's material at s = {hi:.4g} ({hi * travel * 1e3:.4g} mm of travel)"
+    if travel > 0 and s_end > hi:
+        text += f" and goes {(s_end - hi) * travel * 1e3:.4g} mm further, to {end}"
+    else:
+        text += f", until {end}"
+    depth = max(d for _, d in hits)
+    return text + f" (up to {depth * 1e3:.4g} mm inside it)"
+
+
+def build_trajectory(config: Config, insertor: Part, container: Part, *, check: bool = True) -> Trajectory:
+    """The configuration's nominal trajectory, checked to keep the parts apart.
+
+    With ``mode: auto`` and no ``axis``, the container's most distinct principal axis is tried
+    first; when the path along it runs through material, the other principal axes, both ways,
+    and the insertor turned end for end, and the first clear path is used (a
+    :class:`~pipeline.errors.GeometryWarning` says so).
+
+    Parameters
+    ----------
+    check : bool
+        Check the path (64 poses, FCL, :func:`pipeline.criticalpoints.path_penetrations`).
+
+    Raises
+    ------
+    ConfigError
+        A zero-length trajectory, poses far from the parts (units), or a path along which the
+        insertor enters the container's material by more than :func:`path_tolerance` (where and
+        how deep); with ``auto`` and no clear path on any axis, asking for ``axis`` or poses.
+    """
+    import warnings
+
+    from .criticalpoints import path_penetrations
+    from .errors import GeometryWarning
+
     spec = config.trajectory
+    tol = path_tolerance(config, container)
+    size = max(_size(container), _size(insertor))
     if spec.mode == "poses":
-        return Trajectory(spec.start, spec.goal)
-    try:
-        cavity = find_cavity(container, spec.axis) if spec.axis is not None else None
-        return nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start,
-                                  cavity=cavity)
-    except (InputError, MeshError) as exc:
-        raise ConfigError(f"{config.source}: trajectory: {exc}") from exc
+        traj = Trajectory(spec.start, spec.goal)
+        for name, pose in (("start", spec.start), ("goal", spec.goal)):
+            far = float(np.linalg.norm(pose.translation - container.vertices.mean(axis=0)))
+            if far > 100 * size:
+                raise ConfigError(f"{config.source}: trajectory.{name}.translation is {far:.4g} m from the container, "
+                                  f"whose size is {size:.4g} m: poses are in metres (millimetres given?)")
+        if traj.length < 1e-9 * size and np.allclose(spec.start.rotation, spec.goal.rotation, atol=1e-12):
+            raise ConfigError(f"{config.source}: trajectory: start and goal are the same pose (a zero-length path)")
+        if check:
+            hits = path_penetrations(insertor, container, traj, tol)
+            if hits:
+                raise ConfigError(f"{config.source}: trajectory: {_penetration_text(hits, traj, insertor, container, tol)}; "
+                                  "check the poses (metres, insertor2container) and the parts")
+        return traj
+    candidates = [(spec.axis, False)]
+    if spec.axis is None:
+        axes = np.asarray(container.trimesh().principal_inertia_vectors, dtype=float)
+        candidates += [(tuple(a), f) for f in (False, True) for a in axes] + [(None, True)]
+    tried, first_error = [], None
+    for axis, flip in candidates:
+        try:
+            cavity = find_cavity(container, axis) if axis is not None else None
+            traj = nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start,
+                                      cavity=cavity, flip=flip)
+        except (InputError, MeshError) as exc:
+            if first_error is None:
+                first_error = exc
+            if spec.axis is not None or isinstance(exc, InputError):
+                raise ConfigError(f"{config.source}: trajectory: {exc}") from exc
+            continue
+        if traj.length < 1e-9 * size:
+            raise ConfigError(f"{config.source}: trajectory: the automatic trajectory has zero length (the insertor "
+                              "starts at its goal); give trajectory.depth or poses")
+        hits = path_penetrations(insertor, container, traj, tol) if check else []
+        if not hits:
+            if tried:
+                axis_text = np.round(traj.twist()[:3] / max(traj.length, 1e-300), 6).tolist()
+                warnings.warn(f"{config.source}: trajectory: the container's most distinct principal axis gives a path "
+                              f"through material ({tried[0]}); inserting along {axis_text}"
+                              + (" with the insertor turned end for end" if flip else "") + " instead",
+                              GeometryWarning, stacklevel=2)
+            return traj
+        tried.append(_penetration_text(hits, traj, insertor, container, tol))
+        if spec.axis is not None:
+            raise ConfigError(f"{config.source}: trajectory: along trajectory.axis {list(spec.axis)} "
+                              f"{tried[0]}; check the axis and depth, or give the trajectory as poses")
+    if not tried and first_error is not None:
+        raise ConfigError(f"{config.source}: trajectory: {first_error}") from first_error
+    raise ConfigError(f"{config.source}: trajectory: no principal axis of the container gives a clear insertion "
+                      f"({tried[0]} along the first); give trajectory.axis or the trajectory as poses")
 
 
 def contact_horizon(config: Config, container: Part) -> float:
-    """The configured contact horizon, or its default (1e-6 of the container's size), metres."""
+    """The configured contact horizon, or its default (1e-6 of the container's size), metres.
+
+    Raises
+    ------
+    ConfigError
+        When the configured horizon is a tenth of the container's size or more (units).
+    """
     if config.contact_horizon is not None:
+        if config.contact_horizon >= 0.1 * _size(container):
+            raise ConfigError(f"{config.source}: contact_horizon {config.contact_horizon:g} m is "
+                              f"{config.contact_horizon / _size(container):.3g} times the container's size "
+                              f"({_size(container):.4g} m): the horizon is metres (millimetres given?)")
         return config.contact_horizon
     return 1e-6 * float(np.ptp(container.vertices, axis=0).max())
 

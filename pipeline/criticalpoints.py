@@ -107,6 +107,88 @@ def fcl_distance(insertor: Part, container: Part, pose: Pose) -> float:
     return max(0.0, float(fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())))
 
 
+_DEPTH_SAMPLE = 4000  # vertices per part at most in a penetration depth estimate
+
+
+def _inside_depths(points: np.ndarray, part: Part) -> np.ndarray:
+    """How far each point lies inside ``part`` (metres; 0 outside): inside by trimesh's ray test,
+    the distance to the surface exact over all triangles (trimesh's own closest points, through
+    its spatial index, came out 5 % long on a millimetre block)."""
+    mesh = part.trimesh()
+    lo, hi = mesh.bounds
+    keep = np.flatnonzero(np.all((points >= lo) & (points <= hi), axis=1))
+    if keep.size == 0:
+        return np.zeros(0)
+    if keep.size > _DEPTH_SAMPLE:  # deterministic thinning of very fine meshes
+        keep = keep[np.linspace(0, keep.size - 1, _DEPTH_SAMPLE).astype(int)]
+    inside = keep[np.asarray(mesh.contains(points[keep]), dtype=bool)]
+    if inside.size == 0:
+        return np.zeros(0)
+    tri = np.asarray(mesh.triangles, dtype=float)
+    chunk = max(1, 2_000_000 // len(tri))
+    out = [point_triangle_distance(points[inside[i:i + chunk], None, :], tri[None, :, 0], tri[None, :, 1],
+                                   tri[None, :, 2]).min(axis=1) for i in range(0, inside.size, chunk)]
+    return np.concatenate(out)
+
+
+def _surface_points(part: Part) -> np.ndarray:
+    """The part's vertices and seven evenly spaced points on each of its edges, shape (n, 3)."""
+    mesh = part.trimesh()
+    e = mesh.vertices[np.asarray(mesh.edges_unique)]
+    t = np.arange(1, 8)[None, :, None] / 8.0
+    along = e[:, :1] + t * (e[:, 1:] - e[:, :1])
+    return np.vstack([np.asarray(part.vertices, dtype=float), along.reshape(-1, 3)])
+
+
+def penetration_depth(insertor: Part, container: Part, pose: Pose) -> float:
+    """How far the insertor at ``pose`` and the container interpenetrate, metres (0 when apart or touching).
+
+    FCL decides whether the surfaces cross (its own penetration depths of mesh pairs are those
+    of triangle pairs, 2 mm for two faces that merely touch, so they are not used); the depth is
+    then the largest distance of a point of either part inside the other (trimesh's signed
+    distance), over the vertices and seven points along every edge (at most 4,000 points of each
+    part within the other's bounds, evenly thinned). It is a lower bound of the true depth, exact
+    when the deepest point is a vertex: use it against a tolerance.
+    """
+    import fcl
+
+    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform(pose.rotation, pose.translation))
+    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
+    if not fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
+        return 0.0
+    ins = pose.apply(_surface_points(insertor))
+    con_in_ins = (_surface_points(container) - pose.translation) @ pose.rotation  # insertor frame
+    depths = np.concatenate([_inside_depths(ins, container), _inside_depths(con_in_ins, insertor), [0.0]])
+    return float(depths.max())
+
+
+def path_penetrations(insertor: Part, container: Part, trajectory: Trajectory, tol: float, *,
+                      samples: int = 64, at=()) -> list:
+    """Where along the trajectory the parts interpenetrate by more than ``tol`` metres.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+    tol : float
+        Metres; touching (zero-clearance parts) and round-off are below it.
+    samples : int
+        Evenly spaced values of s in [0, 1] examined (both ends included).
+    at : sequence of float
+        Further values of s to examine (the critical points).
+
+    Returns
+    -------
+    list of (s, depth)
+        The penetrating samples, by s; depth in metres.
+    """
+    out = []
+    for s in sorted(set(np.linspace(0.0, 1.0, max(2, int(samples))).tolist()) | {float(x) for x in at}):
+        d = penetration_depth(insertor, container, trajectory.pose(s))
+        if d > tol:
+            out.append((float(s), d))
+    return out
+
+
 def _intervals(phi, n: int, h: float, iterations: int = 48):
     """For n convex functions phi(s, idx) on [0, 1]: (s_in, s_out, ok) of {s : phi <= h}."""
     idx = np.arange(n)

@@ -17,6 +17,7 @@ __all__ = [
     "ProjectionError",
     "BackendError",
     "DependencyError",
+    "GeometryWarning",
 ]
 
 
@@ -55,3 +56,8 @@ class BackendError(PipelineError):
 class DependencyError(PipelineError):
     """An optional dependency (an extra such as ``pipeline[sim]``) is not installed; the message
     says how to install it."""
+
+
+class GeometryWarning(UserWarning):
+    """A geometric choice the program made for the user (another insertion axis than the
+    default, for example); the CLI prints it as one line."""

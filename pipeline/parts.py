@@ -194,7 +194,34 @@ def _weld_t_junctions(vertices: np.ndarray, faces: np.ndarray, tol: float, max_r
     return faces, split
 
 
-def part_from_arrays(vertices, faces, *, name: str = "part", source: str = "", unit: str = "m") -> Part:
+def _union(mesh, label: str):
+    """The union of a mesh's closed bodies (manifold3d), one solid; MeshError when it is not."""
+    import trimesh
+
+    try:
+        import manifold3d
+    except ImportError as exc:
+        from .errors import DependencyError
+
+        raise DependencyError(f"{label}: the union of the part's bodies needs manifold3d: "
+                              "pip install manifold3d (or pipeline[cad])") from exc
+    total = None
+    for body in mesh.split(only_watertight=False):
+        if body.volume < 0:
+            body.invert()
+        m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(body.vertices, dtype=np.float32),
+                                                tri_verts=np.asarray(body.faces, dtype=np.uint32)))
+        total = m if total is None else total + m
+    out = total.to_mesh()
+    joined = trimesh.Trimesh(np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts), process=False)
+    joined.merge_vertices()
+    if len(joined.split(only_watertight=False)) != 1:
+        raise MeshError(f"{label}: the part's bodies do not touch, so their union is not one solid either")
+    return joined
+
+
+def part_from_arrays(vertices, faces, *, name: str = "part", source: str = "", unit: str = "m",
+                     union: bool = False) -> Part:
     """Validate and repair a triangle mesh given as arrays (see :func:`load_part`)."""
     import trimesh
 
@@ -231,12 +258,27 @@ def part_from_arrays(vertices, faces, *, name: str = "part", source: str = "", u
         if split:
             mesh = trimesh.Trimesh(np.asarray(mesh.vertices), faces, process=False)
             _warn(repairs, label, f"welded T-junction cracks by splitting {split} triangles")
+    centred = np.asarray(mesh.vertices) - np.asarray(mesh.vertices).mean(axis=0)
+    thickness = float(np.linalg.svd(centred, compute_uv=False)[-1]) / np.sqrt(len(centred))
+    if thickness <= 1e-9 * size:
+        raise MeshError(f"{label}: the mesh is flat (all its vertices lie in one plane): a surface, not a solid")
     if not mesh.is_watertight:
-        open_edges = _boundary_edges(np.asarray(mesh.faces))[0].shape[0]
-        raise MeshError(f"{label}: the mesh is not closed ({open_edges} open edges remain after repair)")
+        _, counts = np.unique(np.sort(np.asarray(mesh.edges), axis=1), axis=0, return_counts=True)
+        open_edges, shared = int((counts == 1).sum()), int((counts > 2).sum())
+        what = [f"{open_edges} open edges" if open_edges else "", f"{shared} edges shared by more than two "
+                "triangles" if shared else ""]
+        if not any(what):
+            what = ["triangles whose edges do not pair up"]
+        raise MeshError(f"{label}: the mesh is not closed ({', '.join(w for w in what if w)} remain after repair)")
     bodies = mesh.split(only_watertight=False)
+    if len(bodies) != 1 and union:
+        mesh = _union(mesh, label)
+        _warn(repairs, label, f"joined its {len(bodies)} bodies into one solid (union)")
+        bodies = [mesh]
     if len(bodies) != 1:
-        raise MeshError(f"{label}: the mesh has {len(bodies)} separate bodies; a part must be one solid")
+        raise MeshError(f"{label}: the mesh has {len(bodies)} separate bodies; a part must be one solid. If they "
+                        "touch (a cap on its peg), set union: true in the part's entry of the configuration "
+                        "to join them (manifold3d)")
     if not mesh.is_winding_consistent:
         trimesh.repair.fix_winding(mesh)
         _warn(repairs, label, "made the triangle winding consistent")
@@ -248,7 +290,26 @@ def part_from_arrays(vertices, faces, *, name: str = "part", source: str = "", u
     return Part(name, source, np.array(mesh.vertices, dtype=float), np.array(mesh.faces, dtype=np.int64), tuple(repairs))
 
 
-def load_part(path, unit: str, name: str | None = None) -> Part:
+def _check_stl(path: Path) -> None:
+    """A binary STL's size must match its triangle count (a truncated file otherwise fails deep
+    inside the reader, with a message about text encodings)."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(84)
+    if size < 84:
+        if not head.lstrip().startswith(b"solid"):
+            raise MeshError(f"{path}: too short for an STL file ({size} bytes): truncated?")
+        return
+    n = int.from_bytes(head[80:84], "little")
+    if 84 + 50 * n == size:
+        return
+    if head.lstrip().startswith(b"solid"):
+        return  # ASCII STL (its own parser reports errors)
+    raise MeshError(f"{path}: a binary STL whose header announces {n} triangles ({84 + 50 * n} bytes), "
+                    f"but the file has {size} bytes: truncated or corrupt")
+
+
+def load_part(path, unit: str, name: str | None = None, *, union: bool = False) -> Part:
     """Load a mesh file as a validated part.
 
     Parameters
@@ -259,6 +320,9 @@ def load_part(path, unit: str, name: str | None = None) -> Part:
         The file's length unit; the part is converted to metres.
     name : str, optional
         Defaults to the file's stem.
+    union : bool
+        Join a mesh of several closed bodies that touch (a cap and its peg) into one solid
+        (manifold3d) instead of refusing it.
 
     Raises
     ------
@@ -270,17 +334,27 @@ def load_part(path, unit: str, name: str | None = None) -> Part:
     import trimesh
 
     path = Path(path)
+    if path.is_dir():
+        raise MeshError(f"{path}: is a directory, not a mesh file")
     if path.suffix.lower() not in FORMATS:
         raise MeshError(f"{path}: unsupported format {path.suffix or '(none)'}; use one of {', '.join(FORMATS)}")
+    if path.is_dir():
+        raise MeshError(f"{path}: is a directory, not a mesh file")
     if not path.is_file():
         raise MeshError(f"{path}: no such file")
+    if path.suffix.lower() == ".stl":
+        _check_stl(path)
     try:
         mesh = trimesh.load(str(path), force="mesh", process=False)
+    except ImportError as exc:  # a reader's fallback for files it cannot parse
+        raise MeshError(f"{path}: cannot read the mesh: it looks corrupt or truncated (the reader gave up "
+                        f"with {type(exc).__name__}: {exc})") from exc
     except Exception as exc:  # trimesh raises many types for bad files
         raise MeshError(f"{path}: cannot read the mesh ({type(exc).__name__}: {exc})") from exc
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
         raise MeshError(f"{path}: the file holds no triangles")
-    return part_from_arrays(mesh.vertices, mesh.faces, name=name or path.stem, source=str(path), unit=unit)
+    return part_from_arrays(mesh.vertices, mesh.faces, name=name or path.stem, source=str(path), unit=unit,
+                            union=union)
 
 
 def _group_triangles(adj, angles, flat_tol, t):

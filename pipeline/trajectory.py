@@ -226,7 +226,8 @@ def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None = None,
-                       clearance_start: float | None = None, cavity: Cavity | None = None) -> Trajectory:
+                       clearance_start: float | None = None, cavity: Cavity | None = None,
+                       flip: bool = False) -> Trajectory:
     """The straight insertion along the container's cavity axis.
 
     Parameters
@@ -242,18 +243,30 @@ def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None =
         Metres between the leading end and the opening at s = 0; default 10% of the insertor's length.
     cavity : Cavity, optional
         Default: :func:`find_cavity`.
+    flip : bool
+        Turn the insertor end for end (the larger of the two turns that align its axis): for a
+        part modelled the other way up, like a cap whose open end faces away from its peg.
 
     Returns
     -------
     Trajectory
-        ``insertor2container`` from clear of the opening to the goal, without rotation.
+        ``insertor2container`` from clear of the opening to the goal, without rotation. Lateral
+        offsets below :data:`SNAP` of the parts' size (the model's default resolution: the
+        centroids of two tessellated symmetric parts differ by nanometres) are set to zero, and
+        a rotation within 1e-9 of one by multiples of 90 degrees is made exact, so that an
+        automatic trajectory is as exact as one given by poses.
     """
     cav = find_cavity(container) if cavity is None else cavity
-    a_ins = part_axis(insertor)
+    axis = _snap(cav.axis, SNAP)
+    cav = Cavity(axis / np.linalg.norm(axis), cav.point, cav.opening, cav.floor, cav.far_side)
+    try:
+        a_ins = part_axis(insertor)
+    except MeshError:  # equal principal moments (a sphere, a cube): any axis; keep the part's orientation
+        a_ins = cav.axis
     ins_mesh = insertor.trimesh()
     # Point the insertor's axis along the cavity axis with the smaller turn (frames of an assembly).
-    target = cav.axis if a_ins @ cav.axis >= 0 else -cav.axis
-    R = _rotation_between(a_ins, target)
+    target = cav.axis if (a_ins @ cav.axis >= 0) != bool(flip) else -cav.axis
+    R = _snap_rotation(_rotation_between(a_ins, target))
     verts = insertor.vertices @ R.T
     centroid = np.asarray(ins_mesh.center_mass) @ R.T
     # Leading end: the insertor's extreme point against the cavity axis (it enters first).
@@ -273,6 +286,28 @@ def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None =
             raise InputError(f"depth {depth} goes past the blind hole's floor ({cav.opening - cav.floor:.6g} deep)")
     # Lateral: the insertor's centroid on the cavity axis line.
     lateral = (cav.point - (cav.point @ cav.axis) * cav.axis) - (centroid - (centroid @ cav.axis) * cav.axis)
-    start_p = lateral + (cav.opening + gap - leading) * cav.axis
-    goal_p = lateral + (goal_level - leading) * cav.axis
+    size = float(max(np.ptp(container.vertices, axis=0).max(), np.ptp(insertor.vertices, axis=0).max()))
+    lateral = _snap(lateral, SNAP * size)
+    start_p = _snap(lateral + (cav.opening + gap - leading) * cav.axis, 1e-12 * size)
+    goal_p = _snap(lateral + (goal_level - leading) * cav.axis, 1e-12 * size)
     return Trajectory(Pose(R, start_p), Pose(R, goal_p))
+
+
+SNAP = 1e-6
+"""Relative to the parts' size: lateral offsets of an automatic trajectory below this are zero
+(the same fraction as the contact states' default geometric tolerance, the model's resolution)."""
+
+
+def _snap(x: np.ndarray, tol: float) -> np.ndarray:
+    """Components within ``tol`` of zero set to zero."""
+    x = np.array(x, dtype=float)
+    x[np.abs(x) <= tol] = 0.0
+    return x
+
+
+def _snap_rotation(R: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """``R`` rounded to a signed permutation matrix when it is within ``tol`` of one."""
+    Q = np.round(R)
+    if np.all(np.abs(R - Q) <= tol) and np.allclose(Q @ Q.T, np.eye(3)):
+        return Q + 0.0
+    return R
