@@ -129,8 +129,8 @@ def _cmd_project(args) -> int:
     data = _load_problem(Path(args.problem))
     try:
         res = project(data["N"], data["d"], data["A"], method=args.method)
-    except InputError as exc:
-        raise InputError(f"{args.problem}: {exc}") from exc
+    except PipelineError as exc:  # cddlib's "numerical inconsistency" and the like name the file too
+        raise type(exc)(f"{args.problem}: {exc}") from exc
     out = {"region": res.region.to_dict(), "stats": res.stats}
     if args.output:
         write_json(args.output, out)
@@ -345,6 +345,7 @@ def _cmd_contacts(args) -> int:
 
     from .config import build_perturbation
     from .contacts import contact_states_along
+    from .schedule import incompleteness
 
     config, insertor, container, traj = _load_setup(args.config)
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
@@ -372,8 +373,9 @@ def _cmd_contacts(args) -> int:
               f"{orbits}, {s['possible']} possible, {s['cut']} cut by max_size; {s['lps']} LPs in {s['seconds']:.2f} s")
         if st.reason:
             print(f"    {st.reason}")
-        if not s.get("complete", True):
-            print(f"    INCOMPLETE: {s['stopped']}")
+        missing = incompleteness(s)  # the same definition as the schedule's and the report's
+        if missing:
+            print(f"    INCOMPLETE: {missing}")
         for kind, n in s.get("by_type", {}).items():
             print(f"    {n:5d} x {kind}")
     return 0
@@ -455,6 +457,8 @@ def _schedule_run(config, args):
 def _print_schedule(config, scheduled, out) -> None:
     import numpy as np
 
+    from .schedule import incompleteness
+
     print(f"{config.name}: {len(scheduled)} critical points -> {out / 'schedule.json'}, {out / 'report.html'}")
     for p in scheduled:
         w = "none" if p.command_wrench is None else np.round(p.command_wrench, 4).tolist()
@@ -473,8 +477,9 @@ def _print_schedule(config, scheduled, out) -> None:
               f"[{p.guarantee.get('verdict')}]")
         if p.note:
             print(f"      {p.note}")
-        if not p.states.stats.get("complete", True):
-            print(f"      INCOMPLETE contact states: {p.states.stats['stopped']}")
+        missing = incompleteness(p.states.stats)  # the same definition as the report's
+        if missing:
+            print(f"      INCOMPLETE contact states: {missing}")
         if p.partial is not None and p.partial["command_wrench"] is not None:
             pw = np.round(p.partial["command_wrench"], 4).tolist()
             print(f"      partial command wrench {pw} for {len(p.partial['covers'])} of {len(m['merged'])} merged "

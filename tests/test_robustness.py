@@ -247,3 +247,20 @@ def test_ctrl_c_is_one_line_and_writes_nothing(tmp_path, delay):
     assert "Traceback" not in err and err.strip().splitlines()[-1] == \
         "pipeline: interrupted (SIGINT); no output written"
     assert (out / "schedule.json").read_text() == "previous" and not (out / "report.html").exists()
+
+
+def test_backend_failure_of_project_names_the_file(tmp_path, monkeypatch, capsys):
+    """A cddlib failure (its 'numerical inconsistency') reaches the user with the problem file's name."""
+    import pipeline.cli as cli_module
+    from pipeline.errors import BackendError
+
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({"N": [[1, 0], [-1, 0], [0, 1], [0, -1]], "d": [1, 1, 1, 1], "A": [[1, 0]]}))
+
+    def failing(*a, **k):
+        raise BackendError("cddlib failed converting 4 halfspaces in R^2 to generators: numerical inconsistency")
+
+    monkeypatch.setattr("pipeline.projection.project", failing)
+    code = cli_module.main(["project", str(path)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"pipeline: error: {path}: cddlib failed") and "numerical inconsistency" in err

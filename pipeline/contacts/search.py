@@ -647,7 +647,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         largest margin in the first free-space cell found (:meth:`_Problem.best_margin`). The
         combinations found are the same; the search costs several times more programs.
     time_limit : float, optional
-        Seconds after which no further set is examined. The combinations found by then are
+        CPU seconds of this process's search (not its set-up, not other processes sharing the
+        cores) after which no further set is examined. The combinations found by then are
         returned and ``stats["complete"]`` is False, with ``stats["stopped"]`` saying where
         (sets not examined: ``stats["unexamined"]``). None (the default): no limit.
     symmetry : bool
@@ -673,13 +674,15 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         raise InputError(f"max_size must be a positive integer, got {max_size!r}")
     if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
         raise InputError(f"time_limit must be a positive number of seconds or None, got {time_limit!r}")
-    start = time.perf_counter()
     stopped, unexamined = None, 0
     K = len(contacts)
     prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend, resolution)
     below = []  # representatives that close with a positive margin but not above the resolution
     group = problem_symmetries(contacts, perturbation, guards, tol) if symmetry and K else ()
     perms = [s.permutation[:K] for s in group[1:]]
+    # The time limit counts this process's CPU time of the search itself, from here: neither the
+    # set-up nor other processes sharing the cores (so the answer does not depend on --workers).
+    start = time.process_time()
 
     def orbit(members):
         """The distinct images of a set, with the symmetry that maps ``members`` onto each."""
@@ -713,7 +716,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                                                     for sub in itertools.combinations(m, r))]
         roots = {}
         for n_done, members in enumerate(todo):
-            if time_limit is not None and time.perf_counter() - start > time_limit:
+            if time_limit is not None and time.process_time() - start > time_limit:
                 unexamined = sum(len(orbit(m)) for m in todo[n_done:]) + sum(len(orbit(m)) for m in children)
                 stopped = (f"time limit of {time_limit:g} s reached at size {size}, after {examined} sets; "
                            f"{len(todo) - n_done} sets of that size and every larger one not examined")
@@ -772,7 +775,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         prob.tol, threshold = prob.low, prob.tol
         try:
             for members in below[:DEGENERATE_CHECKS]:
-                if time_limit is not None and time.perf_counter() - start > time_limit:
+                if time_limit is not None and time.process_time() - start > time_limit:
                     break
                 t, _, _, _, _ = prob.best_margin(members, maximise=False)
                 if t > prob.low:
