@@ -194,6 +194,102 @@ def _weld_t_junctions(vertices: np.ndarray, faces: np.ndarray, tol: float, max_r
     return faces, split
 
 
+SELF_CHECK_LIMIT = 500_000
+"""Triangles: meshes up to this size are checked for self-intersection (larger ones are not,
+and a MeshRepairWarning says so)."""
+
+
+def self_intersections(vertices: np.ndarray, faces: np.ndarray, tol: float) -> np.ndarray:
+    """Pairs of triangles that share no vertex and cross each other (an edge of one passing
+    through the other's interior by more than ``tol``), shape (k, 2).
+
+    Candidates from the triangles' bounding boxes (:func:`_box_pairs`, a uniform grid), then
+    exact segment-triangle tests (Moller-Trumbore, strict interiors). Coplanar overlaps are not
+    reported.
+    """
+    tri = vertices[faces]
+    lo, hi = tri.min(axis=1) - tol, tri.max(axis=1) + tol
+    i, j = _box_pairs(lo, hi)
+    fi, fj = faces[i], faces[j]
+    shared = (fi[:, :, None] == fj[:, None, :]).any(axis=(1, 2))
+    i, j = i[~shared], j[~shared]
+    if i.size == 0:
+        return np.zeros((0, 2), dtype=int)
+    hit = np.zeros(i.size, dtype=bool)
+    for a, b in ((i, j), (j, i)):  # edges of a through triangles of b
+        A, B = tri[a], tri[b]
+        for k in range(3):
+            p, q = A[:, k], A[:, (k + 1) % 3]
+            hit |= _segment_crosses(p, q, B, tol)
+    return np.stack([i[hit], j[hit]], axis=1)
+
+
+def _box_pairs(lo: np.ndarray, hi: np.ndarray):
+    """Index pairs ``i < j`` of overlapping boxes (shapes (n, 3)): boxes hashed into a uniform
+    grid of twice the median box size; the few boxes spanning more than 4 cells along an axis are
+    compared with every box directly. Linear in the number of boxes for a mesh of even triangles."""
+    n = len(lo)
+    ext = (hi - lo).max(axis=1)
+    h = max(2.0 * float(np.median(ext)), 1e-300)
+    a, b = np.floor(lo / h).astype(np.int64), np.floor(hi / h).astype(np.int64)
+    span = b - a + 1
+    big = np.flatnonzero(span.max(axis=1) > 4)
+    small = np.setdiff1d(np.arange(n), big)
+    pairs = []
+    # Small boxes: every cell they touch (at most 4 x 4 x 4), pairs within a cell.
+    cells_per = np.prod(span[small], axis=1)
+    owner = np.repeat(small, cells_per)
+    k = np.arange(owner.size) - np.repeat(np.cumsum(cells_per) - cells_per, cells_per)
+    sp = span[owner]
+    cell = a[owner] + np.stack([k % sp[:, 0], (k // sp[:, 0]) % sp[:, 1], k // (sp[:, 0] * sp[:, 1])], axis=1)
+    cell = cell - cell.min(axis=0) if cell.size else cell
+    dims = cell.max(axis=0) + 1 if cell.size else np.ones(3, dtype=np.int64)
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    order = np.argsort(key, kind="stable")
+    key, owner = key[order], owner[order]
+    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    size = np.diff(np.r_[start, owner.size])
+    for m in np.unique(size[size > 1]):
+        groups = owner[start[size == m][:, None] + np.arange(m)[None, :]]
+        r, c = np.triu_indices(m, 1)
+        pairs.append(np.stack([groups[:, r].ravel(), groups[:, c].ravel()], axis=1))
+    # Big boxes against every box.
+    for g in big:
+        other = np.flatnonzero(np.all((lo[g] <= hi) & (lo <= hi[g]), axis=1))
+        other = other[other != g]
+        pairs.append(np.stack([np.full(other.size, g), other], axis=1))
+    if not pairs:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    p = np.sort(np.concatenate(pairs), axis=1)
+    code = np.sort(p[:, 0].astype(np.int64) * n + p[:, 1])
+    code = code[np.r_[True, code[1:] != code[:-1]]]
+    p = np.stack([code // n, code % n], axis=1)
+    keep = np.all((lo[p[:, 0]] <= hi[p[:, 1]]) & (lo[p[:, 1]] <= hi[p[:, 0]]), axis=1)
+    return p[keep, 0], p[keep, 1]
+
+
+def _segment_crosses(p: np.ndarray, q: np.ndarray, tri: np.ndarray, tol: float) -> np.ndarray:
+    """Whether segments p-q pass through the interiors of triangles ``tri`` (shapes (k, 3), (k, 3, 3))."""
+    d = q - p
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    n = np.cross(e1, e2)
+    area2 = np.linalg.norm(n, axis=1)
+    length = np.linalg.norm(d, axis=1)
+    ok = np.abs(det) > 1e-12 * area2 * np.maximum(length, 1e-300)  # not parallel
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = p - tri[:, 0]
+    u = np.einsum("ij,ij->i", s, h) * inv
+    qv = np.cross(s, e1)
+    v = np.einsum("ij,ij->i", d, qv) * inv
+    t = np.einsum("ij,ij->i", e2, qv) * inv
+    # Strictly inside: margins of tol (metres) in the triangle's barycentric and the segment's terms.
+    eps_t = tol / np.maximum(length, 1e-300)
+    eps_b = tol * np.linalg.norm(np.stack([e1, e2], axis=1), axis=2).max(axis=1) / np.maximum(area2, 1e-300)
+    return ok & (t > eps_t) & (t < 1 - eps_t) & (u > eps_b) & (v > eps_b) & (u + v < 1 - eps_b)
+
+
 def _union(mesh, label: str):
     """The union of a mesh's closed bodies (manifold3d), one solid; MeshError when it is not."""
     import trimesh
@@ -287,6 +383,16 @@ def part_from_arrays(vertices, faces, *, name: str = "part", source: str = "", u
         _warn(repairs, label, "flipped the mesh so that normals point outwards")
     if not mesh.is_winding_consistent or mesh.volume <= 1e-12 * size**3:
         raise MeshError(f"{label}: the mesh does not enclose a volume (is it flat or self-intersecting?)")
+    if len(mesh.faces) <= SELF_CHECK_LIMIT:
+        crossing = self_intersections(np.asarray(mesh.vertices), np.asarray(mesh.faces), 1e-9 * size)
+        if len(crossing):
+            where = np.asarray(mesh.vertices)[np.asarray(mesh.faces)[crossing[0, 0]]].mean(axis=0)
+            raise MeshError(f"{label}: the mesh intersects itself ({len(crossing)} pairs of triangles cross, "
+                            f"e.g. triangles {crossing[0, 0]} and {crossing[0, 1]} near "
+                            f"{np.round(where / UNITS[unit], 4).tolist()} {unit}); repair it in the CAD tool")
+    else:
+        _warn(repairs, label, f"not checked for self-intersection ({len(mesh.faces)} triangles, more than "
+                              f"{SELF_CHECK_LIMIT})")
     return Part(name, source, np.array(mesh.vertices, dtype=float), np.array(mesh.faces, dtype=np.int64), tuple(repairs))
 
 

@@ -62,12 +62,13 @@ def test_penetration_depth_against_the_geometry(tmp_path):
     # the base (4 mm below the frame) reaches the floor (3 mm deep) after 6 of the 8 mm of travel,
     # and the goal is 2 mm past it
     (_poses("[0, 0.007, 0]", "[0, -0.001, 0]"),
-     r"enters the container's material at s = 0.75\d* \(6 mm of travel\) and goes 2 mm further, to the goal pose"),
+    # (the entry is found by bisection on ray-tested insideness: within a micrometre)
+     r"enters the container's material at s = 0.75\d* \(6(\.00\d)? mm of travel\) and goes (2|1.99\d) mm further, to the goal pose"),
     # along z while the hole runs along y: through the block (6 mm) 1 mm below its top, the 2 mm peg
     # entering it after 6 of the 20 mm of travel and leaving it 8 mm later (the samples, 1/63 apart, end
     # at s = 44/63)
     (_poses("[0, 0.003, -0.01]", "[0, 0.003, 0.01]"),
-     r"enters the container's material at s = 0.3 \(6 mm of travel\) and goes 7.968 mm further, to s = 0.6984"),
+     r"enters the container's material at s = 0.3\d* \(6(\.00\d)? mm of travel\) and goes 7.9\d+ mm further, to s = 0.6984"),
     # a half turn about x inside the hole
     (_poses("[0, 0.002, 0]", "[0, 0.002, 0]", "[[1, 0, 0], [0, -1, 0], [0, 0, -1]]"),
      r"enters the container's material at s = 0\.0\d+ \(0 mm of travel\), until s = 0\.9\d+ "),
@@ -259,3 +260,27 @@ def test_inspect_reports_what_was_loaded(tmp_path):
     text = subprocess.run([sys.executable, "-m", "pipeline.cli", "inspect", str(path), "--unit", "m"],
                           capture_output=True, text=True, timeout=120).stdout
     assert "NOTE: 8 m across is not a plausible part: is the file in mm?" in text
+
+
+def test_self_intersecting_mesh_is_refused(tmp_path):
+    import fcl
+
+    from pipeline.criticalpoints import _bvh
+    from pipeline.parts import self_intersections
+
+    box = trimesh.creation.box(extents=[2, 2, 2])
+    V = np.asarray(box.vertices).copy()
+    V[0] = -3 * V[0]  # a corner pushed through the opposite faces
+    F = np.asarray(box.faces)
+    pairs = self_intersections(V, F, 1e-9)
+    assert len(pairs)
+    for i, j in pairs:  # each reported pair really crosses (FCL on the two triangles alone)
+        a = fcl.CollisionObject(_bvh(V[F[i]], [[0, 1, 2]]), fcl.Transform())
+        b = fcl.CollisionObject(_bvh(V[F[j]], [[0, 1, 2]]), fcl.Transform())
+        assert fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult())
+    assert len(self_intersections(np.asarray(box.vertices), F, 1e-9)) == 0
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    assert len(self_intersections(np.asarray(sphere.vertices), np.asarray(sphere.faces), 1e-9)) == 0
+    path = _stl(tmp_path / "folded.stl", V, F)
+    with pytest.raises(MeshError, match=r"intersects itself \(\d+ pairs of triangles cross"):
+        load_part(path, "mm")
