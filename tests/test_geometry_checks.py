@@ -15,6 +15,8 @@ from pipeline.paper import square_peg_meshes
 from pipeline.testing import prism_part
 from pipeline.trajectory import Pose
 
+pytestmark = pytest.mark.filterwarnings("ignore::pipeline.parts.MeshRepairWarning")
+
 
 def _stl(path, vertices, faces):
     trimesh.Trimesh(vertices, faces, process=False).export(path)

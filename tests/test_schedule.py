@@ -235,9 +235,36 @@ def _chromium():
     return shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
 
+def _dom_text(dom: str) -> list:
+    """The text nodes of a DOM dump (outside scripts and styles), stripped."""
+    from html.parser import HTMLParser
+
+    class Texts(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.out, self.skip = [], 0
+
+        def handle_starttag(self, tag, attrs):
+            self.skip += tag in ("script", "style")
+
+        def handle_endtag(self, tag):
+            self.skip -= tag in ("script", "style")
+
+        def handle_data(self, data):
+            if not self.skip and data.strip():
+                self.out.append(data.strip())
+
+    p = Texts()
+    p.feed(dom)
+    return p.out
+
+
 def test_report_renders_in_headless_chromium(tmp_path):
-    """report.html is one self-contained file; Chromium renders it and its DOM has, per critical
-    point, the parts picture, the slice plots and the combinations table."""
+    """report.html is one self-contained file under 2 MB; Chromium renders it; its DOM has the
+    summary table (a row per critical point with the command and the verdict), the overview
+    plot, per point the parts picture, the slices and the states grouped by type, and no text
+    node reads None. A screenshot is taken (kept in the test's temporary folder only)."""
+    import re
     import subprocess
 
     from pipeline.cli import main
@@ -251,6 +278,7 @@ def test_report_renders_in_headless_chromium(tmp_path):
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     page = out / "report.html"
     source = page.read_text()
+    assert page.stat().st_size < 2_000_000
     assert "<script src" not in source and "<link" not in source and "<img src=\"http" not in source
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -258,17 +286,56 @@ def test_report_renders_in_headless_chromium(tmp_path):
     dom = subprocess.run([browser, *flags, "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120)
     assert dom.returncode == 0, dom.stderr[-2000:]
     data = json.loads((out / "schedule.json").read_text())
-    n = len(data["critical_points"])
-    assert dom.stdout.count("<section id=\"cp") == n
-    assert dom.stdout.count("class=\"figure parts\"") == n
-    assert dom.stdout.count("<table class=\"combinations\"") == n
-    assert dom.stdout.count("<svg") >= n
-    rows = sum(len(cp["combinations"]) for cp in data["critical_points"])
-    assert dom.stdout.count("<tr>") == rows + n  # a header row per table
+    points = data["critical_points"]
+    n = len(points)
+    html_ = dom.stdout
+    summary = html_[html_.index("<table class=\"summary\">"):]
+    summary = summary[:summary.index("</table>")]
+    rows = re.findall(r"<tr>(.*?)</tr>", summary, re.S)[1:]  # after the header
+    assert len(rows) == n
+    for row, cp in zip(rows, points):
+        cells = [re.sub(r"<[^>]+>", "", c).strip() for c in re.findall(r"<td[^>]*>(.*?)</td>", row, re.S)]
+        force = "[" + ", ".join(format(float(x) + 0.0, ".3g") for x in cp["command_wrench"][:3]) + "]"
+        assert cells[4] == force and cells[7] == cp["guarantee"]["verdict"]
+        assert cells[8] == (f"{len(cp['covers'])} / {len(cp['combinations'])}" if cp["combinations"] else "no states")
+    assert html_.count("class=\"figure overview\"") == 1
+    assert html_.count("<section id=\"cp") == n
+    assert html_.count("class=\"figure parts\"") == n
+    assert html_.count("class=\"figure slices\"") == sum(1 for cp in points if cp["combinations"])
+    assert html_.count("<table class=\"groups\"") == sum(1 for cp in points if cp["combinations"])
+    groups = sum(len({c["type"] for c in cp["combinations"]}) for cp in points)
+    assert html_.count("<table class=\"combinations\"") == groups  # one folded table per contact type
+    assert html_.count("<details>") >= groups
+    texts = _dom_text(html_)
+    assert not [t for t in texts if re.search(r"\bNone\b", t)]
     shot = tmp_path / "shot.png"
     res = subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1400,2000", page.as_uri()],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and shot.stat().st_size > 10_000
+
+
+def test_report_says_why_a_state_is_not_covered(tmp_path):
+    """A point whose command leaves states uncovered: the report says, in words, how many, why
+    (the predictor's reason) and what to change, without listing indices in prose."""
+    from pipeline.cli import main
+    from pipeline.config import build_parts, load_config
+    from pipeline.report import render_report
+
+    out = tmp_path / "out"
+    assert main(["run", str(SMALL_CONFIG), "-o", str(out), "--max-size", "2", "-q", "--workers", "1"]) == 0
+    data = json.loads((out / "schedule.json").read_text())
+    cp = next(p for p in data["critical_points"] if len(p["combinations"]) >= 3)
+    gone = [g["index"] for g in cp["guarantee"]["combinations"][:3]]
+    for g in cp["guarantee"]["combinations"]:
+        if g["index"] in gone:
+            g["verdict"], g["reason"] = "uncovered", "contact 0 would press with 66.2 N, more than f_max (50 N)"
+    cp["covers"] = [i for i in cp["covers"] if i not in gone]
+    cp["guarantee"]["verdict"] = "partly predicted"
+    insertor, container = build_parts(load_config(SMALL_CONFIG))
+    page = render_report(data, insertor, container, name="test")
+    assert "3 contact states not covered: contact 0 would press with 66.2 N, more than f_max (50 N)" in page
+    assert "command a smaller push, or raise forces.f_max" in page
+    assert "partly predicted" in page and str(gone) not in page
 
 
 def test_closest_to_a_nominal_wrench_keeps_the_margin():

@@ -153,7 +153,16 @@ def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
             else:
                 assert (t["agrees"] is not None) == meaningful
         assert summary["inside"]["thin"] == sum(bool(t.get("excluded")) for t in p["trials"])
-    assert "Simulation (MuJoCo)" in (square_simulation / "report.html").read_text()
+    page = (square_simulation / "report.html").read_text()
+    assert "Simulation (MuJoCo)" in page
+    import re
+
+    summary = page[page.index("<table class='summary'>"):]
+    summary = summary[:summary.index("</table>")]
+    for row, p in zip(re.findall(r"<tr>(.*?)</tr>", summary, re.S)[1:], sim["critical_points"]):
+        last = re.findall(r"<td[^>]*>(.*?)</td>", row, re.S)[-1]
+        c = p["summary"]["command"]
+        assert last == ("&ndash;" if c["rate"] is None else f"{100 * c['rate']:.0f}% ({c['success']} of {c['meaningful']})")
 
 
 def test_simulate_from_a_schedule_is_the_same_as_from_its_config(square_simulation, tmp_path):
