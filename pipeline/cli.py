@@ -177,6 +177,7 @@ def _inspect(path: str, unit: str, union: bool) -> dict:
     import numpy as np
 
     from .parts import MeshRepairWarning, extract_features, load_part
+    from .surfaces import smooth_patches
     from .trajectory import part_axis
 
     with warnings.catch_warnings(record=True) as caught:
@@ -199,7 +200,12 @@ def _inspect(path: str, unit: str, union: bool) -> dict:
             "principal_moments": (moments / max(moments.max(), 1e-300)).round(6).tolist(), "axis": axis,
             "features": {"faces": int(len(features.face_normals)), "edges": int(len(features.edges)),
                          "convex_edges": int(sum(convex)), "concave_edges": int(len(convex) - sum(convex)),
-                         "vertices": int(len(features.feature_vertices))}}
+                         "vertices": int(len(features.feature_vertices))},
+            "surfaces": [{"kind": p.kind, "triangles": int(len(p.triangles)), "area_mm2": p.area * 1e6,
+                          "axis": np.round(p.axis, 6).tolist(), "point_mm": np.round(p.point * 1e3, 6).tolist(),
+                          "radius_mm": None if p.radius is None else p.radius * 1e3,
+                          "half_angle_deg": None if p.half_angle is None else float(np.degrees(p.half_angle)),
+                          "residual_m": p.residual, "text": p.describe()} for p in smooth_patches(part)]}
 
 
 def _cmd_inspect(args) -> int:
@@ -223,6 +229,13 @@ def _cmd_inspect(args) -> int:
         print(f"  principal moments (relative) {r['principal_moments']}; symmetry axis {axis}")
         print(f"  features: {f['faces']} faces, {f['edges']} sharp edges ({f['convex_edges']} convex, "
               f"{f['concave_edges']} concave), {f['vertices']} vertices")
+        kinds = {}
+        for p in r["surfaces"]:
+            kinds[p["kind"]] = kinds.get(p["kind"], 0) + 1
+        print(f"  smooth surfaces: {', '.join(f'{n} {k}' for k, n in kinds.items())} (creases above 20 degrees)")
+        for p in r["surfaces"]:
+            if p["kind"] != "plane":
+                print(f"    {p['text']}")
     return 0
 
 
@@ -686,7 +699,7 @@ def _version() -> str:
 
 
 def main(argv=None) -> int:
-    from .processes import check_interrupted, install_handlers
+    from .processes import check_interrupted, exit_now, install_handlers
 
     install_handlers()  # first: Ctrl-C during the imports below must stop the run too
     try:
@@ -700,6 +713,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: outputs untouched (pipeline.output)
         signum = getattr(exc, "signum", signal.SIGINT)
         print(f"pipeline: interrupted ({signal.Signals(signum).name}); no output written", file=sys.stderr)
+        exit_now(128 + signum)
         return 128 + signum
     except BrokenPipeError:  # output piped into `head` and the like
         sys.stderr.close()

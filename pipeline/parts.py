@@ -139,6 +139,13 @@ def _warn(repairs: list, source: str, text: str) -> None:
     warnings.warn(f"{source}: {text}", MeshRepairWarning, stacklevel=3)
 
 
+def _unique_ints(x: np.ndarray) -> np.ndarray:
+    """Sorted distinct values of an integer array (a sort and a mask: numpy's hash-based
+    ``unique`` was four times slower on a third of a million triangles)."""
+    x = np.sort(np.asarray(x).reshape(-1))
+    return x[np.r_[True, x[1:] != x[:-1]]] if x.size else x
+
+
 def _boundary_edges(faces: np.ndarray):
     """Directed edges that belong to one triangle only: (edges (b, 2), owning face (b,), slot (b,))."""
     directed = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1).reshape(-1, 2)
@@ -540,16 +547,22 @@ def extract_features(part: Part, angle_tol: float = 1e-3, planar_tol: float = 1e
     # kept in the triangle's (counter-clockwise from outside) direction.
     directed = np.stack([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]], axis=1).reshape(-1, 2)
     owner = np.repeat(np.arange(t), 3)
-    sharp_keys = {(int(a), int(b)) for a, b in mesh_edges}
+    nv = np.int64(mesh.vertices.shape[0])
     key = np.sort(directed, axis=1)
-    on_boundary = np.fromiter(((int(a), int(b)) in sharp_keys for a, b in key), dtype=bool, count=key.shape[0])
+    on_boundary = np.isin(key[:, 0].astype(np.int64) * nv + key[:, 1],
+                          mesh_edges[:, 0].astype(np.int64) * nv + mesh_edges[:, 1])
     bf = tri_face[owner[on_boundary]]
     bd = directed[on_boundary]
     order = np.argsort(bf, kind="stable")
     splits = np.searchsorted(bf[order], np.arange(n_faces + 1))
-    boundaries = tuple(bd[order][splits[i]:splits[i + 1]] for i in range(n_faces))
+    bd_sorted = bd[order]
+    boundaries = tuple(bd_sorted[splits[i]:splits[i + 1]] for i in range(n_faces))
+    if n_faces < 4 or edges.shape[0] < 6:
+        raise MeshError(f"{part.source or part.name}: feature extraction found {n_faces} planar faces and "
+                        f"{edges.shape[0]} sharp edges, too few for a closed solid (a smooth surface merged "
+                        "into one face?)")
     _warn_folds(part, mesh, tri_face, normals, offsets, planar_tol * size)
-    fv = np.unique(edges)
+    fv = _unique_ints(edges)
     slot = np.full(mesh.vertices.shape[0], -1)
     slot[fv] = np.arange(fv.size)
     ve_ptr, ve = _compressed(slot[edges.reshape(-1)], np.repeat(np.arange(edges.shape[0]), 2), fv.size)
@@ -581,8 +594,21 @@ def _warn_folds(part: Part, mesh, tri_face, normals, offsets, dist_tol: float) -
     Such a fold (seen in the Factory round hole's source mesh) encloses no volume, so loading accepts
     it, but its inward-facing face is not a surface a contact can touch. Not repaired yet.
     """
-    n = normals.shape[0]
-    i, j = np.triu_indices(n, 1)
+    from scipy.spatial import cKDTree
+
+    # Candidate pairs: faces whose planes coincide with opposite normals. Each plane as the point
+    # (n, d / size) with the sign chosen so that d >= 0 (or the normal's first nonzero component
+    # positive when d is 0): a fold's two faces map to nearly the same point (a k-d tree finds
+    # them in O(F log F) instead of comparing every pair of faces).
+    size = max(float(np.ptp(mesh.vertices, axis=0).max()), 1e-300)
+    flip = np.where(np.abs(offsets) > dist_tol, np.sign(offsets), np.sign(normals[np.arange(len(normals)),
+                                                                                np.argmax(np.abs(normals) > 1e-9, axis=1)]))
+    flip[flip == 0] = 1.0
+    canon = np.column_stack([normals * flip[:, None], np.abs(offsets) / size])
+    pairs = cKDTree(canon).query_pairs(r=max(1.5e-3, 2 * dist_tol / size), output_type="ndarray")
+    if pairs.size == 0:
+        return
+    i, j = pairs[:, 0], pairs[:, 1]
     opposite = (np.einsum("ij,ij->i", normals[i], normals[j]) < -1 + 1e-6) & (np.abs(offsets[i] + offsets[j]) <= dist_tol)
     folds = []
     for a, b in zip(i[opposite], j[opposite]):
@@ -607,9 +633,12 @@ def _warn_folds(part: Part, mesh, tri_face, normals, offsets, dist_tol: float) -
 
 def _compressed(keys: np.ndarray, values: np.ndarray, n: int):
     """Group ``values`` by ``keys`` in 0..n-1 into compressed rows (ptr (n + 1,), sorted unique values)."""
-    pairs = np.unique(np.stack([keys, values], axis=1), axis=0) if keys.size else np.zeros((0, 2), dtype=int)
-    ptr = np.searchsorted(pairs[:, 0], np.arange(n + 1))
-    return ptr, pairs[:, 1]
+    if not keys.size:
+        return np.zeros(n + 1, dtype=int), np.zeros(0, dtype=int)
+    span = np.int64(max(int(values.max()) + 1, 1))
+    code = _unique_ints(keys.astype(np.int64) * span + values)  # 1-D: much faster than unique rows
+    ptr = np.searchsorted(code // span, np.arange(n + 1))
+    return ptr, code % span
 
 
 def _merge_touching_coplanar(mesh, tri_face: np.ndarray, angle_tol: float, dist_tol: float) -> np.ndarray:
@@ -644,15 +673,41 @@ def _merge_touching_coplanar(mesh, tri_face: np.ndarray, angle_tol: float, dist_
     order = np.argsort(tri_face, kind="stable")
     starts = np.searchsorted(tri_face[order], np.arange(n + 1))
     same = np.zeros(i.size, dtype=bool)
-    for c in cand:
-        big, small = (i[c], j[c]) if face_area[i[c]] >= face_area[j[c]] else (j[c], i[c])
-        pts = mesh.triangles[order[starts[small]:starts[small + 1]]].reshape(-1, 3)
-        same[c] = np.abs(pts @ normal[big] - offset[big]).max() <= dist_tol
+    if cand.size:
+        big = np.where(face_area[i[cand]] >= face_area[j[cand]], i[cand], j[cand])
+        small = np.where(face_area[i[cand]] >= face_area[j[cand]], j[cand], i[cand])
+        # Every triangle of each small face against its big face's plane, all pairs at once.
+        count = starts[small + 1] - starts[small]
+        pair = np.repeat(np.arange(cand.size), count)
+        tri = order[np.repeat(starts[small], count) + np.arange(pair.size) - np.repeat(np.cumsum(count) - count, count)]
+        dist = np.abs(np.einsum("tkj,tj->tk", mesh.triangles[tri], normal[big[pair]]) - offset[big[pair]][:, None])
+        worst = np.zeros(cand.size)
+        np.maximum.at(worst, pair, dist.max(axis=1))
+        same[cand] = worst <= dist_tol
     if not same.any():
         return tri_face
     graph = coo_matrix((np.ones(int(same.sum())), (i[same], j[same])), shape=(n, n))
     _, label = connected_components(graph, directed=False)
-    return label[tri_face]
+    merged = label[tri_face]
+    # Pairwise closeness is not transitive: on a finely tessellated curved surface each pair of
+    # neighbours is within dist_tol of one plane while the chain of them is not. A merged group
+    # stands only if all of its vertices lie within dist_tol of its own mean plane; the others
+    # keep their faces.
+    m = int(merged.max()) + 1
+    gn = np.zeros((m, 3))
+    np.add.at(gn, merged, mesh.face_normals * area[:, None])
+    gn /= np.maximum(np.linalg.norm(gn, axis=1), 1e-300)[:, None]
+    ga = np.bincount(merged, weights=area, minlength=m)
+    gc = np.zeros((m, 3))
+    np.add.at(gc, merged, mesh.triangles_center * area[:, None])
+    gc /= np.maximum(ga, 1e-300)[:, None]
+    height = np.abs(np.einsum("tkj,tj->tk", mesh.triangles - gc[merged][:, None, :], gn[merged])).max(axis=1)
+    bad = np.zeros(m, dtype=bool)
+    np.maximum.at(bad, merged, height > dist_tol)
+    if bad.any():
+        merged = np.where(bad[merged], m + tri_face, merged)
+        _, merged = np.unique(merged, return_inverse=True)
+    return merged
 
 
 def _merge_collinear(edges: np.ndarray, faces: np.ndarray, n_vertices: int):
@@ -669,7 +724,8 @@ def _merge_collinear(edges: np.ndarray, faces: np.ndarray, n_vertices: int):
     if m == 0:
         return edges, faces, np.zeros(0, dtype=int)
     # Key each mesh edge end as (vertex, face pair); ends with the same key belong to one chain.
-    _, pair_id = np.unique(faces, axis=0, return_inverse=True)
+    span = np.int64(int(faces.max()) + 1)
+    _, pair_id = np.unique(faces[:, 0].astype(np.int64) * span + faces[:, 1], return_inverse=True)
     ends = np.concatenate([edges[:, 0], edges[:, 1]]).astype(np.int64) + n_vertices * np.concatenate([pair_id, pair_id])
     _, end_id = np.unique(ends, return_inverse=True)
     ids = np.concatenate([np.arange(m), np.arange(m)])

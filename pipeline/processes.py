@@ -25,7 +25,7 @@ import signal
 import sys
 from contextlib import contextmanager
 
-__all__ = ["Interrupted", "install_handlers", "check_interrupted", "worker_pool", "can_fork"]
+__all__ = ["Interrupted", "install_handlers", "check_interrupted", "worker_pool", "can_fork", "exit_now"]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -37,6 +37,7 @@ class Interrupted(KeyboardInterrupt):
 
 
 _FIRED: list[int] = []  # the signals received by this process (the parent), in order
+_KILLED: list[bool] = []  # a pool whose workers were killed: its manager thread must not be joined at exit
 
 
 def _handler(signum, frame):
@@ -54,6 +55,16 @@ def check_interrupted() -> None:
     """Raise :class:`Interrupted` again if a signal arrived, even if its exception was swallowed."""
     if _FIRED:
         raise Interrupted(_FIRED[0])
+
+
+def exit_now(code: int) -> None:
+    """End the process with ``code`` at once when a worker pool was killed (the interpreter's
+    exit would join the pool's manager thread, which can fail on the dead workers' pipes and
+    print a traceback); otherwise return."""
+    if _KILLED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 def can_fork() -> bool:
@@ -99,6 +110,7 @@ def worker_pool(workers: int):
     try:
         yield pool
     except BaseException:
+        _KILLED.append(True)
         for p in list(getattr(pool, "_processes", {}).values()):
             try:
                 p.kill()

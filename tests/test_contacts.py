@@ -595,3 +595,56 @@ def test_dives_and_batched_roots_do_not_change_the_combinations(square, monkeypa
         {c.contacts for c in fail_first}
     assert (13, 23, 31) in {c.contacts for c in fast}
     assert stats_fast["lps"] < stats_plain["lps"]  # not vacuous: the shortcuts were taken
+
+
+def test_edge_edge_levers_come_from_the_edges_not_the_far_crossing_of_their_lines():
+    """Issue 16's reach bug: two nearly parallel edges (0.0005 rad apart) whose lines pass closest
+    about a metre away from both segments. The gap's change over the box (the problem's reach,
+    which scales the margin tolerance and is reported) must not exceed the box's own
+    displacement of the insertor's points: before, it was set by the row whose lever is the
+    lines' crossing, a metre off."""
+    import trimesh
+
+    from pipeline.contacts import Perturbation, linearise_contacts
+    from pipeline.contacts.search import _Problem
+    from pipeline.criticalpoints import CriticalPoint, FeaturePair
+    from pipeline.parts import extract_features, part_from_arrays
+    from pipeline.trajectory import Pose, Trajectory
+
+    cube = trimesh.creation.box(extents=[0.01, 0.01, 0.01])  # the insertor, metres, centred at its origin
+    slab = trimesh.creation.box(extents=[0.04, 0.01, 0.01])
+    theta = 0.0005
+    turn = trimesh.transformations.rotation_matrix(theta, [0, 0, 1])
+    slab.apply_transform(turn)
+    slab.apply_translation([0.0, -0.0105, -0.0101])  # below and beside the cube's bottom -y edge
+    ins = part_from_arrays(cube.vertices, cube.faces, name="cube")
+    con = part_from_arrays(slab.vertices, slab.faces, name="slab")
+    fi, fc = extract_features(ins), extract_features(con)
+
+    def edge(features, vertices, where):
+        mids = vertices[features.edges].mean(axis=1)
+        return int(np.argmin(np.linalg.norm(mids - where, axis=1)))
+
+    E = edge(fi, ins.vertices, np.array([0.0, -0.005, -0.005]))
+    top_front = slab.vertices[np.argsort(-(slab.vertices @ np.array([0, 1.0, 1.0])))[:2]].mean(axis=0)
+    G = edge(fc, con.vertices, top_front)
+    pose = Pose(np.eye(3), np.zeros(3))
+    pair = FeaturePair("edge-edge", E, G, 0.0)
+    cp = CriticalPoint(0.5, (0.5, 0.5), pose, "test", (pair,), (pair,), (), 0.0)
+    traj = Trajectory(Pose(np.eye(3), np.array([0, 0, 0.001])), Pose(np.eye(3), np.array([0, 0, -0.001])))
+    pert = Perturbation.box(2e-4, 0.01)
+    contacts, excluded, guards = linearise_contacts(ins, con, cp, traj, pert, insertor_features=fi,
+                                                    container_features=fc)
+    ee = [c for c in contacts if c.pair.kind == "edge-edge"]
+    assert ee, excluded
+    size = 0.01
+    from pipeline.contacts import enumerate_combinations
+    from pipeline.contacts.linearisation import box_reach
+
+    bound = box_reach(ins, pose, pert)
+    by_hand = float(np.linalg.norm(pert.upper[:3]) + np.linalg.norm(pert.upper[3:]) * np.sqrt(3) * size / 2)
+    assert bound == pytest.approx(by_hand, rel=1e-12)  # the cube's corners are the farthest points
+    assert _Problem(ee, pert, DEFAULT, "highspy").reach > 10 * bound  # the lines' far crossing as lever (20 x)
+    assert _Problem(ee, pert, DEFAULT, "highspy", 0.0, bound).reach <= bound
+    _, stats = enumerate_combinations(ee, pert, reach_bound=bound)
+    assert stats["reach"] <= bound

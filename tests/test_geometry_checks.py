@@ -259,6 +259,7 @@ def test_inspect_reports_what_was_loaded(tmp_path):
     assert info["size_mm"] == [2.0, 8.0, 2.0] and info["axis"] in ([0.0, 1.0, 0.0], [0.0, -1.0, 0.0])
     assert info["features"] == {"faces": 6, "edges": 12, "convex_edges": 12, "concave_edges": 0, "vertices": 8}
     assert any("merged" in t for t in info["repairs"])  # the STL's 36 corners welded into 8 vertices
+    assert [p["kind"] for p in info["surfaces"]] == ["plane"] * 6
     text = subprocess.run([sys.executable, "-m", "pipeline.cli", "inspect", str(path), "--unit", "m"],
                           capture_output=True, text=True, timeout=120).stdout
     assert "NOTE: 8 m across is not a plausible part: is the file in mm?" in text

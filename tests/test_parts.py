@@ -151,3 +151,39 @@ def test_every_supported_format_loads_to_the_same_features(tmp_path, suffix):
     part = load_quiet(path, "mm")
     assert extract_features(part).counts == {"faces": 12, "edges": 30, "vertices": 20}
     np.testing.assert_allclose(part.trimesh().volume, source.trimesh().volume, rtol=1e-6)
+
+
+def test_fine_sphere_keeps_its_faces_planar():
+    """A 20,480-triangle sphere: neighbouring triangles are each within the planar tolerance of
+    one plane, their chain is not. Before, the coplanar merge joined them transitively (at
+    327,680 triangles into one face with no edges). Every face must be planar (checked by SVD
+    of its vertices, independently of the extraction)."""
+    import trimesh
+
+    from pipeline.parts import extract_features, part_from_arrays
+
+    mesh = trimesh.creation.icosphere(subdivisions=5, radius=0.01)
+    part = part_from_arrays(mesh.vertices, mesh.faces)
+    f = extract_features(part)
+    assert len(f.face_normals) > 10_000 and len(f.edges) > 10_000
+    tri = part.vertices[part.faces]
+    size = float(np.ptp(part.vertices, axis=0).max())
+    worst = 0.0
+    for face in range(0, len(f.face_normals), 97):  # a sample of faces
+        pts = tri[f.triangle_face == face].reshape(-1, 3)
+        worst = max(worst, np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)[-1] / np.sqrt(len(pts)))
+    assert worst <= 1e-4 * size
+
+
+def test_features_that_cannot_make_a_solid_are_an_error(monkeypatch):
+    """A mesh whose features collapse (here: every triangle forced into one face) is refused,
+    never returned as a part with no edges."""
+    import trimesh
+
+    import pipeline.parts as parts
+
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.01)
+    part = parts.part_from_arrays(mesh.vertices, mesh.faces)
+    monkeypatch.setattr(parts, "_merge_touching_coplanar", lambda mesh, tri_face, *a: np.zeros_like(tri_face))
+    with pytest.raises(MeshError, match="feature extraction found 1 planar faces and 0 sharp edges"):
+        parts.extract_features(part)

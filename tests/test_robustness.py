@@ -264,3 +264,31 @@ def test_backend_failure_of_project_names_the_file(tmp_path, monkeypatch, capsys
     code = cli_module.main(["project", str(path)])
     err = capsys.readouterr().err
     assert code == 2 and err.startswith(f"pipeline: error: {path}: cddlib failed") and "numerical inconsistency" in err
+
+
+def test_full_disk_is_one_line_and_leaves_the_old_files(tmp_path, monkeypatch):
+    import errno
+
+    import pipeline.output as output
+
+    (tmp_path / "schedule.json").write_text("old")
+    real = os.fdopen
+
+    class Full:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def write(self, text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(output.os, "fdopen", lambda fd, *a, **k: Full(real(fd, *a, **k)))
+    with pytest.raises(InputError, match="No space left on device"):
+        write_files({tmp_path / "schedule.json": "new", tmp_path / "report.html": "new"})
+    assert (tmp_path / "schedule.json").read_text() == "old" and not (tmp_path / "report.html").exists()
+    assert not list(tmp_path.glob(".*.tmp"))

@@ -79,7 +79,7 @@ from ..parts import Features, Part, extract_features
 from ..criticalpoints import CriticalPoint
 from ..tolerances import DEFAULT, Tolerances
 from ..trajectory import Trajectory
-from .linearisation import enlarge_cavity, linearise_contacts, offset_faces, reachable_obstacles
+from .linearisation import box_reach, enlarge_cavity, linearise_contacts, offset_faces, reachable_obstacles
 from .search import enumerate_combinations
 from .states import (Combination, Contact, ContactStates, Excluded, Perturbation, _signature, contact_graph,
                      perturbed_pose)
@@ -158,7 +158,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                          f"could be told apart")
     combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
                                            guards=guards, maximise=maximise, time_limit=time_limit,
-                                           symmetry=symmetry, resolution=geometric)
+                                           symmetry=symmetry, resolution=geometric,
+                                           reach_bound=box_reach(insertor, critical_point.pose, perturbation))
     stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
     if verify and combos:
         from .resolution import collision_objects

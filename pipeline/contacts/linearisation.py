@@ -16,7 +16,7 @@ from ..tolerances import DEFAULT, Tolerances
 from ..trajectory import Trajectory
 from .states import Contact, Excluded, Perturbation, _cross, _unit
 
-__all__ = ["enlarge_cavity", "offset_faces", "linearise_contacts", "reachable_obstacles", "EDGE_GUARD_POINTS",
+__all__ = ["enlarge_cavity", "offset_faces", "linearise_contacts", "reachable_obstacles", "box_reach", "EDGE_GUARD_POINTS",
            "GUARD_POINTS"]
 
 
@@ -151,6 +151,14 @@ def _reach(x, p, perturbation: Perturbation) -> float:
     """Largest displacement of point x (container frame) over the perturbation box, metres (bound)."""
     big = np.maximum(np.abs(perturbation.lower), np.abs(perturbation.upper))
     return float(np.linalg.norm(big[:3]) + np.linalg.norm(big[3:]) * np.linalg.norm(x - p))
+
+
+def box_reach(insertor: Part, pose, perturbation: Perturbation) -> float:
+    """Metres: the largest displacement of any insertor vertex (at ``pose``) over the box, a bound
+    on any gap's change; :func:`_reach` of the farthest vertex."""
+    x = pose.apply(insertor.vertices)
+    big = np.maximum(np.abs(perturbation.lower), np.abs(perturbation.upper))
+    return float(np.linalg.norm(big[:3]) + np.linalg.norm(big[3:]) * np.linalg.norm(x - pose.translation, axis=1).max())
 
 
 def _complex_step(fun, n_batch: int, h: float = 1e-30):
@@ -424,6 +432,12 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
     xi = a1 + u[:, None] * e
     xc = a2 + v[:, None] * f
     g0 = np.einsum("ki,ki->k", n, xi - xc)
+    # The lever of the gap row is the lines' closest point, which for two nearly parallel edges
+    # can lie a metre off both segments (such a pair is not applicable: u, v outside [0, 1]).
+    # Taking the point on the segment instead made the AGH square's witness refinement more
+    # than ten times slower (its obstacles' rows changed which disjunctions the search meets);
+    # what the far lever spoiled, the reach that scales the margin tolerance, is bounded by the
+    # box's own displacement of the insertor instead (search._Problem, ``reach_bound``).
     for k, pair in enumerate(pairs):
         make(pair, xi[k], n[k], g0[k], [(jac[k, :4], values[k, :4])], (jac[k, 4:8], values[k, 4:8]))
 

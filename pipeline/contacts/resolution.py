@@ -266,7 +266,7 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
     """
     from dataclasses import replace
 
-    from .linearisation import linearise_contacts, reachable_obstacles
+    from .linearisation import box_reach, linearise_contacts, reachable_obstacles
     from .search import _Problem
     from .states import Perturbation as _Box
     from .states import perturbed_pose
@@ -289,7 +289,8 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
         if any(key not in where for key in members_pairs):
             return None, 0.0
         members = tuple(sorted(where[key] for key in members_pairs))
-        prob = _Problem(list(cands) + list(guards), box, tol, backend, geometric_tolerance)
+        prob = _Problem(list(cands) + list(guards), box, tol, backend, geometric_tolerance,
+                        box_reach(insertor, P, box))
         t, step, _, _, _ = prob.best_margin(members)
         if step is None or not t > prob.tol:
             return None, 0.0

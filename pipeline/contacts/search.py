@@ -41,7 +41,8 @@ DEGENERATE_CHECKS = 2000
 class _Problem:
     """The candidates' rows stacked for the margin LPs."""
 
-    def __init__(self, contacts, perturbation: Perturbation, tol: Tolerances, backend: str, resolution: float = 0.0):
+    def __init__(self, contacts, perturbation: Perturbation, tol: Tolerances, backend: str, resolution: float = 0.0,
+                 reach_bound: float | None = None):
         self.contacts = contacts
         self.K = len(contacts)
         self.lower, self.upper = perturbation.lower, perturbation.upper
@@ -54,6 +55,10 @@ class _Problem:
         # Largest change of any gap over the box: the scale of margins.
         change = np.abs(self.G) @ half + np.abs(self.G @ center)
         self.reach = float(change.max()) if self.K else 0.0
+        # No gap can change by more than the box moves any point of the insertor: a row whose
+        # lever is the far crossing of two nearly parallel edge lines must not set the scale.
+        if reach_bound is not None:
+            self.reach = min(self.reach, float(reach_bound))
         # Margins are decided against the resolution (what the linearised model resolves,
         # :mod:`.resolution`); ``low``, the round-off floor, is kept for the programs' slacks.
         self.low = tol.margin * max(self.reach, 1e-300)
@@ -621,7 +626,8 @@ class _IncrementalLP:
 
 def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: int = 6, tol: Tolerances = DEFAULT,
                            backend: str = "highspy", guards=(), maximise: bool = False,
-                           time_limit: float | None = None, symmetry: bool = True, resolution: float = 0.0) -> tuple:
+                           time_limit: float | None = None, symmetry: bool = True, resolution: float = 0.0,
+                           reach_bound: float | None = None) -> tuple:
     """All possible combinations of the candidate contacts, up to ``max_size`` contacts.
 
     The search grows sets one contact at a time. Turning a non-member into a member only adds
@@ -646,6 +652,9 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         Give every combination its largest margin (within ``tol.margin_gap``) instead of the
         largest margin in the first free-space cell found (:meth:`_Problem.best_margin`). The
         combinations found are the same; the search costs several times more programs.
+    reach_bound : float, optional
+        Metres: the most the box moves any point of the insertor (:func:`.linearisation.box_reach`);
+        the reach that scales the margins is at most this.
     time_limit : float, optional
         CPU seconds of this process's search (not its set-up, not other processes sharing the
         cores) after which no further set is examined. The combinations found by then are
@@ -676,7 +685,7 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         raise InputError(f"time_limit must be a positive number of seconds or None, got {time_limit!r}")
     stopped, unexamined = None, 0
     K = len(contacts)
-    prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend, resolution)
+    prob = _Problem(list(contacts) + list(guards), perturbation, tol, backend, resolution, reach_bound)
     below = []  # representatives that close with a positive margin but not above the resolution
     group = problem_symmetries(contacts, perturbation, guards, tol) if symmetry and K else ()
     perms = [s.permutation[:K] for s in group[1:]]

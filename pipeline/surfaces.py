@@ -1,0 +1,206 @@
+"""Smooth surface patches of a tessellated part, and the primitive each one is (issue 16, first part).
+
+A CAD tessellation turns a cylinder into dozens of facets; as polyhedral features each facet is
+a face and each crease between two facets an edge, so the contact states depend on the mesher.
+This module finds the surfaces the mesher approximated: :func:`smooth_patches` splits the mesh
+into patches at creases (adjacent triangles whose normals differ by more than ``crease_angle``)
+and fits each patch, in order, with a plane, a cylinder and a cone, to its vertices (which a
+tessellation puts on the exact surface, while its facets cut chords):
+
+- plane: the vertices' least-squares plane (SVD);
+- cylinder: the axis is the direction the patch's face normals are all perpendicular to (the
+  smallest right singular vector of the normals), the radius and centre a circle fitted to the
+  vertices projected along it (algebraic least squares);
+- cone: the axis is the direction the facet normals make one angle with (``n . a = c`` for
+  all normals: the null vector of ``[N, -1]``), the apex the least-squares point of the facets'
+  planes (each holds it), the half-angle from the vertices' distances to the axis against their
+  heights.
+
+A fit is accepted when every vertex lies within ``tolerance`` (relative to the part's size) of
+the surface; the first accepted of plane, cylinder, cone is the patch's type, else ``"facets"``
+(kept as its planar facets, and said so). The crease angle decides what is a prism and what a
+tessellated round: the default, 20 degrees, keeps prisms of up to 17 sides (a hexagon's 60
+degrees, a 12-gon's 30) and reads tessellations of 18 sides or more as round.
+
+Not yet done (issue 16): contacts between these surfaces (circles and smooth faces as
+features of the contact states), STEP input, tessellation-independent schedules. The patches
+are reported by ``pipeline inspect``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .parts import Part
+
+__all__ = ["SurfacePatch", "smooth_patches", "CREASE_ANGLE", "FIT_TOLERANCE"]
+
+CREASE_ANGLE = float(np.radians(20.0))
+"""Radians: adjacent triangles whose normals differ by more than this meet at a crease."""
+
+FIT_TOLERANCE = 1e-4
+"""Relative to the part's size: how far a patch's vertices may lie from its fitted primitive (the
+parts' planarity tolerance too: OBJ files in metres round coordinates to 1e-6 m, 2e-5 of the
+Factory hole's 25 mm). The vertices of a regular prism lie on a cylinder as well: the crease
+angle, not this tolerance, tells a prism from a tessellated round."""
+
+
+@dataclass(frozen=True)
+class SurfacePatch:
+    """One smooth patch of a part's surface.
+
+    Attributes
+    ----------
+    kind : {"plane", "cylinder", "cone", "facets"}
+    triangles : ndarray of int, shape (t,)
+        The mesh triangles of the patch.
+    area : float
+        Square metres.
+    axis : ndarray, shape (3,)
+        Plane: its unit normal (outward); cylinder and cone: the unit axis (part frame).
+    point : ndarray, shape (3,)
+        Plane: a point on it; cylinder: a point on the axis; cone: the apex (metres).
+    radius : float or None
+        Cylinder: metres.
+    half_angle : float or None
+        Cone: radians between the axis and the surface.
+    residual : float
+        Metres: the largest distance of a vertex from the fitted surface.
+    """
+
+    kind: str
+    triangles: np.ndarray
+    area: float
+    axis: np.ndarray
+    point: np.ndarray
+    radius: float | None
+    half_angle: float | None
+    residual: float
+
+    def describe(self, unit: float = 1e-3) -> str:
+        """One line, lengths in ``unit`` metres (millimetres by default)."""
+        u = "mm" if unit == 1e-3 else "m"
+        axis = np.round(self.axis, 4).tolist()
+        if self.kind == "plane":
+            return f"plane, normal {axis}, {len(self.triangles)} triangles"
+        if self.kind == "cylinder":
+            return (f"cylinder, radius {self.radius / unit:.6g} {u}, axis {axis} through "
+                    f"{np.round(self.point / unit, 4).tolist()} {u}, {len(self.triangles)} triangles")
+        if self.kind == "cone":
+            return (f"cone, half-angle {np.degrees(self.half_angle):.4g} deg, axis {axis}, apex "
+                    f"{np.round(self.point / unit, 4).tolist()} {u}, {len(self.triangles)} triangles")
+        return f"facets (no plane, cylinder or cone within the tolerance), {len(self.triangles)} triangles"
+
+
+def _patches(mesh, crease: float) -> np.ndarray:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    adj = np.asarray(mesh.face_adjacency)
+    smooth = np.asarray(mesh.face_adjacency_angles) <= crease
+    t = len(mesh.faces)
+    graph = coo_matrix((np.ones(int(smooth.sum())), (adj[smooth, 0], adj[smooth, 1])), shape=(t, t))
+    return connected_components(graph, directed=False)[1]
+
+
+def _fit_plane(V, N):
+    c = V.mean(axis=0)
+    n = np.linalg.svd(V - c, full_matrices=False)[2][-1]
+    if n @ N.mean(axis=0) < 0:
+        n = -n
+    return n, c, float(np.abs((V - c) @ n).max())
+
+
+def _fit_cylinder(V, N):
+    a = np.linalg.svd(N, full_matrices=False)[2][-1]  # the normals are all perpendicular to the axis
+    if np.abs(N @ a).max() > 1e-3:
+        return None
+    b = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    b /= np.linalg.norm(b)
+    c = np.cross(a, b)
+    x, y = V @ b, V @ c
+    # Circle x^2 + y^2 = 2 x0 x + 2 y0 y + k (algebraic least squares), r^2 = k + x0^2 + y0^2.
+    M = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
+    sol, *_ = np.linalg.lstsq(M, x * x + y * y, rcond=None)
+    x0, y0, k = sol
+    r = float(np.sqrt(max(k + x0 * x0 + y0 * y0, 0.0)))
+    centre = x0 * b + y0 * c
+    d = V - centre
+    radial = np.linalg.norm(d - np.outer(d @ a, a), axis=1)
+    # The arc must turn: a patch whose normals span less than a degree is a plane, not a cylinder.
+    if np.ptp(np.arctan2(N @ c, N @ b)) < np.radians(1.0) or r <= 0:
+        return None
+    return a, centre + ((V.mean(axis=0) - centre) @ a) * a, r, float(np.abs(radial - r).max())
+
+
+def _fit_cone(V, N):
+    A = np.column_stack([N, -np.ones(len(N))])
+    w = np.linalg.svd(A, full_matrices=False)[2][-1]
+    a, cos = w[:3], w[3]
+    scale = np.linalg.norm(a)
+    if scale < 1e-12:
+        return None
+    a, cos = a / scale, cos / scale
+    if cos < 0:
+        a, cos = -a, -cos
+    if np.abs(N @ a - cos).max() > 1e-3 or not 1e-3 < cos < 1 - 1e-3:
+        return None
+    return a
+
+
+def smooth_patches(part: Part, *, crease_angle: float = CREASE_ANGLE, tolerance: float = FIT_TOLERANCE) -> list:
+    """The part's smooth surface patches, each fitted with a plane, cylinder or cone.
+
+    Parameters
+    ----------
+    part : Part
+    crease_angle : float
+        Radians (default :data:`CREASE_ANGLE`).
+    tolerance : float
+        Relative to the part's size (default :data:`FIT_TOLERANCE`).
+
+    Returns
+    -------
+    list of SurfacePatch, largest area first
+    """
+    mesh = part.trimesh()
+    size = float(np.ptp(part.vertices, axis=0).max())
+    tol = tolerance * size
+    label = _patches(mesh, crease_angle)
+    area = np.asarray(mesh.area_faces)
+    order = np.argsort(label, kind="stable")
+    splits = np.flatnonzero(np.r_[True, label[order][1:] != label[order][:-1], True])
+    out = []
+    for lo, hi in zip(splits[:-1], splits[1:]):
+        tris = np.sort(order[lo:hi])
+        ids = np.unique(np.asarray(mesh.faces)[tris])
+        V = part.vertices[ids]
+        N = np.asarray(mesh.face_normals)[tris]
+        total = float(area[tris].sum())
+        n, c, res = _fit_plane(V, N)
+        if res <= tol:
+            out.append(SurfacePatch("plane", tris, total, n, c, None, None, res))
+            continue
+        cyl = _fit_cylinder(V, N)
+        if cyl is not None and cyl[3] <= tol:
+            out.append(SurfacePatch("cylinder", tris, total, cyl[0], cyl[1], cyl[2], None, cyl[3]))
+            continue
+        a = _fit_cone(V, N) if len(tris) >= 3 else None
+        if a is not None:
+            # Each facet of a tessellated cone lies in a plane through the apex: the apex is the
+            # least-squares point of the facet planes; the half-angle from the vertices' radial
+            # distances against their heights along the axis.
+            cen = np.asarray(mesh.triangles_center)[tris]
+            apex, *_ = np.linalg.lstsq(N, np.einsum("ij,ij->i", N, cen), rcond=None)
+            d = V - apex
+            along = d @ a
+            radial = np.linalg.norm(d - np.outer(along, a), axis=1)
+            half = float(np.arctan2((radial * np.abs(along)).sum(), (along * along).sum()))
+            res = float(np.abs(radial * np.cos(half) - np.abs(along) * np.sin(half)).max())
+            if res <= tol:
+                out.append(SurfacePatch("cone", tris, total, a, apex, None, half, res))
+                continue
+        out.append(SurfacePatch("facets", tris, total, n, c, None, None, res))
+    return sorted(out, key=lambda p: (-p.area, int(p.triangles[0])))
