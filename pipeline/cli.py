@@ -310,34 +310,24 @@ def _contact_options(args, spec) -> dict:
                 symmetry=spec.symmetry and not args.no_symmetry, geometric_tolerance=spec.geometric_tolerance)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def _typed(cast, ok, what: str):
+    """An argparse type: ``cast(text)``, refused (with the flag's name, by argparse) unless ``ok``."""
+
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text}")
+        return value
+
+    return parse
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (value > 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return value
-
-
-def _nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a nonnegative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a nonnegative integer, got {value}")
-    return value
+_positive_int = _typed(int, lambda v: v >= 1, "a positive integer")
+_nonnegative_int = _typed(int, lambda v: v >= 0, "a nonnegative integer")
+_positive_float = _typed(float, lambda v: 0 < v < float("inf"), "a positive number")
 
 
 def _add_contact_arguments(parser) -> None:
