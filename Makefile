@@ -23,10 +23,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/projection.py
+	$(BIN)/python benchmarks/parts.py
 	$(BIN)/python benchmarks/criticalpoints.py
 	$(BIN)/python benchmarks/contacts.py
 	$(BIN)/python benchmarks/schedule.py
 	$(BIN)/python benchmarks/simulate.py
+	$(BIN)/python benchmarks/report.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .hypothesis
