@@ -292,3 +292,13 @@ def test_full_disk_is_one_line_and_leaves_the_old_files(tmp_path, monkeypatch):
         write_files({tmp_path / "schedule.json": "new", tmp_path / "report.html": "new"})
     assert (tmp_path / "schedule.json").read_text() == "old" and not (tmp_path / "report.html").exists()
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("schedule: {nominal_force: 400}\n", r"schedule: nominal_force \(400.0 N\) is more than six contacts at f_max"),
+    ("forces: {f_min: 60, f_max: 50}\n", r"f_min \(60.0\) must not exceed f_max \(50.0\)"),
+    ("contacts: {clearance: 1.0e-6, geometric_tolerance: 1.0e-5}\n", "exceeds contacts.clearance"),
+])
+def test_values_that_make_the_model_meaningless(tmp_path, extra, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(config_file(tmp_path, extra))
