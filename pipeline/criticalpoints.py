@@ -110,11 +110,23 @@ def fcl_distance(insertor: Part, container: Part, pose: Pose) -> float:
 _DEPTH_SAMPLE = 4000  # vertices per part at most in a penetration depth estimate
 
 
+_MESHES: dict = {}  # id(part) -> (part, trimesh.Trimesh): the ray tests' spatial index is built once per part
+
+
+def _cached_mesh(part: Part):
+    hit = _MESHES.get(id(part))
+    if hit is None or hit[0] is not part:
+        if len(_MESHES) > 16:
+            _MESHES.clear()
+        hit = _MESHES[id(part)] = (part, part.trimesh())
+    return hit[1]
+
+
 def _inside_depths(points: np.ndarray, part: Part) -> np.ndarray:
     """How far each point lies inside ``part`` (metres; 0 outside): inside by trimesh's ray test,
     the distance to the surface exact over all triangles (trimesh's own closest points, through
     its spatial index, came out 5 % long on a millimetre block)."""
-    mesh = part.trimesh()
+    mesh = _cached_mesh(part)
     lo, hi = mesh.bounds
     keep = np.flatnonzero(np.all((points >= lo) & (points <= hi), axis=1))
     if keep.size == 0:
@@ -133,7 +145,7 @@ def _inside_depths(points: np.ndarray, part: Part) -> np.ndarray:
 
 def _surface_points(part: Part) -> np.ndarray:
     """The part's vertices and seven evenly spaced points on each of its edges, shape (n, 3)."""
-    mesh = part.trimesh()
+    mesh = _cached_mesh(part)
     e = mesh.vertices[np.asarray(mesh.edges_unique)]
     t = np.arange(1, 8)[None, :, None] / 8.0
     along = e[:, :1] + t * (e[:, 1:] - e[:, :1])

@@ -68,6 +68,15 @@ STATIC_SPEED = 1e-6
 motion's speed (``|v| + l |w|``) is static."""
 
 
+
+def _cross3(a, b) -> np.ndarray:
+    """The cross product of two 3-vectors (``np.cross`` costs 50 us a call in argument handling;
+    the predictor makes thousands of them per critical point)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _skew(v):
     x, y, z = v
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
@@ -156,7 +165,7 @@ def state_motion(points, normals, nominal, reference, length: float) -> StateMot
     scale = float(np.linalg.norm(t[:3]) + length * np.linalg.norm(t[3:]))
     slidings = []
     for r, n in zip(points, normals):
-        v = t[:3] + np.cross(t[3:], r - np.asarray(reference, dtype=float))
+        v = t[:3] + _cross3(t[3:], r - np.asarray(reference, dtype=float))
         tang = v - (v @ n) * n
         norm = float(np.linalg.norm(tang))
         slidings.append(None if scale == 0 or norm <= STATIC_SPEED * scale else tang / norm)
@@ -170,11 +179,11 @@ def _tangents(n, m):
     """Two unit tangents of a contact: along its sliding direction and across it, or (static)
     a fixed pair."""
     if m is None:
-        a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a = _cross3(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         a /= np.linalg.norm(a)
     else:
         a = np.asarray(m, dtype=float)
-    return a, np.cross(n, a)
+    return a, _cross3(n, a)
 
 
 @dataclass(frozen=True, eq=False)
@@ -507,7 +516,7 @@ class StatePredictor:
                 continue
             n = normals[i]
             a, b = _tangents(n, m)
-            v = t[:3] + np.cross(t[3:], points[i] - self.reference)
+            v = t[:3] + _cross3(t[3:], points[i] - self.reference)
             va, vb = float(v @ a), float(v @ b)
             if va < 0:
                 return Outcome(False, tuple(A), motion.mode, forces, f"contact {i} would slide backwards (jammed)")
