@@ -295,8 +295,13 @@ def _agrees(kind: str, predicted: dict, cl: dict, obs, f_max, moving: float = 0.
                                                           and slides[j]["along"] < moving)):
             return True  # the contact does not slide forward (jams, or runs backwards)
         if what == "slip" and 0 <= j < len(slides) and slides[j]["along"] is not None and \
-                slides[j]["across"] > sim_slip * max(slides[j]["along"], 0.0) + moving:
-            return True  # it slides off its predicted direction by more than the slip angle
+                np.hypot(slides[j]["along"], slides[j]["across"]) > moving and \
+                slides[j]["across"] > sim_slip * max(slides[j]["along"], 0.0):
+            # It slides off its predicted direction by more than the slip angle. The speed floor
+            # (what a fifth of the band would drive) decides that the contact moves at all; the
+            # direction of a motion above it is measured as it is (the floor added to the
+            # sideways speed hid slips of 11 to 14 degrees beyond a 10 degree slip angle).
+            return True
         if what == "sticking" and 0 <= j < len(slides) and (slides[j]["across"] > moving or (
                 j < len(obs.friction_ratio) and obs.friction_ratio[j] > mu / np.sqrt(2.0))):
             return True  # a static contact slips, or its friction leaves the pyramid inside its cone
