@@ -57,7 +57,7 @@ def region_slice(region: Polyhedron, center, i: int, j: int, half_width=None, *,
     scale = np.linalg.norm(G, axis=1)
     keep = scale > 1e-15
     G, d = G[keep] / scale[keep, None], d[keep] / scale[keep]
-    if np.any(d[~np.isfinite(d)]):
+    if not np.all(np.isfinite(d)):
         return None
     # An interior point: the Chebyshev centre of the slice (the command may lie outside it).
     res = linprog(np.r_[0.0, 0.0, -1.0], A_ub=np.column_stack([G, np.ones(len(G))]), b_ub=d,
@@ -374,7 +374,7 @@ class _Figures:
         return _svg(self.slices)
 
 
-def _overview_svg(points: list, opts: dict) -> str:
+def _overview_svg(points: list) -> str:
     """Insertion depth against s with the critical points marked; the command along the trajectory."""
     from matplotlib.figure import Figure
 
@@ -620,7 +620,7 @@ class Report:
                     "predicted (every state), partly predicted (some), no anticipated state (none above the "
                     "model's resolution: a plain push).</p>")
         if points:
-            rows.append("<div class='figure overview'>" + _overview_svg(points, self.opts) + "</div>")
+            rows.append("<div class='figure overview'>" + _overview_svg(points) + "</div>")
         return rows
 
     def html(self) -> str:
