@@ -261,7 +261,7 @@ def _critical_points(config, insertor, container, traj):
     import numpy as np
 
     from .config import contact_horizon, path_tolerance
-    from .criticalpoints import critical_points, critical_points_sampled, penetration_depth
+    from .criticalpoints import critical_points, critical_points_sampled, penetration_depths
     from .parts import extract_features
 
     horizon = contact_horizon(config, container)
@@ -271,9 +271,8 @@ def _critical_points(config, insertor, container, traj):
     find = critical_points_sampled if rotates else critical_points
     points = find(insertor, container, traj, horizon, insertor_features=fi, container_features=fc)
     tol = path_tolerance(config, container)
-    for p in points:  # never compute contact states at a penetrating pose
-        depth = penetration_depth(insertor, container, p.pose)
-        if depth > tol:
+    for p, depth in zip(points, penetration_depths(insertor, container, [p.pose for p in points])):
+        if depth > tol:  # never compute contact states at a penetrating pose
             raise InputError(f"{config.source}: at the critical point s = {p.s:.6g} the insertor is {depth * 1e3:.4g} mm "
                              "inside the container; check the trajectory and the parts")
     return horizon, ("sampled" if rotates else "exact"), points, fi, fc

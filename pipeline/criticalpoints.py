@@ -122,25 +122,33 @@ def _cached_mesh(part: Part):
     return hit[1]
 
 
-def _inside_depths(points: np.ndarray, part: Part) -> np.ndarray:
-    """How far each point lies inside ``part`` (metres; 0 outside): inside by trimesh's ray test,
-    the distance to the surface exact over all triangles (trimesh's own closest points, through
-    its spatial index, came out 5 % long on a millimetre block)."""
+def _point_depths(points: np.ndarray, part: Part) -> np.ndarray:
+    """How far each point lies inside ``part`` (metres; 0 outside), shape (n,): inside by trimesh's
+    ray test (one call for all the points), the distance to the surface exact over all triangles
+    (trimesh's own closest points, through its spatial index, came out 5 % long on a millimetre
+    block)."""
+    out = np.zeros(len(points))
+    if len(points) == 0:
+        return out
     mesh = _cached_mesh(part)
-    lo, hi = mesh.bounds
-    keep = np.flatnonzero(np.all((points >= lo) & (points <= hi), axis=1))
-    if keep.size == 0:
-        return np.zeros(0)
-    if keep.size > _DEPTH_SAMPLE:  # deterministic thinning of very fine meshes
-        keep = keep[np.linspace(0, keep.size - 1, _DEPTH_SAMPLE).astype(int)]
-    inside = keep[np.asarray(mesh.contains(points[keep]), dtype=bool)]
+    inside = np.flatnonzero(np.asarray(mesh.contains(points), dtype=bool))
     if inside.size == 0:
-        return np.zeros(0)
+        return out
     tri = np.asarray(mesh.triangles, dtype=float)
     chunk = max(1, 2_000_000 // len(tri))
-    out = [point_triangle_distance(points[inside[i:i + chunk], None, :], tri[None, :, 0], tri[None, :, 1],
-                                   tri[None, :, 2]).min(axis=1) for i in range(0, inside.size, chunk)]
-    return np.concatenate(out)
+    for i in range(0, inside.size, chunk):
+        k = inside[i:i + chunk]
+        out[k] = point_triangle_distance(points[k, None, :], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]).min(axis=1)
+    return out
+
+
+def _near(points: np.ndarray, part: Part) -> np.ndarray:
+    """Indices of the points within the part's bounds, evenly thinned to at most _DEPTH_SAMPLE."""
+    lo, hi = _cached_mesh(part).bounds
+    keep = np.flatnonzero(np.all((points >= lo) & (points <= hi), axis=1))
+    if keep.size > _DEPTH_SAMPLE:  # deterministic thinning of very fine meshes
+        keep = keep[np.linspace(0, keep.size - 1, _DEPTH_SAMPLE).astype(int)]
+    return keep
 
 
 def _surface_points(part: Part) -> np.ndarray:
@@ -152,26 +160,47 @@ def _surface_points(part: Part) -> np.ndarray:
     return np.vstack([np.asarray(part.vertices, dtype=float), along.reshape(-1, 3)])
 
 
-def penetration_depth(insertor: Part, container: Part, pose: Pose) -> float:
-    """How far the insertor at ``pose`` and the container interpenetrate, metres (0 when apart or touching).
+def penetration_depths(insertor: Part, container: Part, poses) -> np.ndarray:
+    """How far the insertor at each pose (insertor2container) and the container interpenetrate,
+    metres (0 when apart or touching), shape (len(poses),).
 
     FCL decides whether the surfaces cross (its own penetration depths of mesh pairs are those
     of triangle pairs, 2 mm for two faces that merely touch, so they are not used); the depth is
-    then the largest distance of a point of either part inside the other (trimesh's signed
-    distance), over the vertices and seven points along every edge (at most 4,000 points of each
-    part within the other's bounds, evenly thinned). It is a lower bound of the true depth, exact
-    when the deepest point is a vertex: use it against a tolerance.
+    then the largest distance of a point of either part inside the other, over the vertices and
+    seven points along every edge (at most 4,000 points of each part within the other's bounds
+    per pose, evenly thinned); the points of all the colliding poses are tested together. It is
+    a lower bound of the true depth, exact when the deepest point is a vertex: use it against a
+    tolerance.
     """
     import fcl
 
-    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform(pose.rotation, pose.translation))
+    poses = list(poses)
+    out = np.zeros(len(poses))
+    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
     b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
-    if not fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
-        return 0.0
-    ins = pose.apply(_surface_points(insertor))
-    con_in_ins = (_surface_points(container) - pose.translation) @ pose.rotation  # insertor frame
-    depths = np.concatenate([_inside_depths(ins, container), _inside_depths(con_in_ins, insertor), [0.0]])
-    return float(depths.max())
+    P_ins, P_con = _surface_points(insertor), _surface_points(container)
+    ins_pts, ins_owner, con_pts, con_owner = [], [], [], []
+    for k, pose in enumerate(poses):
+        a.setTransform(fcl.Transform(pose.rotation, pose.translation))
+        if not fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
+            continue
+        x = pose.apply(P_ins)
+        keep = _near(x, container)
+        ins_pts.append(x[keep])
+        ins_owner.append(np.full(keep.size, k))
+        y = (P_con - pose.translation) @ pose.rotation  # container points in the insertor frame
+        keep = _near(y, insertor)
+        con_pts.append(y[keep])
+        con_owner.append(np.full(keep.size, k))
+    for pts, owner, part in ((ins_pts, ins_owner, container), (con_pts, con_owner, insertor)):
+        if pts:
+            np.maximum.at(out, np.concatenate(owner), _point_depths(np.vstack(pts), part))
+    return out
+
+
+def penetration_depth(insertor: Part, container: Part, pose: Pose) -> float:
+    """:func:`penetration_depths` at one pose, metres."""
+    return float(penetration_depths(insertor, container, [pose])[0])
 
 
 def path_penetrations(insertor: Part, container: Part, trajectory: Trajectory, tol: float, *,
@@ -193,11 +222,9 @@ def path_penetrations(insertor: Part, container: Part, trajectory: Trajectory, t
     list of (s, depth)
         The penetrating samples, by s; depth in metres.
     """
-    out = []
-    for s in sorted(set(np.linspace(0.0, 1.0, max(2, int(samples))).tolist()) | {float(x) for x in at}):
-        d = penetration_depth(insertor, container, trajectory.pose(s))
-        if d > tol:
-            out.append((float(s), d))
+    values = sorted(set(np.linspace(0.0, 1.0, max(2, int(samples))).tolist()) | {float(x) for x in at})
+    depths = penetration_depths(insertor, container, [trajectory.pose(s) for s in values])
+    out = [(float(s), float(d)) for s, d in zip(values, depths) if d > tol]
     return out
 
 
