@@ -287,3 +287,29 @@ def test_self_intersecting_mesh_is_refused(tmp_path):
     path = _stl(tmp_path / "folded.stl", V, F)
     with pytest.raises(MeshError, match=r"intersects itself \(\d+ pairs of triangles cross"):
         load_part(path, "mm")
+
+
+def test_insertor_modelled_upside_down_is_turned(tmp_path):
+    """A T-shaped peg modelled with its flange first (wider than the slot): the path with the
+    flange leading runs into the bar, so the automatic trajectory turns the peg end for end (a
+    GeometryWarning says so) and the stem goes down the slot to its floor, clear all the way."""
+    from pipeline.criticalpoints import path_penetrations
+    from pipeline.errors import GeometryWarning
+
+    bar = prism_part(np.array([[-20, -5], [20, -5], [20, 5], [2, 5], [2, 0], [-2, 0], [-2, 5], [-20, 5]]) * 1e-3,
+                     0.0, 0.008)
+    tee = prism_part(np.array([[-6, -2], [6, -2], [6, 0], [1.9, 0], [1.9, 10], [-1.9, 10], [-1.9, 0], [-6, 0]]) * 1e-3,
+                     0.0005, 0.0075)
+    a = _stl(tmp_path / "bar.stl", bar.vertices * 1e3, bar.faces)
+    b = _stl(tmp_path / "tee.stl", tee.vertices * 1e3, tee.faces)
+    cfg = _config(tmp_path, b, a, "{mode: auto}")
+    ins, con = build_parts(cfg)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        traj = build_trajectory(cfg, ins, con)
+    assert any(issubclass(w.category, GeometryWarning) and "turned end for end" in str(w.message) for w in caught)
+    R = traj.start.rotation
+    assert R @ np.array([0, 0, 1.0]) == pytest.approx([0, 0, -1.0])  # the stem (+z in the model) points down
+    tip = traj.goal.apply(ins.vertices)[:, 2].min()
+    assert tip == pytest.approx(0.0, abs=1e-12)  # the stem's end on the slot's floor
+    assert not path_penetrations(ins, con, traj, 1e-9)
