@@ -17,23 +17,16 @@ import time
 import warnings
 from pathlib import Path
 
-from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config
-from pipeline.contacts import contact_states, enlarge_cavity
-from pipeline.criticalpoints import critical_points
-from pipeline.parts import extract_features
+from pipeline.contacts import contact_states
+from pipeline.testing import configured_pair
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 
 def _setup(name):
     warnings.simplefilter("ignore")
-    cfg = load_config(CONFIGS / f"{name}.yaml")
-    ins, con = build_parts(cfg)
-    fi, fc = extract_features(ins), extract_features(con)
-    traj = build_trajectory(cfg, ins, con)
-    cps = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
-    wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
-    return cfg, ins, wide, fi, fw, traj, cps, build_perturbation(cfg, ins, con)
+    s = configured_pair(CONFIGS / f"{name}.yaml")
+    return s.cfg, s.ins, s.wide, s.fi, s.fw, s.traj, s.cps, s.pert
 
 
 def _run(name, k, backend, symmetry, queue):

@@ -216,3 +216,41 @@ def prism_part(polygon, y0: float, y1: float, name: str = "prism"):
         F.append((i, n + i, n + j))
         F.append((i, n + j, j))
     return part_from_arrays(V, np.array(F), name=name)
+
+
+def configured_pair(path, clearance: float | None = None):
+    """A configuration's parts, features, trajectory, critical points, widened container and
+    perturbation, as the stages build them (mesh warnings silenced): the set-up the contact-state
+    tests and benchmarks start from.
+
+    Parameters
+    ----------
+    path : str or Path
+        The configuration file.
+    clearance : float, optional
+        Metres the cavity is widened by (default: the configuration's).
+
+    Returns
+    -------
+    types.SimpleNamespace
+        ``cfg, ins, con, fi, fc, traj, cps, wide, fw, pert``.
+    """
+    import warnings
+    from types import SimpleNamespace
+
+    from .config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config
+    from .contacts import enlarge_cavity
+    from .criticalpoints import critical_points
+    from .parts import extract_features
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cfg = load_config(path)
+        ins, con = build_parts(cfg)
+        fi, fc = extract_features(ins), extract_features(con)
+        traj = build_trajectory(cfg, ins, con)
+    cps = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
+    c = cfg.contacts.clearance if clearance is None else clearance
+    wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], c)
+    return SimpleNamespace(cfg=cfg, ins=ins, con=con, fi=fi, fc=fc, traj=traj, cps=cps, wide=wide, fw=fw,
+                           pert=build_perturbation(cfg, ins, con))

@@ -1,20 +1,20 @@
 """Contact states: linearised gaps, witness realisation (FCL), symmetry, enumeration, bad input."""
 
 import itertools
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pipeline.config import build_parts, build_trajectory, contact_horizon, load_config
+from pipeline.config import contact_horizon
 from pipeline.contacts import (Perturbation, contact_states, enlarge_cavity, enumerate_combinations,
                                linearise_contacts, offset_faces, perturbed_pose, problem_symmetries)
 from pipeline.contacts.search import _Problem
-from pipeline.criticalpoints import CriticalPoint, _bvh, critical_points
+from pipeline.criticalpoints import CriticalPoint, _bvh
 from pipeline.distance import point_triangle_distance, segment_segment_distance
 from pipeline.errors import InputError
 from pipeline.parts import extract_features
+from pipeline.testing import configured_pair
 from pipeline.tolerances import DEFAULT
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -22,16 +22,8 @@ RAW = dict(geometric_tolerance=0.0, verify=False)  # the enumeration alone, at t
 
 
 def _setup(name, clearance=None):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cfg = load_config(CONFIGS / name)
-        ins, con = build_parts(cfg)
-        fi, fc = extract_features(ins), extract_features(con)
-    traj = build_trajectory(cfg, ins, con)
-    cps = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
-    c = cfg.contacts.clearance if clearance is None else clearance
-    wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], c)
-    return cfg, ins, con, wide, fi, fw, traj, cps
+    s = configured_pair(CONFIGS / name, clearance)
+    return s.cfg, s.ins, s.con, s.wide, s.fi, s.fw, s.traj, s.cps
 
 
 @pytest.fixture(scope="module")

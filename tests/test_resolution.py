@@ -1,35 +1,26 @@
 """What the contact model resolves (pipeline.contacts.resolution): the linearisation error against
 the exact gaps, degenerate states, witnesses checked as finite poses, and their refinement."""
 
-import warnings
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config
-from pipeline.contacts import contact_states, enlarge_cavity, linearise_contacts, perturbed_pose
+from pipeline.config import load_config
+from pipeline.contacts import contact_states, linearise_contacts, perturbed_pose
 from pipeline.contacts.resolution import (_corners, default_geometric_tolerance, exact_margin, linearisation_error,
                                           verify_witnesses)
-from pipeline.criticalpoints import critical_points
 from pipeline.errors import ConfigError, InputError
-from pipeline.parts import extract_features
 from pipeline.realisation import ContactSpec, exact_gap, feature_distance
+from pipeline.testing import configured_pair
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def _setup(name):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cfg = load_config(CONFIGS / name)
-        ins, con = build_parts(cfg)
-        fi, fc = extract_features(ins), extract_features(con)
-    traj = build_trajectory(cfg, ins, con)
-    cps = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
-    wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
-    return cfg, ins, wide, fi, fw, traj, cps, build_perturbation(cfg, ins, con)
+    s = configured_pair(CONFIGS / name)
+    return s.cfg, s.ins, s.wide, s.fi, s.fw, s.traj, s.cps, s.pert
 
 
 @pytest.fixture(scope="module")
