@@ -59,3 +59,15 @@ def test_chamfered_peg_patches_against_its_own_vertices():
     for p in patches:
         if p.kind == "cone":
             assert np.degrees(p.half_angle) == pytest.approx(45.0, abs=1e-6)
+
+
+def test_patch_that_fits_no_primitive_keeps_its_facets_and_says_so():
+    mesh = trimesh.creation.cylinder(radius=0.004, height=0.02, sections=72)
+    v = np.asarray(mesh.vertices).copy()
+    rim = np.linalg.norm(v[:, :2], axis=1) > 1e-9  # the rim vertices (the caps stay planar)
+    rng = np.random.default_rng(3)
+    v[rim, :2] *= 1 + 0.01 * rng.standard_normal((int(rim.sum()), 1))  # a bumpy wall: 1 % of the radius
+    patches = smooth_patches(part_from_arrays(v, mesh.faces))
+    bumpy = [p for p in patches if p.kind == "facets"]
+    assert bumpy and "no plane, cylinder or cone within the tolerance" in bumpy[0].describe()
+    assert bumpy[0].residual > 1e-4 * 0.02  # what the fit missed by, above the tolerance
