@@ -204,7 +204,7 @@ def penetration_depth(insertor: Part, container: Part, pose: Pose) -> float:
 
 
 def path_penetrations(insertor: Part, container: Part, trajectory: Trajectory, tol: float, *,
-                      samples: int = 64, at=()) -> list:
+                      samples: int = 64) -> list:
     """Where along the trajectory the parts interpenetrate by more than ``tol`` metres.
 
     Parameters
@@ -214,15 +214,13 @@ def path_penetrations(insertor: Part, container: Part, trajectory: Trajectory, t
         Metres; touching (zero-clearance parts) and round-off are below it.
     samples : int
         Evenly spaced values of s in [0, 1] examined (both ends included).
-    at : sequence of float
-        Further values of s to examine (the critical points).
 
     Returns
     -------
     list of (s, depth)
         The penetrating samples, by s; depth in metres.
     """
-    values = sorted(set(np.linspace(0.0, 1.0, max(2, int(samples))).tolist()) | {float(x) for x in at})
+    values = np.linspace(0.0, 1.0, max(2, int(samples))).tolist()
     depths = penetration_depths(insertor, container, [trajectory.pose(s) for s in values])
     out = [(float(s), float(d)) for s, d in zip(values, depths) if d > tol]
     return out

@@ -27,13 +27,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.config import build_parts, build_perturbation, build_trajectory, contact_horizon, load_config  # noqa: E402
 from pipeline.contacts import contact_states_along  # noqa: E402
-from pipeline.criticalpoints import critical_points  # noqa: E402
-from pipeline.parts import extract_features  # noqa: E402
 from pipeline.projection import project, verify_projection  # noqa: E402
 from pipeline.schedule import schedule_point  # noqa: E402
-from pipeline.testing import assert_same_region  # noqa: E402
+from pipeline.testing import assert_same_region, configured_pair  # noqa: E402
 
 GOLDEN = Path(__file__).with_name("square_peg_schedule.json")
 CONFIG = Path(__file__).with_name("square_peg_small.yaml")
@@ -42,17 +39,12 @@ MAX_SIZE = 3
 
 def compute():
     warnings.simplefilter("ignore")
-    cfg = load_config(CONFIG)
-    ins, con = build_parts(cfg)
-    fi, fc = extract_features(ins), extract_features(con)
-    traj = build_trajectory(cfg, ins, con)
-    points = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
-    states = contact_states_along(ins, con, traj, points, build_perturbation(cfg, ins, con),
-                                  clearance=cfg.contacts.clearance, max_size=MAX_SIZE, insertor_features=fi,
-                                  container_features=fc)
+    s = configured_pair(CONFIG)
+    states = contact_states_along(s.ins, s.con, s.traj, s.cps, s.pert, clearance=s.cfg.contacts.clearance,
+                                  max_size=MAX_SIZE, insertor_features=s.fi, container_features=s.fc)
     # The paper's merge of the necessary regions (the command merge is judged by simulation).
-    options = replace(cfg.schedule.for_insertor(ins), merge="full-dimensional")
-    return [schedule_point(st, p.event, options) for p, st in zip(points, states)]
+    options = replace(s.cfg.schedule.for_insertor(s.ins), merge="full-dimensional")
+    return [schedule_point(st, p.event, options) for p, st in zip(s.cps, states)]
 
 
 def compact(scheduled) -> dict:
