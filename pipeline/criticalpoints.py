@@ -122,6 +122,12 @@ def _cached_mesh(part: Part):
     return hit[1]
 
 
+_DISTANCE_FIRST = 20_000_000
+"""Point-triangle pairs up to which :func:`_point_depths` measures distances before ray tests."""
+_ON_SURFACE = 1e-9
+"""Relative to the part's size: points this near its surface are on it (depth 0)."""
+
+
 def _point_depths(points: np.ndarray, part: Part) -> np.ndarray:
     """How far each point lies inside ``part`` (metres; 0 outside), shape (n,): inside by trimesh's
     ray test (one call for all the points), the distance to the surface exact over all triangles
@@ -131,14 +137,32 @@ def _point_depths(points: np.ndarray, part: Part) -> np.ndarray:
     if len(points) == 0:
         return out
     mesh = _cached_mesh(part)
-    inside = np.flatnonzero(np.asarray(mesh.contains(points), dtype=bool))
-    if inside.size == 0:
-        return out
     tri = np.asarray(mesh.triangles, dtype=float)
     chunk = max(1, 2_000_000 // len(tri))
-    for i in range(0, inside.size, chunk):
-        k = inside[i:i + chunk]
-        out[k] = point_triangle_distance(points[k, None, :], tri[None, :, 0], tri[None, :, 1], tri[None, :, 2]).min(axis=1)
+
+    def distances(k):
+        d = np.empty(k.size)
+        for i in range(0, k.size, chunk):
+            j = k[i:i + chunk]
+            d[i:i + chunk] = point_triangle_distance(points[j, None, :], tri[None, :, 0], tri[None, :, 1],
+                                                     tri[None, :, 2]).min(axis=1)
+        return d
+
+    candidates = np.arange(len(points))
+    if len(points) * len(tri) <= _DISTANCE_FIRST:
+        # Small meshes: the distances first, and the ray test only for the points off the
+        # surface (points on it, like a zero-clearance peg's in its hole, are 0 either way and
+        # are the ray test's slowest, most ambiguous case).
+        d = distances(candidates)
+        off = d > _ON_SURFACE * max(float(np.ptp(tri.reshape(-1, 3), axis=0).max()), 1e-300)
+        candidates = candidates[off]
+        if candidates.size:
+            inside = candidates[np.asarray(mesh.contains(points[candidates]), dtype=bool)]
+            out[inside] = d[inside]
+        return out
+    inside = np.flatnonzero(np.asarray(mesh.contains(points), dtype=bool))
+    if inside.size:
+        out[inside] = distances(inside)
     return out
 
 

@@ -86,7 +86,12 @@ def _rows(points, directions, reference) -> np.ndarray:
     """``[d, (r - c) x d]`` per contact, shape (k, 6): velocity rows (and unit-force wrenches)."""
     r = np.asarray(points, dtype=float).reshape(-1, 3) - np.asarray(reference, dtype=float)
     d = np.asarray(directions, dtype=float).reshape(-1, 3)
-    return np.hstack([d, np.cross(r, d)])
+    m = np.empty((d.shape[0], 6))
+    m[:, :3] = d
+    m[:, 3] = r[:, 1] * d[:, 2] - r[:, 2] * d[:, 1]  # (r - c) x d, without np.cross's argument handling
+    m[:, 4] = r[:, 2] * d[:, 0] - r[:, 0] * d[:, 2]
+    m[:, 5] = r[:, 0] * d[:, 1] - r[:, 1] * d[:, 0]
+    return m
 
 
 def compatible_twist(points, normals, nominal, reference, length: float) -> np.ndarray:
@@ -111,7 +116,7 @@ def compatible_twist(points, normals, nominal, reference, length: float) -> np.n
     J = _rows(points, normals, reference)
     if J.shape[0] == 0:
         return t0
-    Ci = np.r_[1.0, 1.0, 1.0, [1.0 / length ** 2] * 3]  # C^-1
+    Ci = np.array([1.0, 1.0, 1.0] + [1.0 / length ** 2] * 3)  # C^-1
     A = (J * Ci) @ J.T
     lam = np.linalg.lstsq(A, J @ t0, rcond=1e-12)[0]
     return t0 - Ci * (J.T @ lam)
@@ -236,7 +241,7 @@ def admittance_solution(points, normals, slidings, reference, length: float, mu:
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     normals = np.asarray(normals, dtype=float).reshape(-1, 3)
     k = points.shape[0]
-    Ci = np.r_[1.0, 1.0, 1.0, [1.0 / length ** 2] * 3]
+    Ci = np.array([1.0, 1.0, 1.0] + [1.0 / length ** 2] * 3)
     rows, forces, static = [], [], []
     for i, (r, n, m) in enumerate(zip(points, normals, slidings)):
         rows.append(n)
@@ -324,7 +329,7 @@ def command_rows(points, normals, slidings, reference, length: float, *, mu: flo
             h += [0.0, 0.0]
             labels += [(i, "sticking"), (i, "sticking")]
     if twist is not None and np.linalg.norm(twist) > 0:
-        Cw = np.r_[1.0, 1.0, 1.0, [length ** 2] * 3]
+        Cw = np.array([1.0, 1.0, 1.0] + [length ** 2] * 3)
         G.append(-(np.asarray(twist, dtype=float) * Cw) @ sol.T)
         h.append(0.0)
         labels.append((-1, "backwards"))
@@ -474,7 +479,6 @@ class StatePredictor:
         W = np.asarray(wrench, dtype=float).reshape(6)
         k = points.shape[0]
         J = _rows(points, normals, self.reference)
-        Ci = np.r_[1.0, 1.0, 1.0, [1.0 / self.length ** 2] * 3]
         for size in range(k, -1, -1):
             for A in itertools.combinations(range(k), size):
                 A = list(A)
@@ -485,12 +489,13 @@ class StatePredictor:
                     lam = sol.L @ W
                     t = sol.T @ W
                 else:
-                    motion, lam, t = None, np.zeros(0), Ci * W
-                if np.any(lam < 0):
+                    motion, lam = None, np.zeros(0)
+                    t = np.array([1.0, 1.0, 1.0, *[1.0 / self.length ** 2] * 3]) * W
+                if lam.size and lam.min() < 0:
                     continue
                 rest = [i for i in range(k) if i not in A]
                 scale = float(np.linalg.norm(t[:3]) + self.length * np.linalg.norm(t[3:])) or 1.0
-                if rest and np.any(J[rest] @ t < -1e-9 * scale):
+                if rest and (J[rest] @ t).min() < -1e-9 * scale:
                     continue  # a released contact would close again: not this subset
                 return self._judge(A, motion, sol if A else None, lam, t, points, normals, W,
                                    tuple(keys[i] for i in A))
@@ -506,7 +511,7 @@ class StatePredictor:
             return Outcome(ok, (), "free", (), None if ok else "the insertor moves away from the insertion, free",
                            max(ahead, 0.0))
         margins = [] if self.f_max is None else [float(self.f_max - lam.max())]
-        if self.f_max is not None and np.any(lam > self.f_max):
+        if self.f_max is not None and lam.max() > self.f_max:
             j = int(np.argmax(lam))
             return Outcome(False, tuple(A), motion.mode, forces,
                            f"contact {A[j]} would press with {lam[j]:.3g} N, more than f_max ({self.f_max:g} N)")
@@ -536,8 +541,7 @@ class StatePredictor:
             if np.any(np.abs(tau) > cone * lam[i] + 1e-9 * max(1.0, abs(lam[i]))):
                 return Outcome(False, tuple(A), motion.mode, forces, f"static contact {A[i]} would slip")
             margins.append(float(cone * lam[i] - np.abs(tau).max()))
-        Cw = np.r_[1.0, 1.0, 1.0, [self.length ** 2] * 3]
-        if motion.mode == "sliding" and float(t @ (Cw * motion.twist)) <= 0:
+        if motion.mode == "sliding" and float(t[:3] @ motion.twist[:3] + self.length ** 2 * (t[3:] @ motion.twist[3:])) <= 0:
             return Outcome(False, tuple(A), motion.mode, forces, "the insertor would not move along the insertion")
         kept = tuple(i for j, i in enumerate(A) if lam[j] >= floor)
         return Outcome(True, kept, motion.mode, forces, None, min(margins) if margins else 0.0)
