@@ -170,19 +170,25 @@ def _load_setup(path):
     return config, insertor, container, traj
 
 
-def _inspect(path: str, unit: str, union: bool) -> dict:
+def _inspect(path: str, unit: str, union: bool, tessellation: float | None = None) -> dict:
     """What ``pipeline inspect`` reports of one mesh file: as loaded, as repaired, its features."""
     import warnings
 
     import numpy as np
 
+    from .brep import STEP_FORMATS
     from .parts import MeshRepairWarning, extract_features, load_part
     from .surfaces import smooth_patches
     from .trajectory import part_axis
 
+    step = Path(path).suffix.lower() in STEP_FORMATS
+    if step:
+        unit = "mm"  # a STEP file's own unit, read in millimetres
+    elif tessellation is not None:
+        raise InputError(f"--tessellation applies to STEP files only; {path} is a mesh")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MeshRepairWarning)
-        part = load_part(path, unit, union=union)
+        part = load_part(path, unit, union=union, deflection=tessellation)
         features = extract_features(part)
     mesh = part.trimesh()
     moments = np.asarray(mesh.principal_inertia_components, dtype=float)
@@ -205,11 +211,13 @@ def _inspect(path: str, unit: str, union: bool) -> dict:
                           "axis": np.round(p.axis, 6).tolist(), "point_mm": np.round(p.point * 1e3, 6).tolist(),
                           "radius_mm": None if p.radius is None else p.radius * 1e3,
                           "half_angle_deg": None if p.half_angle is None else float(np.degrees(p.half_angle)),
-                          "residual_m": p.residual, "text": p.describe()} for p in smooth_patches(part)]}
+                          "residual_m": p.residual, "text": p.describe()} for p in smooth_patches(part)],
+            "exact_surfaces": [x.to_dict() for x in part.surfaces] if step else None,
+            "tessellation_m": part.deflection}
 
 
 def _cmd_inspect(args) -> int:
-    reports = [_inspect(m, args.unit, args.union) for m in args.mesh]
+    reports = [_inspect(m, args.unit, args.union, args.tessellation) for m in args.mesh]
     if args.json:
         print(json.dumps(reports if len(reports) > 1 else reports[0], indent=2))
         return 0
@@ -236,6 +244,15 @@ def _cmd_inspect(args) -> int:
         for p in r["surfaces"]:
             if p["kind"] != "plane":
                 print(f"    {p['text']}")
+        if r["exact_surfaces"] is not None:
+            kinds = {}
+            for x in r["exact_surfaces"]:
+                kinds[x["kind"]] = kinds.get(x["kind"], 0) + 1
+            print(f"  STEP B-rep: {len(r['exact_surfaces'])} faces ({', '.join(f'{n} {k}' for k, n in kinds.items())}), "
+                  f"tessellated to {r['tessellation_m'] * 1e3:.3g} mm")
+            for x in r["exact_surfaces"]:
+                if x["kind"] != "plane":
+                    print(f"    exact {x['text']}")
     return 0
 
 
@@ -628,8 +645,11 @@ def _parser() -> argparse.ArgumentParser:
     pj.add_argument("-o", "--output", help="write the result here (atomically) instead of printing it")
     pj.set_defaults(func=_cmd_project)
     pi = sub.add_parser("inspect", help="what a mesh file loads as: repairs, size, axis, features")
-    pi.add_argument("mesh", nargs="+", help="mesh files (STL, OBJ, PLY, OFF, GLB)")
-    pi.add_argument("--unit", default="mm", choices=["mm", "m"], help="the files' length unit (default mm)")
+    pi.add_argument("mesh", nargs="+", help="mesh files (STL, OBJ, PLY, OFF, GLB) or STEP files (pipeline[cad])")
+    pi.add_argument("--unit", default="mm", choices=["mm", "m"],
+                    help="the mesh files' length unit (default mm; STEP files carry their own)")
+    pi.add_argument("--tessellation", type=_positive_float, default=None, metavar="METRES",
+                    help="STEP: the facets' largest distance from the exact surfaces (default 1e-4 of the size)")
     pi.add_argument("--union", action="store_true", help="join touching bodies into one solid (manifold3d)")
     pi.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     pi.set_defaults(func=_cmd_inspect)

@@ -5,6 +5,10 @@ Format (paths are relative to the configuration file)::
     name: square peg-in-hole, paper figure 4     # optional
     insertor:  {mesh: ../meshes/square_peg/square_peg.stl, unit: mm}   # union: true joins touching bodies
     container: {mesh: ../meshes/square_peg/square_hole_block.stl, unit: mm}
+    # or a STEP solid (pipeline[cad]; its own unit, read in mm): tessellation is the facets'
+    # largest distance from the exact surfaces, metres (default 1e-4 of the part's size; it must
+    # stay below contacts.clearance when that is set)
+    insertor:  {mesh: ../meshes/round_peg/round_peg.step, tessellation: 2.0e-6}
     trajectory:                                  # optional; default {mode: auto}
       mode: auto            # auto: from the parts' symmetry (pipeline.trajectory.nominal_trajectory)
       axis: [0, 0, 1]       #   optional, the cavity axis in the container frame (default: symmetry)
@@ -85,8 +89,10 @@ class PartSpec:
     bodies into one solid (``union: true``, manifold3d)."""
 
     mesh: Path
-    unit: str
+    unit: str | None
     union: bool = False
+    tessellation: float | None = None
+    """STEP only: metres, the tessellation's linear deflection (default: pipeline.brep's)."""
 
 
 @dataclass(frozen=True)
@@ -175,20 +181,39 @@ def _number(value, where: str, file: Path, *, positive=False, nonnegative=False)
 
 
 def _part(data, where: str, file: Path) -> PartSpec:
-    d = _fields(data, where, file, {"mesh", "unit", "union"}, {"mesh", "unit"})
+    from .brep import STEP_FORMATS
+
+    d = _fields(data, where, file, {"mesh", "unit", "union", "tessellation"}, {"mesh"})
     union = d.get("union", False)
     if not isinstance(union, bool):
         raise ConfigError(f"{file}: {where}.union must be true or false; got {union!r}")
     if not isinstance(d["mesh"], str) or not d["mesh"]:
         raise ConfigError(f"{file}: {where}.mesh must be a file path; got {d['mesh']!r}")
-    if d["unit"] not in UNITS:
-        raise ConfigError(f"{file}: {where}.unit must be one of {', '.join(UNITS)}; got {d['unit']!r}")
+    step = Path(d["mesh"]).suffix.lower() in STEP_FORMATS
+    unit = d.get("unit")
+    if step:
+        # OpenCASCADE reads a STEP file's own unit into millimetres: there is nothing to declare.
+        if unit not in (None, "mm"):
+            raise ConfigError(f"{file}: {where}.unit: a STEP file carries its own length unit (read in "
+                              f"millimetres); give mm or leave it out, not {unit!r}")
+        unit = "mm"
+    elif "unit" not in d:
+        raise ConfigError(f"{file}: missing field {where}.unit (mm or m: the mesh file's length unit)")
+    elif unit not in UNITS:
+        raise ConfigError(f"{file}: {where}.unit must be one of {', '.join(UNITS)}; got {unit!r}")
+    tessellation = None
+    if "tessellation" in d:
+        if not step:
+            raise ConfigError(f"{file}: {where}.tessellation applies to STEP files only (a mesh is tessellated "
+                              f"already)")
+        tessellation = _number(d["tessellation"], f"{where}.tessellation (metres, the facets' largest "
+                                                  f"distance from the exact surface)", file, positive=True)
     mesh = (file.parent / d["mesh"]).resolve()
     if mesh.is_dir():
         raise ConfigError(f"{file}: {where}.mesh: {mesh} is a directory, not a mesh file")
     if not mesh.is_file():
         raise ConfigError(f"{file}: {where}.mesh: no such file {mesh}")
-    return PartSpec(mesh, d["unit"], union)
+    return PartSpec(mesh, unit, union, tessellation)
 
 
 def _pose(data, where: str, file: Path) -> Pose:
@@ -416,10 +441,19 @@ def build_parts(config: Config) -> tuple[Part, Part]:
     ConfigError
         When a part's size is implausible for its declared unit (:data:`SIZE_RANGE`).
     """
-    ins = load_part(config.insertor.mesh, config.insertor.unit, name="insertor", union=config.insertor.union)
-    con = load_part(config.container.mesh, config.container.unit, name="container", union=config.container.union)
+    ins = load_part(config.insertor.mesh, config.insertor.unit, name="insertor", union=config.insertor.union,
+                    deflection=config.insertor.tessellation)
+    con = load_part(config.container.mesh, config.container.unit, name="container", union=config.container.union,
+                    deflection=config.container.tessellation)
     factor = UNITS
+    clearance = config.contacts.clearance
     for part, spec, where in ((ins, config.insertor, "insertor"), (con, config.container, "container")):
+        if part.deflection is not None and clearance > 0 and part.deflection >= clearance:
+            given = "" if spec.tessellation is not None else " (the default, 1e-4 of its size)"
+            raise ConfigError(f"{config.source}: {where}.tessellation: the {where}'s facets may leave its exact "
+                              f"surfaces by {part.deflection:.3g} m{given}, not below the clearance "
+                              f"({clearance:.3g} m, contacts.clearance) they are meant to resolve: set "
+                              f"{where}.tessellation to a tenth of the clearance or less")
         size = _size(part)
         if not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]:
             raw = size / factor.get(spec.unit, 1.0)
@@ -585,6 +619,9 @@ def part_fingerprints(config: Config) -> dict:
     import hashlib
 
     def one(spec: PartSpec) -> dict:
-        return {"mesh": str(spec.mesh), "unit": spec.unit, "sha256": hashlib.sha256(spec.mesh.read_bytes()).hexdigest()}
+        out = {"mesh": str(spec.mesh), "unit": spec.unit, "sha256": hashlib.sha256(spec.mesh.read_bytes()).hexdigest()}
+        if spec.tessellation is not None:
+            out["tessellation"] = spec.tessellation
+        return out
 
     return {"insertor": one(config.insertor), "container": one(config.container), "clearance": config.contacts.clearance}

@@ -53,6 +53,10 @@ class Part:
         Triangles, counter-clockwise seen from outside (outward normals).
     repairs : tuple of str
         What loading changed.
+    surfaces : tuple of pipeline.brep.ExactSurface
+        The exact surfaces of a part read from STEP, one per B-rep face (empty for meshes).
+    deflection : float or None
+        Metres: a STEP part's tessellation deflection (None for meshes).
     """
 
     name: str
@@ -60,6 +64,8 @@ class Part:
     vertices: np.ndarray
     faces: np.ndarray
     repairs: tuple = ()
+    surfaces: tuple = ()
+    deflection: float | None = None
 
     def trimesh(self):
         """The part as a ``trimesh.Trimesh`` (no further processing)."""
@@ -422,15 +428,21 @@ def _check_stl(path: Path) -> None:
                     f"but the file has {size} bytes: truncated or corrupt")
 
 
-def load_part(path, unit: str, name: str | None = None, *, union: bool = False) -> Part:
-    """Load a mesh file as a validated part.
+def load_part(path, unit: str | None, name: str | None = None, *, union: bool = False,
+              deflection: float | None = None) -> Part:
+    """Load a mesh file, or a STEP file's solid, as a validated part.
 
     Parameters
     ----------
     path : str or Path
-        STL, OBJ, PLY, OFF or GLB.
-    unit : {"mm", "m"}
-        The file's length unit; the part is converted to metres.
+        STL, OBJ, PLY, OFF or GLB; or STEP (``.step``, ``.stp``: :func:`pipeline.brep.read_step`,
+        which needs the ``pipeline[cad]`` extra).
+    unit : {"mm", "m"} or None
+        The file's length unit; the part is converted to metres. A STEP file carries its own
+        unit (read in millimetres): None or "mm".
+    deflection : float, optional
+        STEP only: metres, the tessellation's largest distance from the exact surfaces (default
+        :data:`pipeline.brep.DEFAULT_DEFLECTION` of the part's size).
     name : str, optional
         Defaults to the file's stem.
     union : bool
@@ -446,15 +458,23 @@ def load_part(path, unit: str, name: str | None = None, *, union: bool = False) 
     """
     import trimesh
 
+    from .brep import STEP_FORMATS
+
     path = Path(path)
     if path.is_dir():
         raise MeshError(f"{path}: is a directory, not a mesh file")
-    if path.suffix.lower() not in FORMATS:
-        raise MeshError(f"{path}: unsupported format {path.suffix or '(none)'}; use one of {', '.join(FORMATS)}")
-    if path.is_dir():
-        raise MeshError(f"{path}: is a directory, not a mesh file")
+    if path.suffix.lower() not in FORMATS + STEP_FORMATS:
+        raise MeshError(f"{path}: unsupported format {path.suffix or '(none)'}; use one of "
+                        f"{', '.join(FORMATS + STEP_FORMATS)}")
     if not path.is_file():
         raise MeshError(f"{path}: no such file")
+    if path.suffix.lower() in STEP_FORMATS:
+        return _load_step(path, unit, name, union, deflection)
+    if deflection is not None:
+        raise InputError(f"{path}: a tessellation deflection applies to STEP files only; a mesh is already "
+                         f"tessellated")
+    if unit is None:
+        raise InputError(f"{path}: a mesh file needs its length unit (mm or m)")
     if path.suffix.lower() == ".stl":
         _check_stl(path)
     try:
@@ -468,6 +488,21 @@ def load_part(path, unit: str, name: str | None = None, *, union: bool = False) 
         raise MeshError(f"{path}: the file holds no triangles")
     return part_from_arrays(mesh.vertices, mesh.faces, name=name or path.stem, source=str(path), unit=unit,
                             union=union)
+
+
+def _load_step(path: Path, unit, name, union: bool, deflection) -> Part:
+    """:func:`load_part` of a STEP file."""
+    from dataclasses import replace
+
+    from .brep import read_step
+
+    if unit not in (None, "mm"):
+        raise InputError(f"{path}: a STEP file carries its own length unit (OpenCASCADE reads it in millimetres): "
+                         f"give unit mm or none, not {unit!r}")
+    solid = read_step(path, deflection)
+    part = part_from_arrays(solid.vertices, solid.faces, name=name or path.stem, source=str(path), unit="m",
+                            union=union)
+    return replace(part, surfaces=solid.surfaces, deflection=solid.deflection)
 
 
 def _group_triangles(adj, angles, flat_tol, t):

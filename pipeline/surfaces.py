@@ -145,9 +145,59 @@ def _fit_cone(V, N):
     a, cos = a / scale, cos / scale
     if cos < 0:
         a, cos = -a, -cos
-    if np.abs(N @ a - cos).max() > 1e-3 or not 1e-3 < cos < 1 - 1e-3:
+    if np.abs(N @ a - cos).max() > _CONE_NORMALS or not 1e-3 < cos < 1 - 1e-3:
         return None
     return a
+
+
+_CONE_NORMALS = 0.05
+"""How far (in cos) the facet normals may leave one angle with the first axis estimate: loose,
+since facets that are not along the rulings (a mesher's diagonals) tilt their normals; the
+vertices decide (:func:`_fit_cone_patch`)."""
+
+
+def _cone_residuals(V, apex, a, half):
+    d = V - apex
+    along = d @ a
+    radial = np.linalg.norm(d - np.outer(along, a), axis=1)
+    return radial * np.cos(half) - np.abs(along) * np.sin(half)
+
+
+def _fit_cone_patch(V, N, centres):
+    """(axis, apex, half-angle, residual) of the cone through a patch's vertices, or None.
+
+    A first estimate from the facets (the axis the normals make one angle with, the apex the
+    least-squares point of the facet planes, which pass through it when the facets run along
+    the rulings), then the vertices' distances to the cone minimised over apex, axis and
+    half-angle (scipy's least_squares), since a mesher's facets need not run along rulings.
+    """
+    from scipy.optimize import least_squares
+
+    a = _fit_cone(V, N)
+    if a is None:
+        return None
+    apex, *_ = np.linalg.lstsq(N, np.einsum("ij,ij->i", N, centres), rcond=None)
+    d = V - apex
+    along = d @ a
+    radial = np.linalg.norm(d - np.outer(along, a), axis=1)
+    half = float(np.arctan2((radial * np.abs(along)).sum(), (along * along).sum()))
+    res = _cone_residuals(V, apex, a, half)
+    scale = float(np.ptp(V, axis=0).max()) or 1.0
+    if np.abs(res).max() > 1e-9 * scale and len(V) >= 7:
+        b = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        b /= np.linalg.norm(b)
+        c = np.cross(a, b)
+
+        def unpack(x):
+            axis = a + x[3] * b + x[4] * c
+            return apex + x[:3] * scale, axis / np.linalg.norm(axis), half + x[5]
+
+        fit = least_squares(lambda x: _cone_residuals(V, *unpack(x)) / scale, np.zeros(6), method="lm")
+        apex2, a2, half2 = unpack(fit.x)
+        res2 = _cone_residuals(V, apex2, a2, half2)
+        if 0 < half2 < np.pi / 2 and np.abs(res2).max() < np.abs(res).max():
+            apex, a, half, res = apex2, a2, half2, res2
+    return a, apex, half, float(np.abs(res).max())
 
 
 def smooth_patches(part: Part, *, crease_angle: float = CREASE_ANGLE, tolerance: float = FIT_TOLERANCE) -> list:
@@ -187,20 +237,9 @@ def smooth_patches(part: Part, *, crease_angle: float = CREASE_ANGLE, tolerance:
         if cyl is not None and cyl[3] <= tol:
             out.append(SurfacePatch("cylinder", tris, total, cyl[0], cyl[1], cyl[2], None, cyl[3]))
             continue
-        a = _fit_cone(V, N) if len(tris) >= 3 else None
-        if a is not None:
-            # Each facet of a tessellated cone lies in a plane through the apex: the apex is the
-            # least-squares point of the facet planes; the half-angle from the vertices' radial
-            # distances against their heights along the axis.
-            cen = np.asarray(mesh.triangles_center)[tris]
-            apex, *_ = np.linalg.lstsq(N, np.einsum("ij,ij->i", N, cen), rcond=None)
-            d = V - apex
-            along = d @ a
-            radial = np.linalg.norm(d - np.outer(along, a), axis=1)
-            half = float(np.arctan2((radial * np.abs(along)).sum(), (along * along).sum()))
-            res = float(np.abs(radial * np.cos(half) - np.abs(along) * np.sin(half)).max())
-            if res <= tol:
-                out.append(SurfacePatch("cone", tris, total, a, apex, None, half, res))
-                continue
+        cone = _fit_cone_patch(V, N, np.asarray(mesh.triangles_center)[tris]) if len(tris) >= 3 else None
+        if cone is not None and cone[3] <= tol:
+            out.append(SurfacePatch("cone", tris, total, cone[0], cone[1], None, cone[2], cone[3]))
+            continue
         out.append(SurfacePatch("facets", tris, total, n, c, None, None, res))
     return sorted(out, key=lambda p: (-p.area, int(p.triangles[0])))

@@ -114,7 +114,9 @@ def test_t_junction_cracks_are_welded():
 def test_bad_meshes_get_clear_errors(tmp_path):
     with pytest.raises(MeshError, match=r"nope.stl: no such file"):
         load_part(tmp_path / "nope.stl", "mm")
-    with pytest.raises(MeshError, match=r"unsupported format .step"):
+    with pytest.raises(MeshError, match=r"unsupported format .iges"):
+        load_part(tmp_path / "part.iges", "mm")
+    with pytest.raises(MeshError, match=r"part.step: no such file"):
         load_part(tmp_path / "part.step", "mm")
     garbage = tmp_path / "garbage.stl"
     garbage.write_bytes(b"\x00\x01not a mesh")
