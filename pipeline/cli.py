@@ -314,7 +314,7 @@ def _cmd_critical_points(args) -> int:
     return 0
 
 
-def _contact_options(args, spec) -> dict:
+def _contact_options(args, spec, horizon: float | None = None) -> dict:
     """Keyword arguments of :func:`pipeline.contacts.contact_states_along`: the command line's
     options where given, else the configuration's ``contacts`` entry."""
     def given(value, default):
@@ -323,7 +323,8 @@ def _contact_options(args, spec) -> dict:
     return dict(clearance=spec.clearance, max_size=given(args.max_size, spec.max_size),
                 maximise=args.maximise_margins or spec.maximise_margins,
                 time_limit=given(args.time_limit, spec.time_limit),
-                symmetry=spec.symmetry and not args.no_symmetry, geometric_tolerance=spec.geometric_tolerance)
+                symmetry=spec.symmetry and not args.no_symmetry, geometric_tolerance=spec.geometric_tolerance,
+                revolution=spec.revolution, horizon=horizon)
 
 
 def _typed(cast, ok, what: str):
@@ -371,7 +372,7 @@ def _cmd_contacts(args) -> int:
     pert = build_perturbation(config, insertor, container)
     spec = config.contacts
     states = contact_states_along(insertor, container, traj, points, pert, insertor_features=fi,
-                                  container_features=fc, **_contact_options(args, spec))
+                                  container_features=fc, **_contact_options(args, spec, horizon))
     if args.json:
         print(json.dumps({"config": str(config.source), "frames": {
             "pose": "insertor2container", "dq": "container frame, about the insertor frame origin: [dp (m), dw (rad)]",
@@ -463,7 +464,7 @@ def _schedule_run(config, args):
             bar.update()
 
         scheduled = schedule_along(insertor, container, traj, points, pert, options=options,
-                                   contacts=_contact_options(args, spec), insertor_features=fi,
+                                   contacts=_contact_options(args, spec, horizon), insertor_features=fi,
                                    container_features=fc, workers=workers, progress=progress)
     data = schedule_to_dict(scheduled, config=str(config.source), options=options, parts=fingerprints)
     if not report:  # no critical points

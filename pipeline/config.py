@@ -38,6 +38,9 @@ container's size, i.e. contact, for zero-clearance nominal parts.
                             #   (same combinations, several times more LPs; default false)
       time_limit: null      # seconds per critical point after which the enumeration stops and
                             #   says it is incomplete (default null: no limit)
+      revolution: true      # rims against coaxial cylinders, cones and planes as contacts of smooth
+                            #   elements, the contact direction sampled (default true;
+                            #   pipeline.contacts.revolution); false: every facet a feature
       symmetry: true        # search one set per orbit of the problem's symmetries and map the
                             #   answers (same combinations; default true)
       geometric_tolerance: null  # metres: a state's margin must exceed it, at its witness realised
@@ -153,6 +156,8 @@ class ContactsSpec:
     time_limit: float | None = None
     symmetry: bool = True
     geometric_tolerance: float | None = None
+    revolution: bool = True
+    """Rims and surfaces of revolution as smooth contacts (pipeline.contacts.revolution)."""
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -275,7 +280,7 @@ def _contacts(data, file: Path) -> ContactsSpec:
     if data is None:
         return ContactsSpec()
     d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size", "maximise_margins",
-                                         "time_limit", "symmetry", "geometric_tolerance"})
+                                         "time_limit", "symmetry", "geometric_tolerance", "revolution"})
     size = d.get("max_size", 6)
     if isinstance(size, bool) or not isinstance(size, int) or size < 1:
         raise ConfigError(f"{file}: contacts.max_size must be a positive integer; got {size!r}")
@@ -286,6 +291,9 @@ def _contacts(data, file: Path) -> ContactsSpec:
     symmetry = d.get("symmetry", True)
     if not isinstance(symmetry, bool):
         raise ConfigError(f"{file}: contacts.symmetry must be true or false; got {symmetry!r}")
+    revolution = d.get("revolution", True)
+    if not isinstance(revolution, bool):
+        raise ConfigError(f"{file}: contacts.revolution must be true or false; got {revolution!r}")
     clearance = _number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True)
     geometric = _number(d.get("geometric_tolerance"), "contacts.geometric_tolerance (metres)", file, nonnegative=True)
     if geometric is not None and clearance and geometric > clearance:
@@ -293,7 +301,7 @@ def _contacts(data, file: Path) -> ContactsSpec:
                           f"({clearance:g} m): no contact state inside the cavity could be told apart")
     return ContactsSpec(clearance, _triple(d.get("translation"), "contacts.translation", file),
                         _triple(d.get("rotation"), "contacts.rotation", file), size, maximise, limit, symmetry,
-                        geometric)
+                        geometric, revolution)
 
 
 def _schedule(forces, sched, file: Path):

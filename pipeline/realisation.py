@@ -42,12 +42,17 @@ class ContactSpec:
         Feature ids (insertor vertex, face or edge; container face, vertex or edge).
     normal : tuple of 3 floats
         The nominal unit normal, container into insertor, container frame (signs edge-edge gaps).
+    geometry : dict or None
+        The sampled contacts of surfaces of revolution (``circle-surface``, ``surface-circle``,
+        :mod:`pipeline.contacts.revolution`): the circle's material point and the other part's
+        meridian line (:func:`pipeline.contacts.revolution.geometry`); None for the others.
     """
 
     kind: str
     insertor: int
     container: int
     normal: tuple
+    geometry: dict | None = None
 
     @classmethod
     def from_dict(cls, contact: dict, rotation) -> "ContactSpec":
@@ -55,13 +60,17 @@ class ContactSpec:
         rotation (insertor to container)."""
         n = np.asarray(rotation, dtype=float) @ np.asarray(contact["normal"], dtype=float)
         return cls(contact["type"], int(contact["insertor_feature"]), int(contact["container_feature"]),
-                   tuple(n.tolist()))
+                   tuple(n.tolist()), contact.get("surface"))
 
 
 def exact_gap(contact: ContactSpec, pose: Pose, fi: Features, fc: Features) -> float:
     """The gap of one contact at a finite pose (insertor2container), metres (module docstring)."""
     R, p = pose.rotation, pose.translation
     a, b = contact.insertor, contact.container
+    if contact.geometry is not None:
+        from .contacts.revolution import exact_gap as revolution_gap
+
+        return revolution_gap(contact.kind, contact.geometry, R, p)
     if contact.kind == "vertex-face":
         return float(fc.face_normals[b] @ (R @ fi.vertices[a] + p) - fc.face_offsets[b])
     if contact.kind == "face-vertex":
@@ -87,6 +96,8 @@ def feature_distance(contact: ContactSpec, pose: Pose, insertor: Part, fi: Featu
     from .distance import point_triangle_distance, segment_segment_distance
 
     a, b = contact.insertor, contact.container
+    if contact.geometry is not None:  # a point against a surface of revolution: the gap is the distance
+        return abs(exact_gap(contact, pose, fi, fc))
     if contact.kind == "vertex-face":
         tris = container.vertices[container.faces[fc.triangle_face == b]]
         return float(point_triangle_distance(pose.apply(fi.vertices[a]), tris[:, 0], tris[:, 1], tris[:, 2]).min())

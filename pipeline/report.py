@@ -32,7 +32,8 @@ SLICES = [(0, 2), (0, 4), (2, 4), (3, 5)]
 UNITS = ["N", "N", "N", "N mm", "N mm", "N mm"]
 NAMES = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"]
 TO_DISPLAY = np.array([1.0, 1.0, 1.0, 1e3, 1e3, 1e3])  # N, N m -> N, N mm
-CONTACT_COLOURS = {"vertex-face": "tab:red", "face-vertex": "tab:purple", "edge-edge": "tab:green"}
+CONTACT_COLOURS = {"vertex-face": "tab:red", "face-vertex": "tab:purple", "edge-edge": "tab:green",
+                   "circle-surface": "tab:orange", "surface-circle": "tab:brown"}
 
 esc = html.escape
 

@@ -152,7 +152,7 @@ def test_witnesses_realise_at_the_configured_bounds(config, symmetry):
 
 
 def test_factory_witnesses_realise_with_the_pairs_the_box_can_reach():
-    """The Factory round peg's second critical point, single contacts for five seconds: every
+    """The facet model of the Factory round peg's second critical point, single contacts for five seconds: every
     witness realises (FCL). Its bounds move a peg point by up to 0.35 mm, more than the 0.1 mm
     contact horizon that picks the candidates; before the pairs within that reach were
     obstacles, 147 of its 448 single-contact witnesses sank the hole's rim into the peg's
@@ -163,7 +163,7 @@ def test_factory_witnesses_realise_with_the_pairs_the_box_can_reach():
     pert = build_perturbation(cfg, ins, con)
     cp = cps[1]
     st = contact_states(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw, max_size=1, **RAW,
-                        time_limit=5.0)
+                        time_limit=5.0, revolution=False)  # the facet model (the Factory peg's facets as features)
     assert st.stats["guards"] > 5 * len(st.candidates) // 2  # the reachable pairs are there
     for combo in st.combinations:
         assert _realises(ins, wide, fw, cp.pose, combo.witness)[0]

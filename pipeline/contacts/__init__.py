@@ -95,7 +95,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                    container_features: Features | None = None, tol: Tolerances = DEFAULT,
                    backend: str = "highspy", maximise: bool = False,
                    time_limit: float | None = None, symmetry: bool = True, geometric_tolerance: float | None = None,
-                   verify: bool = True, clearance: float = 0.0) -> ContactStates:
+                   verify: bool = True, clearance: float = 0.0, revolution: bool = True,
+                   horizon: float | None = None, profiles=None) -> ContactStates:
     """The possible contact combinations at one critical point, with their contact-state graph.
 
     ``container`` (and ``container_features``) are the container with its clearance
@@ -115,6 +116,15 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     margins are trusted beyond it, and checked exactly below it. ``clearance`` (metres, the one
     the container was widened by): when positive and smaller than the geometric tolerance, an
     InputError says so.
+
+    Surfaces of revolution (:mod:`.revolution`): with ``revolution`` (the default), when both
+    parts have cylinders or cones on one axis and the insertor is coaxial with the container at
+    the critical point, their rims and surfaces are contacts of smooth elements with the contact
+    direction sampled, in place of their facets' pairs; ``stats["revolution"]`` then lists the
+    states of smooth elements (each with its combinations and range of directions).
+    ``horizon`` (metres): the contact horizon of the critical points (default: the largest gap
+    among the critical point's pairs); ``profiles``: the parts' :func:`.revolution.coaxial_profiles`
+    when the caller has them.
 
     Returns
     -------
@@ -137,21 +147,58 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                              **base)
     fi = insertor_features or extract_features(insertor)
     fc = container_features or extract_features(container)
-    contacts, excluded, guards = linearise_contacts(insertor, container, critical_point, trajectory, perturbation,
+    from .resolution import default_geometric_tolerance
+
+    geometric = default_geometric_tolerance(container) if geometric_tolerance is None else float(geometric_tolerance)
+    rev = None  # (insertor profile, container profile, samples, candidates, guards)
+    keep = None
+    point = critical_point
+    if revolution:
+        from .revolution import coaxial_profiles, facet_filter, revolution_contacts
+
+        prof = profiles if profiles is not None else coaxial_profiles(insertor, container, trajectory)
+        if prof:
+            h = horizon if horizon is not None else max((q.gap for q in critical_point.pairs), default=0.0)
+            got = revolution_contacts(prof[0], prof[1], critical_point, trajectory, perturbation, horizon=h,
+                                      reach=box_reach(insertor, critical_point.pose, perturbation),
+                                      geometric=geometric)
+            if got is not None:
+                rev = (prof[0], prof[1], got[2], got[0], got[1])
+                keep = facet_filter(prof[0], prof[1], fi, fc)
+                point = replace(critical_point, pairs=tuple(q for q in critical_point.pairs
+                                                            if keep(q.kind, q.insertor, q.container)))
+    contacts, excluded, guards = linearise_contacts(insertor, container, point, trajectory, perturbation,
                                                     insertor_features=fi, container_features=fc, tol=tol)
-    guards = guards + reachable_obstacles(insertor, container, critical_point, trajectory, perturbation,
-                                          insertor_features=fi, container_features=fc, tol=tol)
+    guards = guards + reachable_obstacles(insertor, container, point, trajectory, perturbation,
+                                          insertor_features=fi, container_features=fc, tol=tol, keep=keep)
+    if rev is not None:
+        contacts, guards = contacts + rev[3], guards + rev[4]
     if not contacts:
         why = "no candidate contacts: no feature pair within the contact horizon" if not excluded else \
             f"no candidate contacts: all {len(excluded)} feature pairs were excluded (see excluded)"
         return ContactStates(candidates=(), excluded=excluded, combinations=(), stats={**empty_stats}, reason=why,
                              **base)
-    from .resolution import default_geometric_tolerance, resolution, verify_witnesses
+    from .resolution import resolution, verify_witnesses
 
-    geometric = default_geometric_tolerance(container) if geometric_tolerance is None else float(geometric_tolerance)
     if not (np.isfinite(geometric) and geometric >= 0):
         raise InputError(f"geometric_tolerance must be a nonnegative number of metres; got {geometric_tolerance!r}")
-    limit, error = resolution(contacts, critical_point.pose, perturbation, fi, fc, geometric)
+    facet = [c for c in contacts if c.geometry is None]
+    limit, error = resolution(facet, critical_point.pose, perturbation, fi, fc, geometric)
+    if rev is not None:
+        from .resolution import _corners
+        from .revolution import exact_revolution_gaps
+
+        smooth = [c for c in contacts if c.geometry is not None]
+        corners = _corners(perturbation)
+        exact = exact_revolution_gaps(smooth, critical_point.pose, corners)
+        linear = np.array([c.gap for c in smooth])[:, None] + np.array([c.gap_row for c in smooth]) @ corners.T
+        error = max(error, float(np.abs(exact - linear).max()) if smooth else 0.0)
+        # The sampled directions' chord error belongs to the model's resolution too.
+        from .revolution import chord_error
+
+        chord = chord_error(box_reach(insertor, critical_point.pose, perturbation), rev[2])
+        limit = error + chord + geometric
+        rev = rev + (chord,)
     if clearance > 0 and geometric > clearance:
         raise InputError(f"the geometric tolerance ({geometric:.3g} m, contacts.geometric_tolerance) exceeds the "
                          f"clearance ({clearance:.3g} m, contacts.clearance): no contact state inside the cavity "
@@ -161,6 +208,15 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                                            symmetry=symmetry, resolution=geometric,
                                            reach_bound=box_reach(insertor, critical_point.pose, perturbation))
     stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
+    smooth_done = ()
+    if verify and combos and rev is not None:
+        combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats)
+        # Combinations of sampled contacts are checked; those that mix them with facet contacts
+        # (parts with other features beside their surfaces of revolution) are kept unchecked,
+        # and counted.
+        smooth_done = tuple(c for c in combos if any(contacts[i].geometry is not None for i in c.contacts))
+        stats["mixed_unchecked"] = sum(1 for c in smooth_done if any(contacts[i].geometry is None for i in c.contacts))
+        combos = tuple(c for c in combos if all(contacts[i].geometry is None for i in c.contacts))
     if verify and combos:
         from .resolution import collision_objects
 
@@ -179,7 +235,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         # own poses, then checked once more (their orbit images follow their representative).
         refined = {}
         for c in combos:
-            if c.image is None and checked[c.contacts][1] is not None:
+            if c.image is None and checked[c.contacts][1] is not None and \
+                    all(contacts[i].geometry is None for i in c.contacts):
                 last = [None]
 
                 def passes(dq, t, c=c):
@@ -219,12 +276,21 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
             else:
                 stats["unrealised"].append([list(c.contacts), why])
         combos = tuple(kept)
+    if smooth_done:
+        combos = tuple(sorted(combos + smooth_done, key=lambda c: (c.size, c.contacts)))
+    if verify:
         stats["possible"] = len(combos)
     by_type = {}
     for c in combos:
         key = _signature(contacts[i].kind for i in c.contacts)
         by_type[key] = by_type.get(key, 0) + 1
     stats["by_type"] = dict(sorted(by_type.items()))
+    if rev is not None:
+        from .revolution import revolution_states
+
+        stats["revolution"] = {"sectors": rev[2], "chord_error": rev[5],
+                               "deviation": max(rev[0].deviation, rev[1].deviation),
+                               "candidates": len(rev[3]), "states": revolution_states(contacts, combos, rev[2])}
     reason = None
     if not combos:
         reason = ("no combination closes inside the perturbation bounds with a positive margin "
@@ -233,15 +299,47 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                          **base)
 
 
+def _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats):
+    """The combinations of sampled contacts checked on the exact surfaces
+    (:func:`.revolution.verify_revolution_witnesses`); the others pass unchanged (to the facet
+    checks). Returns the combinations kept, realised witnesses in place."""
+    from .revolution import verify_revolution_witnesses
+
+    pi, pc, K = rev[0], rev[1], rev[2]
+    size = float(np.ptp(insertor.vertices, axis=0).max())
+    smooth = [c for c in combos if c.contacts and all(contacts[i].geometry is not None for i in c.contacts)]
+    checked = verify_revolution_witnesses(insertor, container, critical_point.pose, contacts, smooth, pi, pc, K,
+                                          length=size, geometric_tolerance=geometric, chord=rev[5],
+                                          window=max(10.0 * max((c.margin for c in combos), default=0.0),
+                                                     10.0 * geometric))
+    kept, unrealised = [], stats.setdefault("unrealised", [])
+    smooth_ids = {id(c) for c in smooth}
+    for c in combos:
+        if id(c) not in smooth_ids:
+            kept.append(c)
+            continue
+        source = c.contacts if c.image is None else c.image[0]
+        dq, m, why = checked[source]
+        if why is not None:
+            unrealised.append([list(c.contacts), why])
+            continue
+        witness = dq if c.image is None else c.image[1].twist @ dq
+        kept.append(replace(c, witness=witness, exact_margin=m))
+    stats["possible"] = len(kept)
+    return tuple(kept)
+
+
 def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory, points, perturbation: Perturbation, *,
                          clearance: float = 0.0, max_size: int = 6, insertor_features: Features | None = None,
                          container_features: Features | None = None, tol: Tolerances = DEFAULT,
                          backend: str = "highspy", maximise: bool = False,
                          time_limit: float | None = None, symmetry: bool = True,
-                         geometric_tolerance: float | None = None, verify: bool = True) -> list:
+                         geometric_tolerance: float | None = None, verify: bool = True, revolution: bool = True,
+                         horizon: float | None = None) -> list:
     """:func:`contact_states` at every critical point of ``points``, on the container widened by
     ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`); the
-    resolution must not exceed that clearance (:func:`contact_states`).
+    resolution must not exceed that clearance (:func:`contact_states`). ``revolution`` and
+    ``horizon``: see :func:`contact_states` (the parts' profiles are found once here).
 
     Returns
     -------
@@ -253,8 +351,13 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
     if clearance and np.linalg.norm(axis) == 0:
         raise InputError("a clearance needs a trajectory that moves (its direction is the insertion axis)")
     widened, fw = enlarge_cavity(container, fc, axis if np.linalg.norm(axis) else np.array([0.0, 0.0, 1.0]), clearance)
+    profiles = None
+    if revolution and points:
+        from .revolution import coaxial_profiles
+
+        profiles = coaxial_profiles(insertor, widened, trajectory)
     return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
                            container_features=fw, tol=tol, backend=backend, maximise=maximise, time_limit=time_limit,
                            symmetry=symmetry, geometric_tolerance=geometric_tolerance, verify=verify,
-                           clearance=clearance)
+                           clearance=clearance, revolution=revolution, horizon=horizon, profiles=profiles)
             for p in points]

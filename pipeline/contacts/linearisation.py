@@ -444,7 +444,7 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
 def reachable_obstacles(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                         perturbation: Perturbation, *, insertor_features: Features, container_features: Features,
-                        tol: Tolerances = DEFAULT) -> tuple:
+                        tol: Tolerances = DEFAULT, keep=None) -> tuple:
     """The feature pairs that the perturbation can bring into contact but that are not the
     critical point's (they are farther apart than the contact horizon), linearised as obstacles.
 
@@ -456,6 +456,9 @@ def reachable_obstacles(insertor: Part, container: Part, critical_point: Critica
     second critical point sank the hole's rim 45 um into the peg's chamfer, a pair 0.1 to 0.35 mm
     apart at the nominal pose.
 
+    ``keep``: optional predicate on ``(kind, insertor id, container id)``; pairs it refuses are
+    left out (those of features that :mod:`.revolution` models instead).
+
     Returns
     -------
     tuple of Contact
@@ -464,7 +467,8 @@ def reachable_obstacles(insertor: Part, container: Part, critical_point: Critica
     reach = max(_reach(x, pose.translation, perturbation) for x in pose.apply(insertor.vertices))
     near = pairs_within(insertor, container, pose, reach, insertor_features, container_features)
     known = {(pr.kind, pr.insertor, pr.container) for pr in critical_point.pairs}
-    extra = tuple(FeaturePair(kind, a, b, gap) for (kind, a, b), gap in sorted(near.items()) if (kind, a, b) not in known)
+    extra = tuple(FeaturePair(kind, a, b, gap) for (kind, a, b), gap in sorted(near.items())
+                  if (kind, a, b) not in known and (keep is None or keep(kind, a, b)))
     if not extra:
         return ()
     obstacles, _, guards = linearise_contacts(insertor, container, replace(critical_point, pairs=extra), trajectory,

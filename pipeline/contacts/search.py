@@ -705,6 +705,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         best = min(orbit(members))
         return best, best == members
 
+    family = [None if getattr(c, "geometry", None) is None else (c.kind, tuple(c.geometry["elements"]))
+              for c in contacts]
     found = []
     dead = set()  # sets whose margin is not positive even without non-member constraints (representatives)
     level = {canonical((j,))[0] for j in range(K)}
@@ -765,8 +767,11 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
                 allowed = range(K)
             else:
                 allowed = branched
-            # By the symmetry, the children of an image are the images of these children.
-            new = [canonical(tuple(sorted(members + (j,)))) for j in allowed if j < K and j not in members]
+            # By the symmetry, the children of an image are the images of these children. Two
+            # samples of one pair of smooth elements are one contact, never two (.revolution).
+            taken = {family[m] for m in members if family[m] is not None}
+            new = [canonical(tuple(sorted(members + (j,)))) for j in allowed
+                   if j < K and j not in members and (family[j] is None or family[j] not in taken)]
             children.update(child for child, _ in new)
             if t > prob.tol and prob.leaf:
                 for child, itself in new:

@@ -93,6 +93,10 @@ class Contact:
         Patch rows and offsets per convex piece: inside when ``offsets + rows @ dq >= 0``, metres.
     applicability : (ndarray (a, 6), ndarray (a,))
         Applicability rows and offsets, same form.
+    geometry : dict or None
+        Sampled contacts of surfaces of revolution (:mod:`.revolution`): the circle's material
+        point and the other part's meridian line, for the exact gap
+        (:class:`pipeline.realisation.ContactSpec`); None for facet contacts.
     """
 
     pair: FeaturePair
@@ -105,6 +109,7 @@ class Contact:
     gap_row: np.ndarray
     pieces: tuple
     applicability: tuple
+    geometry: dict | None = None
 
     @property
     def kind(self) -> str:
@@ -112,10 +117,13 @@ class Contact:
 
     def to_dict(self) -> dict:
         """Contact data in the insertor frame (metres)."""
-        return {"type": self.kind, "insertor_feature": self.pair.insertor, "container_feature": self.pair.container,
-                "point": self.point_insertor.tolist(), "normal": self.normal_insertor.tolist(),
-                "sliding_direction": None if self.sliding_direction is None else self.sliding_direction.tolist(),
-                "gap": self.gap}
+        out = {"type": self.kind, "insertor_feature": self.pair.insertor, "container_feature": self.pair.container,
+               "point": self.point_insertor.tolist(), "normal": self.normal_insertor.tolist(),
+               "sliding_direction": None if self.sliding_direction is None else self.sliding_direction.tolist(),
+               "gap": self.gap}
+        if self.geometry is not None:
+            out["surface"] = self.geometry
+        return out
 
 
 @dataclass(frozen=True)

@@ -152,7 +152,13 @@ def _claimed_geometry(sim: SimulationModel, claimed, R, p):
     fi, fc = sim.insertor_features, sim.container_features
     pts, nrm = [], []
     for c in claimed:
-        if c.kind == "vertex-face":
+        if c.geometry is not None:  # a rim against a surface of revolution
+            from ..contacts.revolution import point_and_normal
+
+            x, n = point_and_normal(c.kind, c.geometry, R, p)
+            pts.append(x)
+            nrm.append(n)
+        elif c.kind == "vertex-face":
             pts.append(R @ fi.vertices[c.insertor] + p)
             nrm.append(fc.face_normals[c.container])
         elif c.kind == "face-vertex":

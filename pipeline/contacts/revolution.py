@@ -1,0 +1,663 @@
+"""Contacts between coaxial surfaces of revolution: rims against cylinders, cones and planes (issue 16).
+
+Why. A tessellated round peg has a facet per few degrees, and every facet pair becomes a candidate
+whose states differ by the tessellation's sagitta, below the model's resolution
+(../shared/reference/curved_contacts.md). Here the parts' smooth patches
+(:func:`pipeline.surfaces.smooth_patches`) that are surfaces of revolution about one axis
+(cylinders and cones on it, planes across it) are read as a *meridian profile* per part: segments
+in the ``(rho, z)`` half-plane (distance from the axis, height along it), meeting at *circles*.
+The elements of a state are those segments (smooth faces) and circles (smooth edges), so a state
+does not depend on the mesher (Tang and Xiao's definition).
+
+Model. At a critical point whose insertor is coaxial with the container (a straight insertion
+along the axis), a convex circle of one part and a segment of the other within the contact horizon
+are a candidate: the circle's point at azimuth ``theta`` touches the surface of revolution in the
+meridian plane of ``theta``, with the exact normal of the surface there. The contact direction is a
+parameter of the state; it is sampled at ``K`` azimuths (:func:`sectors`: a multiple of 8, so the
+box's signed permutations map samples onto samples, fine enough that the samples' chord error,
+``reach (1 - cos(pi / K))``, stays within ``REVOLUTION_CHORD`` of the reach). Each sample is an
+ordinary point contact (rows as in :mod:`.linearisation`) of kind
+
+- ``circle-surface``: an insertor circle on a container surface (vertex-face's analogue); feature
+  ids: insertor ``circle * K + k``, container ``segment``;
+- ``surface-circle``: a container circle on an insertor surface (face-vertex's analogue); ids:
+  insertor ``segment``, container ``circle * K + k``.
+
+Its patch rows keep the contact point inside the segment's extent along the meridian and inside
+the sample's *sector*: the sample is the lowest of its neighbours (``g_k <= g_{k +- 1}``, linear in
+dq), scaled to metres of travel of the contact point along the circle, so that a contact sliding
+round the circle leaves one sample for the next rather than closing a second contact: two samples
+of one pair are never closed together, and the samples of one pair are one state (reported once,
+with the range of directions, ``stats["revolution"]``). Applicability rows: the circle's
+neighbouring profile points (at the same azimuth) must stay on its own side of the surface.
+Circle-circle pairs (normal undefined) and segment-segment pairs (line and surface contacts) are
+represented by their circles' contacts, as parallel edges are by their ends'.
+
+Facet features on the profile's patches take no part; the parts' other features keep the facet
+model. Witnesses are checked on the exact surfaces (:func:`verify_revolution_witnesses`): the
+claimed contacts closed by Newton steps on the exact gaps of the circle points, no other sample
+of any pair (at four times the azimuths) inside a surface, and the tessellated parts apart by FCL
+beyond the tessellation's own deviation from the surfaces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..criticalpoints import FeaturePair
+from ..parts import Part
+from .states import Contact, Perturbation, _cross
+
+__all__ = ["Profile", "profile", "coaxial_profiles", "sectors", "revolution_contacts", "REVOLUTION_CHORD",
+           "point_and_normal", "facet_filter", "chord_error",
+           "REVOLUTION_KINDS", "exact_revolution_gaps", "verify_revolution_witnesses", "revolution_states"]
+
+REVOLUTION_KINDS = ("circle-surface", "surface-circle")
+
+REVOLUTION_CHORD = 5e-3
+"""The samples' chord error as a fraction of the box's reach: ``1 - cos(pi / K) <= this``
+(K = 32 at the default)."""
+
+SECTOR_OVERLAP = 1e-3
+"""Neighbouring sectors overlap by this fraction of a sector's half-width (metres of the rim)."""
+
+_PARALLEL = 1e-6  # |a x b| below this: parallel axes
+_CONVEX = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Profile:
+    """A part's coaxial surfaces of revolution as a meridian profile (part frame).
+
+    Attributes
+    ----------
+    origin, axis : ndarray, shape (3,)
+        A point on the axis and its unit direction (metres).
+    segments : ndarray, shape (S, 2, 2)
+        Each segment's two ends ``(rho, z)``, metres.
+    normals : ndarray, shape (S, 2)
+        Each segment's unit normal ``(n_rho, n_z)``, out of the part's material.
+    kinds : tuple of str
+        ``"cylinder"``, ``"cone"`` or ``"plane"`` per segment.
+    circles : ndarray, shape (C, 2)
+        ``(rho, z)`` of the convex circles where two segments meet.
+    circle_segments : ndarray of int, shape (C, 2)
+        The two segments that meet at each circle.
+    vertex_mask : ndarray of bool, shape (n,)
+        The part's mesh vertices on the profile's patches.
+    triangle_mask : ndarray of bool, shape (t,)
+        The part's mesh triangles on them.
+    deviation : float
+        Metres: how far the mesh's facets leave the surfaces (edge midpoints and centroids).
+    """
+
+    origin: np.ndarray
+    axis: np.ndarray
+    segments: np.ndarray
+    normals: np.ndarray
+    kinds: tuple
+    circles: np.ndarray
+    circle_segments: np.ndarray
+    vertex_mask: np.ndarray
+    triangle_mask: np.ndarray
+    deviation: float
+
+    def neighbours(self, c: int) -> np.ndarray:
+        """The other ends of circle ``c``'s two segments, shape (2, 2)."""
+        out = []
+        for s in self.circle_segments[c]:
+            a, b = self.segments[s]
+            out.append(b if np.linalg.norm(a - self.circles[c]) <= np.linalg.norm(b - self.circles[c]) else a)
+        return np.array(out)
+
+
+def _meridian(X, origin, axis):
+    d = X - origin
+    z = d @ axis
+    rho = np.linalg.norm(d - np.outer(z, axis), axis=1)
+    return rho, z
+
+
+def _segment_distance(P, A, B):
+    """2-D distance of points P (n, 2) from segment AB, and the foot's parameter (unclipped)."""
+    t = B - A
+    L2 = float(t @ t)
+    lam = ((P - A) @ t) / L2 if L2 > 0 else np.zeros(len(P))
+    foot = A + np.clip(lam, 0.0, 1.0)[:, None] * t
+    return np.linalg.norm(P - foot, axis=1), lam
+
+
+def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Profile | None:
+    """The part's meridian profile, or None when it has no cylinder or cone.
+
+    The axis is the largest curved patch's; curved patches on it (parallel within 1e-6, their axis
+    lines within ``tolerance``, default the surfaces' fit tolerance) and planar patches across it
+    are kept. A segment's ends are its patch's extreme points along the meridian; a planar patch's
+    outer end is the largest circle about the axis inside it (the distance to its outer boundary).
+    """
+    from ..surfaces import FIT_TOLERANCE, smooth_patches
+
+    mesh = part.trimesh()
+    patches = smooth_patches(part) if patches is None else patches
+    size = float(np.ptp(part.vertices, axis=0).max())
+    tol = FIT_TOLERANCE * size if tolerance is None else float(tolerance)
+    curved = [p for p in patches if p.kind in ("cylinder", "cone")]
+    if not curved:
+        return None
+    ref = max(curved, key=lambda p: p.area)
+    a, o = ref.axis / np.linalg.norm(ref.axis), ref.point
+
+    def on_axis(p):
+        if np.linalg.norm(np.cross(p.axis, a)) > _PARALLEL:
+            return False
+        d = p.point - o
+        return np.linalg.norm(d - (d @ a) * a) <= tol
+
+    keep = [p for p in patches if (p.kind in ("cylinder", "cone") and on_axis(p)) or
+            (p.kind == "plane" and np.linalg.norm(np.cross(p.axis, a)) <= _PARALLEL)]
+    faces = np.asarray(mesh.faces)
+    fn = np.asarray(mesh.face_normals)
+    V = np.asarray(part.vertices)
+    segments, normals, kinds, owner_tris = [], [], [], []
+    for p in keep:
+        tris = p.triangles
+        ids = np.unique(faces[tris])
+        rho, z = _meridian(V[ids], o, a)
+        # The patch's mean normal in the meridian frame: its side.
+        c = V[faces[tris]].mean(axis=1)
+        rc, zc = _meridian(c, o, a)
+        radial = (c - o) - np.outer((c - o) @ a, a)
+        radial /= np.maximum(np.linalg.norm(radial, axis=1), 1e-300)[:, None]
+        n_rho = float(np.mean(np.einsum("ij,ij->i", fn[tris], radial)))
+        n_z = float(np.mean(fn[tris] @ a))
+        if p.kind == "plane":
+            z0 = float(np.mean(z))
+            edges = _boundary_edges(faces[tris])
+            loops = _loops(edges)
+            inner = 0.0
+            outer = np.inf
+            for loop in loops:
+                pts = V[np.unique(loop)]
+                r_l, _ = _meridian(pts, o, a)
+                seg_r = _edge_axis_distance(V[loop[:, 0]], V[loop[:, 1]], o, a)
+                if r_l.max() - seg_r.min() <= max(tol, 1e-3 * r_l.max()):  # a circle about the axis
+                    radius = float(r_l.max())
+                    if len(loops) > 1 and radius < float(rho.max()) - tol:
+                        inner = max(inner, radius)
+                    else:
+                        outer = min(outer, radius)
+                else:
+                    outer = min(outer, float(seg_r.min()))
+            if not np.isfinite(outer) or outer <= inner:
+                continue
+            ends = np.array([[inner, z0], [outer, z0]])
+            nrm = np.array([0.0, 1.0 if n_z > 0 else -1.0])
+        else:
+            lo, hi = int(np.argmin(z)), int(np.argmax(z))
+            if p.kind == "cylinder":
+                ends = np.array([[p.radius, z[lo]], [p.radius, z[hi]]])
+            else:
+                apex_z = float((p.point - o) @ a)
+                t = np.tan(p.half_angle)
+                ends = np.array([[abs(z[lo] - apex_z) * t, z[lo]], [abs(z[hi] - apex_z) * t, z[hi]]])
+            d = ends[1] - ends[0]
+            nrm = np.array([d[1], -d[0]]) / np.linalg.norm(d)
+            if nrm @ [n_rho, n_z] < 0:
+                nrm = -nrm
+        segments.append(ends)
+        normals.append(nrm)
+        kinds.append(p.kind)
+        owner_tris.append(tris)
+    if not any(k != "plane" for k in kinds):
+        return None
+    segments, normals = np.array(segments), np.array(normals)
+    # Circles: segment ends that coincide, where the material corner is convex.
+    circles, pairs = [], []
+    S = len(segments)
+    for i in range(S):
+        for j in range(i + 1, S):
+            for ei in range(2):
+                for ej in range(2):
+                    P, Q = segments[i, ei], segments[j, ej]
+                    if np.linalg.norm(P - Q) > max(tol, 1e-9):
+                        continue
+                    di = segments[i, 1 - ei] - P
+                    dj = segments[j, 1 - ej] - Q
+                    di, dj = di / np.linalg.norm(di), dj / np.linalg.norm(dj)
+                    convex = di @ normals[j] < -_CONVEX and dj @ normals[i] < -_CONVEX
+                    if convex and P[0] > tol:
+                        circles.append(0.5 * (P + Q))
+                        pairs.append((i, j))
+    tris = np.concatenate(owner_tris) if owner_tris else np.zeros(0, dtype=int)
+    mask = np.zeros(len(V), dtype=bool)
+    mask[np.unique(faces[tris])] = True
+    tmask = np.zeros(len(faces), dtype=bool)
+    tmask[tris] = True
+    deviation = _deviation(V, faces, tris, o, a, segments, kinds, owner_tris)
+    return Profile(o, a, segments, normals, tuple(kinds), np.array(circles).reshape(-1, 2),
+                   np.array(pairs, dtype=int).reshape(-1, 2), mask, tmask, deviation)
+
+
+def facet_filter(pi: Profile, pc: Profile, fi, fc):
+    """A predicate on facet feature pairs ``(kind, insertor id, container id)``: True for the pairs
+    that keep the facet model (neither feature on a profile's patches)."""
+    face_on_i = np.zeros(len(fi.face_normals), dtype=bool)
+    face_on_c = np.zeros(len(fc.face_normals), dtype=bool)
+    np.logical_or.at(face_on_i, fi.triangle_face, pi.triangle_mask)
+    np.logical_or.at(face_on_c, fc.triangle_face, pc.triangle_mask)
+
+    def keep(kind, a, b) -> bool:
+        if kind == "vertex-face":
+            return not (pi.vertex_mask[a] or face_on_c[b])
+        if kind == "face-vertex":
+            return not (face_on_i[a] or pc.vertex_mask[b])
+        ea, eb = fi.edges[a], fc.edges[b]
+        return not (pi.vertex_mask[ea].all() or pc.vertex_mask[eb].all())
+
+    return keep
+
+
+def _boundary_edges(tri_faces):
+    e = np.sort(np.concatenate([tri_faces[:, [0, 1]], tri_faces[:, [1, 2]], tri_faces[:, [2, 0]]]), axis=1)
+    u, count = np.unique(e, axis=0, return_counts=True)
+    return u[count == 1]
+
+
+def _loops(edges):
+    """Connected components of boundary edges, each an (m, 2) array of its edges."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if len(edges) == 0:
+        return []
+    n = int(edges.max()) + 1
+    g = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    _, label = connected_components(g, directed=False)
+    lab = label[edges[:, 0]]
+    return [edges[lab == k] for k in np.unique(lab)]
+
+
+def _edge_axis_distance(P, Q, o, a):
+    """Smallest distance from the axis to each segment PQ, projected across the axis (n,)."""
+    def flat(X):
+        d = X - o
+        return d - np.outer(d @ a, a)
+
+    p, q = flat(P), flat(Q)
+    t = q - p
+    L2 = np.maximum(np.einsum("ij,ij->i", t, t), 1e-300)
+    lam = np.clip(-np.einsum("ij,ij->i", p, t) / L2, 0.0, 1.0)
+    return np.linalg.norm(p + lam[:, None] * t, axis=1)
+
+
+def _deviation(V, faces, tris, o, a, segments, kinds, owner_tris) -> float:
+    """How far the patches' facets (edge midpoints and centroids) leave their segments' surfaces."""
+    worst = 0.0
+    for ends, kind, t in zip(segments, kinds, owner_tris):
+        if kind == "plane":
+            continue
+        T = V[faces[t]]
+        pts = np.concatenate([T.mean(axis=1)] + [(T[:, i] + T[:, (i + 1) % 3]) / 2 for i in range(3)])
+        rho, z = _meridian(pts, o, a)
+        d, _ = _segment_distance(np.column_stack([rho, z]), ends[0], ends[1])
+        worst = max(worst, float(d.max()))
+    return worst
+
+
+def coaxial_profiles(insertor: Part, container: Part, trajectory):
+    """``(insertor profile, container profile)`` when both parts have surfaces of revolution about
+    one axis along a straight, non-rotating trajectory; else None."""
+    twist = trajectory.twist()
+    if np.linalg.norm(twist[3:]) > 0 or np.linalg.norm(twist[:3]) == 0:
+        return None
+    pi, pc = profile(insertor), profile(container)
+    if pi is None or pc is None:
+        return None
+    return pi, pc
+
+
+def sectors(reach: float, tolerance: float = REVOLUTION_CHORD) -> int:
+    """Samples of the contact direction: the smallest multiple of 8 with ``1 - cos(pi / K) <=
+    tolerance`` (the chord error relative to the reach)."""
+    k = int(np.ceil(np.pi / np.arccos(1.0 - tolerance)))
+    return max(8, 8 * int(np.ceil(k / 8)))
+
+
+def chord_error(reach: float, K: int) -> float:
+    """Metres: how far a rim may pass into a surface between two of K sampled directions, at most."""
+    return float(reach) * (1.0 - np.cos(np.pi / K))
+
+
+def _basis(axis):
+    """Two unit vectors across ``axis``: the container axis most across it first, so that the
+    azimuth 0 lies on a container axis (the box's signed permutations map samples to samples)."""
+    k = int(np.argmin(np.abs(axis)))
+    b1 = np.zeros(3)
+    b1[k] = 1.0
+    b1 -= (b1 @ axis) * axis
+    b1 /= np.linalg.norm(b1)
+    return b1, np.cross(axis, b1)
+
+
+@dataclass(frozen=True, eq=False)
+class _Placed:
+    """Both profiles in the container frame at one pose: meridian coordinates on the container's
+    axis (the insertor's heights and normals mapped)."""
+
+    o: np.ndarray
+    a: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
+    ins_segments: np.ndarray
+    ins_normals: np.ndarray
+    ins_circles: np.ndarray
+    ins_neighbours: list
+    con: object
+
+
+def _place(pi: Profile, pc: Profile, pose, tol: float):
+    R, p = pose.rotation, pose.translation
+    a = pc.axis
+    ai = R @ pi.axis
+    oi = R @ pi.origin + p
+    if np.linalg.norm(np.cross(ai, a)) > _PARALLEL:
+        return None
+    d = oi - pc.origin
+    if np.linalg.norm(d - (d @ a) * a) > tol:
+        return None
+    sign = 1.0 if ai @ a > 0 else -1.0
+    shift = float(d @ a)
+
+    def mapped(P):
+        P = np.asarray(P, dtype=float)
+        out = P.copy()
+        out[..., 1] = shift + sign * P[..., 1]
+        return out
+
+    nrm = pi.normals.copy()
+    nrm[:, 1] *= sign
+    b1, b2 = _basis(a)
+    return _Placed(pc.origin, a, b1, b2, mapped(pi.segments), nrm, mapped(pi.circles),
+                   [mapped(pi.neighbours(c)) for c in range(len(pi.circles))], pc)
+
+
+def _point(pl, rho, z, u):
+    return pl.o + rho * u + z * pl.a
+
+
+def revolution_contacts(pi: Profile, pc: Profile, critical_point, trajectory, perturbation: Perturbation, *,
+                        horizon: float, reach: float, geometric: float):
+    """Sampled contacts between the profiles at a critical point.
+
+    Returns
+    -------
+    (tuple of Contact, tuple of Contact, int) or None
+        Candidates (pairs within ``horizon``), guards (pairs within ``reach``, the box's largest
+        displacement, beyond the horizon) and the number of samples ``K``; None when the insertor
+        is not coaxial with the container at this pose.
+    """
+    pose = critical_point.pose
+    R, p = pose.rotation, pose.translation
+    size_tol = max(1e-9, 10 * geometric)
+    pl = _place(pi, pc, pose, max(size_tol, 1e-6 * float(np.abs(pc.segments).max())))
+    if pl is None:
+        return None
+    K = sectors(reach)
+    theta = 2 * np.pi * np.arange(K) / K
+    U = np.outer(np.cos(theta), pl.b1) + np.outer(np.sin(theta), pl.b2)  # (K, 3)
+    twist = trajectory.twist(critical_point.s)
+    candidates, guards = [], []
+
+    def sliding(x, n):
+        vel = twist[:3] + _cross(twist[3:], x - p)
+        tangential = vel - np.dot(vel, n) * n
+        norm = np.linalg.norm(tangential)
+        if norm <= 1e-9 * max(np.linalg.norm(vel), 1e-300):
+            return None
+        return R.T @ (tangential / norm)
+
+    def family(kind, circle, neighbours, seg, nrm2, moving_circle, ids, surface, elements):
+        """The K samples of one circle against one segment (meridian data in the container's
+        coordinates). ``moving_circle``: the circle is the insertor's (circle-surface)."""
+        A, B = seg
+        dist, lam = _segment_distance(circle[None], A, B)
+        dist, lam = float(dist[0]), float(lam[0])
+        g0 = float(nrm2 @ (circle - A))
+        if dist > reach or g0 < -size_tol:
+            return
+        L = float(np.linalg.norm(B - A))
+        if not -reach / L <= lam <= 1 + reach / L:
+            return
+        # The circle's own material beside it must be on its side of the surface.
+        for Q in neighbours:
+            if nrm2 @ (Q - circle) < -size_tol * 10:
+                return
+        t2 = (B - A) / L
+        sign_n = 1.0 if moving_circle else -1.0  # the contact normal, container into insertor
+        rows = []
+        for k in range(K):
+            u = U[k]
+            x = _point(pl, circle[0], circle[1], u)
+            n = sign_n * (nrm2[0] * u + nrm2[1] * pl.a)
+            rows.append((x, n, np.concatenate([n, _cross(x - p, n)])))
+        gap_rows = np.array([r[2] for r in rows])
+        scale_d = max(abs(g0), 0.5 * float(np.abs(gap_rows).max(axis=0) @ np.maximum(
+            np.abs(perturbation.lower), np.abs(perturbation.upper))), geometric, 1e-300)
+        scale = circle[0] * K / (2 * np.pi * scale_d)
+        overlap = SECTOR_OVERLAP * circle[0] * np.pi / K
+        for k in range(K):
+            x, n, G = rows[k]
+            u = U[k]
+            t = t2[0] * u + t2[1] * pl.a
+            ext = np.concatenate([t, _cross(x - p, t)])
+            start = float((circle - A) @ t2)
+            end = float((B - circle) @ t2)
+            if moving_circle:
+                ext_rows, ext_off = np.array([ext, -ext]), np.array([start, end])
+            else:  # the surface moves under the container's circle
+                ext_rows, ext_off = np.array([-ext, ext]), np.array([start, end])
+            sec = np.array([gap_rows[(k + 1) % K] - G, gap_rows[(k - 1) % K] - G]) * scale
+            # Neighbouring sectors overlap by a sliver: at their common boundary a direction is
+            # inside both, so the two samples cannot both be "beside their patch" there while
+            # under their planes (which would let the rim through the surface between them).
+            piece = (np.vstack([ext_rows, sec]), np.concatenate([ext_off, np.full(2, overlap)]))
+            app_rows, app_off = [], []
+            for Q in neighbours:
+                xq = _point(pl, Q[0], Q[1], u)
+                v = xq - x
+                # The neighbour on its own part's side of the surface: n_s . v >= 0 with n_s the
+                # surface's outward normal (the container's, n; the insertor's, -n, which turns
+                # with the insertor).
+                if moving_circle:
+                    app_rows.append(np.concatenate([np.zeros(3), _cross(v, n)]))
+                    app_off.append(float(n @ v))
+                else:
+                    app_rows.append(np.concatenate([np.zeros(3), _cross(-n, v)]))
+                    app_off.append(float(-n @ v))
+            app = (np.array(app_rows).reshape(-1, 6), np.array(app_off))
+            pair = FeaturePair(kind, *ids(k), dist)
+            # The exact gap's data: the circle's material point in its own part's frame, the
+            # surface as its part's meridian line.
+            prof, seg_id = surface
+            geo = {"elements": list(elements),
+                   "point": (R.T @ (x - p) if moving_circle else x).tolist(), "origin": prof.origin.tolist(),
+                   "axis": prof.axis.tolist(), "line": prof.segments[seg_id].tolist(),
+                   "normal2": prof.normals[seg_id].tolist()}
+            c = Contact(pair, x, n, R.T @ (x - p), R.T @ n, sliding(x, n), g0, G, (piece,), app, geo)
+            (candidates if dist <= horizon else guards).append(c)
+
+    for i, circle in enumerate(pl.ins_circles):
+        for j, seg in enumerate(pc.segments):
+            family("circle-surface", circle, pl.ins_neighbours[i], seg, pc.normals[j], True,
+                   lambda k, i=i, j=j: (i * K + k, j), (pc, j), (i, j))
+    for w, circle in enumerate(pc.circles):
+        for j, seg in enumerate(pl.ins_segments):
+            family("surface-circle", circle, pc.neighbours(w), seg, pl.ins_normals[j], False,
+                   lambda k, w=w, j=j: (j, w * K + k), (pi, j), (w, j))
+    return tuple(candidates), tuple(guards), K
+
+
+def exact_gap(kind: str, geo: dict, R, p) -> float:
+    """The exact gap (metres) of a sampled contact's material point against the other part's surface
+    of revolution, the insertor at ``(R, p)`` (insertor2container)."""
+    point = np.asarray(geo["point"], dtype=float)
+    if kind == "circle-surface":
+        X = R @ point + p  # container frame
+    else:
+        X = R.T @ (point - p)  # the container point in the insertor frame
+    rho, z = _meridian(X[None], np.asarray(geo["origin"]), np.asarray(geo["axis"]))
+    A = np.asarray(geo["line"])[0]
+    return float(np.asarray(geo["normal2"]) @ (np.array([rho[0], z[0]]) - A))
+
+
+def point_and_normal(kind: str, geo: dict, R, p):
+    """The sampled contact's point and unit normal (container into insertor), container frame,
+    the insertor at ``(R, p)``: the circle's material point, the surface's normal in its meridian."""
+    point = np.asarray(geo["point"], dtype=float)
+    origin, axis = np.asarray(geo["origin"]), np.asarray(geo["axis"])
+    n_rho, n_z = geo["normal2"]
+    if kind == "circle-surface":
+        X = R @ point + p
+        radial = (X - origin) - ((X - origin) @ axis) * axis
+        u = radial / max(np.linalg.norm(radial), 1e-300)
+        return X, n_rho * u + n_z * axis
+    Y = R.T @ (point - p)  # in the insertor frame
+    radial = (Y - origin) - ((Y - origin) @ axis) * axis
+    u = radial / max(np.linalg.norm(radial), 1e-300)
+    return point, -(R @ (n_rho * u + n_z * axis))
+
+
+def exact_revolution_gaps(contacts, pose, dq) -> np.ndarray:
+    """Exact gaps of sampled contacts at perturbations ``dq`` (m, 6): shape (len(contacts), m)."""
+    from scipy.spatial.transform import Rotation
+
+    dq = np.atleast_2d(dq)
+    Rk = Rotation.from_rotvec(dq[:, 3:]).as_matrix()
+    out = np.empty((len(contacts), len(dq)))
+    for m in range(len(dq)):
+        R = Rk[m] @ pose.rotation
+        p = pose.translation + dq[m, :3]
+        for i, c in enumerate(contacts):
+            out[i, m] = exact_gap(c.kind, c.geometry, R, p)
+    return out
+
+
+def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(), window: float = np.inf):
+    """The smallest 2-D distance of every circle-segment pair (both ways) at the finite pose
+    ``(R, p)`` over ``samples`` azimuths offset from the K samples, with the signed gap where the
+    point is over its segment and within ``window`` metres of it: ``(smallest distance of the
+    unskipped pairs, smallest signed gap of all pairs over their segments)``."""
+    theta = 2 * np.pi * (np.arange(samples) + 0.5) / samples
+    best, deepest = np.inf, np.inf
+    for which, (circ_prof, surf_prof) in enumerate(((pi, pc), (pc, pi))):
+        b1, b2 = _basis(circ_prof.axis)
+        for i, circle in enumerate(circ_prof.circles):
+            pts = (circ_prof.origin + circle[0] * (np.outer(np.cos(theta), b1) + np.outer(np.sin(theta), b2))
+                   + circle[1] * circ_prof.axis)
+            X = pts @ R.T + p if which == 0 else (pts - p) @ R  # into the surface's part frame
+            rho, z = _meridian(X, surf_prof.origin, surf_prof.axis)
+            P = np.column_stack([rho, z])
+            for j, (A, B) in enumerate(surf_prof.segments):
+                d, lam = _segment_distance(P, A, B)
+                over = (lam >= 0) & (lam <= 1)
+                near = over & (d <= window)
+                if near.any():
+                    deepest = min(deepest, float(((P[near] - A) @ surf_prof.normals[j]).min()))
+                if (which, i, j) not in skip:
+                    best = min(best, float(d.min()))
+    return best, deepest
+
+
+def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts, combinations, pi: Profile,
+                                pc: Profile, K: int, *, length: float, geometric_tolerance: float,
+                                window: float, chord: float = 0.0) -> dict:
+    """Each searched combination's witness checked on the exact surfaces (module docstring).
+
+    Returns
+    -------
+    dict
+        Combination contacts -> ``(realised dq or None, exact margin or None, reason or None)``.
+    """
+    import fcl
+
+    from ..criticalpoints import _bvh
+    from ..realisation import ContactSpec, realise_witness
+    from .linearisation import offset_faces
+    from .states import perturbed_pose
+
+    geo = float(geometric_tolerance)
+    out = {}
+    from ..parts import extract_features
+
+    fc = extract_features(container)
+    erosion = geo + max(pi.deviation, pc.deviation)
+    eroded, _ = offset_faces(container, fc, np.full(fc.face_normals.shape[0], erosion))
+    body = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
+    walls = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
+    for combo in combinations:
+        if combo.image is not None:
+            continue
+        members = [contacts[i] for i in combo.contacts]
+        if any(c.kind not in REVOLUTION_KINDS for c in members):
+            continue
+        specs = [ContactSpec(c.kind, c.pair.insertor, c.pair.container, tuple(c.normal.tolist()), c.geometry)
+                 for c in members]
+        dq, residual = realise_witness(pose, combo.witness, specs, None, None, length=length, tol=1e-3 * geo)
+        if not np.isfinite(residual) or residual > geo:
+            out[combo.contacts] = (None, None, f"its contacts do not close as a finite pose (a gap of {residual:.3g} m "
+                                               f"is left)")
+            continue
+        P = perturbed_pose(pose, dq)
+        skip = set()
+        for c in members:
+            if c.kind == "circle-surface":
+                skip.add((0, c.pair.insertor // K, c.pair.container))
+            else:
+                skip.add((1, c.pair.container // K, c.pair.insertor))
+        margin, deepest = _all_pair_gaps(pi, pc, P.rotation, P.translation, 4 * K, frozenset(skip), window)
+        if deepest < -(geo + chord):
+            out[combo.contacts] = (None, None, f"as a finite pose a rim is {-deepest:.3g} m inside a surface "
+                                               f"between the sampled directions")
+            continue
+        body.setTransform(fcl.Transform(P.rotation, P.translation))
+        if fcl.collide(body, walls, fcl.CollisionRequest(), fcl.CollisionResult()):
+            out[combo.contacts] = (None, None, f"as a finite pose the insertor's mesh is more than {erosion:.3g} m "
+                                               f"inside the container's elsewhere")
+            continue
+        out[combo.contacts] = (dq, margin, None if margin > geo else
+                               f"as a finite pose another rim and surface are {margin:.3g} m apart, within the "
+                               f"geometric tolerance")
+    return out
+
+
+def revolution_states(contacts, combinations, K: int) -> list:
+    """The combinations grouped into states of smooth elements: per state its pairs (kind, circle,
+    segment), its combinations' indices and the range of contact directions (degrees, per pair)."""
+    groups = {}
+    for idx, combo in enumerate(combinations):
+        key, dirs = [], []
+        for i in combo.contacts:
+            c = contacts[i]
+            if c.kind == "circle-surface":
+                key.append((c.kind, c.pair.insertor // K, c.pair.container))
+                dirs.append(c.pair.insertor % K)
+            elif c.kind == "surface-circle":
+                key.append((c.kind, c.pair.container // K, c.pair.insertor))
+                dirs.append(c.pair.container % K)
+            else:
+                key.append((c.kind, c.pair.insertor, c.pair.container))
+                dirs.append(None)
+        order = sorted(range(len(key)), key=lambda m: key[m])
+        k = tuple(key[m] for m in order)
+        g = groups.setdefault(k, {"pairs": [list(x) for x in k], "combinations": [], "directions": [set() for _ in k]})
+        g["combinations"].append(idx)
+        for slot, m in enumerate(order):
+            if dirs[m] is not None:
+                g["directions"][slot].add(dirs[m])
+    out = []
+    for g in groups.values():
+        g["directions_deg"] = [sorted(360.0 * d / K for d in s) for s in g.pop("directions")]
+        out.append(g)
+    return out

@@ -1,0 +1,130 @@
+"""Rims against coaxial surfaces of revolution (pipeline.contacts.revolution): the profiles against
+the construction, the sampled rows against finite differences of the exact gaps, witnesses against
+FCL on the meshes, and the states against the tessellation (36 to 288 sides)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.contacts import contact_states, perturbed_pose
+from pipeline.contacts.revolution import (REVOLUTION_KINDS, chord_error, coaxial_profiles, exact_revolution_gaps,
+                                          revolution_states, sectors)
+from pipeline.testing import configured_pair
+
+ROOT = Path(__file__).resolve().parents[1]
+MESHES = ROOT / "meshes" / "round_peg"
+
+
+def _config(tmp_path_factory, sides: int) -> Path:
+    folder = tmp_path_factory.mktemp(f"round{sides}")
+    path = folder / "round.yaml"
+    path.write_text(f"name: round peg {sides}\n"
+                    f"insertor: {{mesh: {(MESHES / f'round_peg_{sides}.stl').as_posix()}, unit: mm}}\n"
+                    f"container: {{mesh: {(MESHES / f'round_hole_block_{sides}.stl').as_posix()}, unit: mm}}\n"
+                    "trajectory: {mode: auto}\ncontact_horizon: 0.0001\n")
+    return path
+
+
+@lru_cache(maxsize=None)
+def _states(path: str):
+    s = configured_pair(path)
+    prof = coaxial_profiles(s.ins, s.wide, s.traj)
+    out = [contact_states(s.ins, s.wide, cp, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                          profiles=prof, horizon=1e-4) for cp in s.cps]
+    return s, prof, out
+
+
+@pytest.fixture(scope="module")
+def configs(tmp_path_factory):
+    return {n: str(_config(tmp_path_factory, n)) for n in (36, 72, 144, 288)}
+
+
+def test_profiles_are_the_construction(configs):
+    """meshes/make_round_peg.py: peg radius 4 mm with a 0.5 mm 45 degree tip chamfer, hole 4.05 mm,
+    10 mm deep, with a 0.5 mm rim chamfer; heights relative to each profile's origin."""
+    s = configured_pair(configs[72])
+    pi, pc = coaxial_profiles(s.ins, s.wide, s.traj)
+    assert abs(abs(pi.axis @ [0, 0, 1]) - 1) < 1e-9 and abs(abs(pc.axis @ [0, 0, 1]) - 1) < 1e-9
+    cyl = pi.segments[pi.kinds.index("cylinder")] * 1e3
+    assert np.allclose(cyl[:, 0], 4.0, atol=1e-6) and np.ptp(cyl[:, 1]) == pytest.approx(19.5, abs=1e-6)
+    # The peg's convex circles: tip (3.5), chamfer to cylinder (4.0, 0.5 above), top rim (4.0).
+    r = sorted(np.round(pi.circles[:, 0] * 1e3, 6).tolist())
+    assert r == [3.5, 4.0, 4.0]
+    tip = pi.circles[np.argmin(pi.circles[:, 0])]
+    junction = [c for c in pi.circles if abs(c[0] - 4e-3) < 1e-9 and abs(c[1] - tip[1]) < 1e-3][0]
+    assert abs(junction[1] - tip[1]) == pytest.approx(0.5e-3, abs=1e-9)
+    # The hole's: its rim (4.55 at the top face) and the chamfer's lower edge (4.05, 0.5 below);
+    # the floor's corner is concave, no circle.
+    assert sorted(np.round(pc.circles[:, 0] * 1e3, 6).tolist()) == [4.05, 4.55]
+    hole = pc.segments[pc.kinds.index("cylinder")] * 1e3
+    assert np.allclose(hole[:, 0], 4.05, atol=1e-6) and np.ptp(hole[:, 1]) == pytest.approx(9.5, abs=1e-6)
+    # The facets' deviation from the surfaces: the 72-gon's sagitta, r (1 - cos(pi / 72)).
+    assert pi.deviation == pytest.approx(4e-3 * (1 - np.cos(np.pi / 72)), rel=0.05)
+
+
+def test_sampled_rows_are_the_exact_gaps_derivatives(configs):
+    """Each sampled contact's gap and gap row against the exact gap of its material point (central
+    differences), and its normal against the exact surface's."""
+    s, prof, states = _states(configs[72])
+    for st in states:
+        cands = [c for c in st.candidates if c.kind in REVOLUTION_KINDS]
+        assert cands
+        h = 1e-7
+        for c in cands[::7]:
+            g0 = exact_revolution_gaps([c], st.pose, np.zeros(6))[0, 0]
+            assert g0 == pytest.approx(c.gap, abs=1e-12)
+            steps = np.eye(6) * h
+            num = (exact_revolution_gaps([c], st.pose, steps)[0] - exact_revolution_gaps([c], st.pose, -steps)[0]) / (2 * h)
+            assert np.allclose(num, c.gap_row, atol=1e-6), (c.pair, num, c.gap_row)
+
+
+def test_states_are_smooth_elements_and_witnesses_realise(configs):
+    """No combination holds two samples of one pair of elements; every witness closes its contacts on
+    the exact surfaces, no rim passes a surface between the samples by more than their chord error,
+    and the meshes at the witness pose (FCL) are apart beyond the tessellation's own deviation."""
+    from pipeline.realisation import penetration
+
+    s, (pi, pc), states = _states(configs[72])
+    assert [st.stats["complete"] for st in states] == [True] * len(states)
+    for st in states:
+        K = st.stats["revolution"]["sectors"]
+        assert K == sectors(st.stats["reach"]) and K % 8 == 0
+        assert st.combinations
+        for combo in st.combinations:
+            members = [st.candidates[i] for i in combo.contacts]
+            pairs = [(c.kind, tuple(c.geometry["elements"])) for c in members]
+            assert len(set(pairs)) == len(pairs)
+            gaps = exact_revolution_gaps(members, st.pose, combo.witness)[:, 0]
+            assert np.abs(gaps).max() < 1e-3 * st.stats["geometric_tolerance"] + 1e-12
+        for combo in st.combinations[:: max(1, len(st.combinations) // 25)]:
+            P = perturbed_pose(st.pose, combo.witness)
+            depth = st.stats["geometric_tolerance"] + st.stats["revolution"]["deviation"]
+            assert not penetration(s.ins, s.wide, P, depth)
+        assert st.stats["resolution"] >= chord_error(st.stats["reach"], K)
+
+
+def _signature(st):
+    return sorted(tuple(map(tuple, g["pairs"])) for g in revolution_states(st.candidates, st.combinations,
+                                                                              st.stats["revolution"]["sectors"]))
+
+
+def test_tessellation_independence(configs):
+    """The generated peg and hole at 36, 72, 144 and 288 sides: the same critical points (within the
+    36-gon's sagitta along the path) with the same states of smooth elements at each."""
+    base = None
+    for n in (36, 72, 144, 288):
+        s, prof, states = _states(configs[n])
+        sig = [(_signature(st), st.s) for st in states]
+        if base is None:
+            base = sig
+            assert len(base) == 3 and all(b[0] for b in base)
+            continue
+        assert len(sig) == len(base), n
+        for (states_n, s_n), (states_0, s_0) in zip(sig, base):
+            assert states_n == states_0, n
+            # The critical points are the facets' events: they move by the sagitta along the path.
+            assert abs(s_n - s_0) * s.traj.length < 2 * 4.05e-3 * (1 - np.cos(np.pi / 36)) + 1e-9
