@@ -85,7 +85,8 @@ def test_sampled_rows_are_the_exact_gaps_derivatives(configs):
 def test_states_are_smooth_elements_and_witnesses_realise(configs):
     """No combination holds two samples of one pair of elements; every witness closes its contacts on
     the exact surfaces, no rim passes a surface between the samples by more than their chord error,
-    and the meshes at the witness pose (FCL) are apart beyond the tessellation's own deviation."""
+    and the meshes at the witness pose (FCL) overlap by no more than the samples' chord error and the
+    tessellation's own deviation."""
     from pipeline.realisation import penetration
 
     s, (pi, pc), states = _states(configs[72])
@@ -102,7 +103,8 @@ def test_states_are_smooth_elements_and_witnesses_realise(configs):
             assert np.abs(gaps).max() < 1e-3 * st.stats["geometric_tolerance"] + 1e-12
         for combo in st.combinations[:: max(1, len(st.combinations) // 25)]:
             P = perturbed_pose(st.pose, combo.witness)
-            depth = st.stats["geometric_tolerance"] + st.stats["revolution"]["deviation"]
+            depth = (st.stats["geometric_tolerance"] + st.stats["revolution"]["deviation"]
+                     + st.stats["revolution"]["chord_error"])
             assert not penetration(s.ins, s.wide, P, depth)
         assert st.stats["resolution"] >= chord_error(st.stats["reach"], K)
 

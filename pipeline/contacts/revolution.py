@@ -182,7 +182,9 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
                 pts = V[np.unique(loop)]
                 r_l, _ = _meridian(pts, o, a)
                 seg_r = _edge_axis_distance(V[loop[:, 0]], V[loop[:, 1]], o, a)
-                if r_l.max() - seg_r.min() <= max(tol, 1e-3 * r_l.max()):  # a circle about the axis
+                # A circle about the axis: its vertices (on the exact circle) at one radius, and
+                # enough of them to be a tessellated round (a square's four corners are not).
+                if len(pts) >= 12 and np.ptp(r_l) <= tol:
                     radius = float(r_l.max())
                     if len(loops) > 1 and radius < float(rho.max()) - tol:
                         inner = max(inner, radius)
@@ -212,6 +214,14 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         owner_tris.append(tris)
     if not any(k != "plane" for k in kinds):
         return None
+    # A canonical order (by height, then radius, of the segments' middles), so that the elements'
+    # numbers do not depend on the mesh.
+    mid = np.array([e.mean(axis=0) for e in segments])
+    order = np.lexsort((np.round(mid[:, 0] / tol), np.round(mid[:, 1] / tol)))
+    segments = [segments[k] for k in order]
+    normals = [normals[k] for k in order]
+    kinds = [kinds[k] for k in order]
+    owner_tris = [owner_tris[k] for k in order]
     segments, normals = np.array(segments), np.array(normals)
     # Circles: segment ends that coincide, where the material corner is convex.
     circles, pairs = [], []
@@ -230,6 +240,10 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
                     if convex and P[0] > tol:
                         circles.append(0.5 * (P + Q))
                         pairs.append((i, j))
+    if circles:
+        order = np.lexsort((np.round(np.array(circles)[:, 0] / tol), np.round(np.array(circles)[:, 1] / tol)))
+        circles = [circles[k] for k in order]
+        pairs = [pairs[k] for k in order]
     tris = np.concatenate(owner_tris) if owner_tris else np.zeros(0, dtype=int)
     mask = np.zeros(len(V), dtype=bool)
     mask[np.unique(faces[tris])] = True
@@ -592,7 +606,9 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
     from ..parts import extract_features
 
     fc = extract_features(container)
-    erosion = geo + max(pi.deviation, pc.deviation)
+    # The meshes may overlap by the sampling's chord error (the model's) plus their own deviation
+    # from the surfaces (the mesher's), and the geometric tolerance.
+    erosion = geo + chord + max(pi.deviation, pc.deviation)
     eroded, _ = offset_faces(container, fc, np.full(fc.face_normals.shape[0], erosion))
     body = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
     walls = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
