@@ -8,7 +8,6 @@ trajectory:
   start: {translation: [0, 0, 0.014]}
   goal: {translation: [0, 0, 0.0]}
 contact_horizon: 0.0001   # metres: the 0.057 mm radial clearance plus perturbations
-contacts:
-  # The 144-sided peg's contact-state enumeration does not finish (docs/contacts.md): stop each
-  # critical point after 30 s and label the schedule INCOMPLETE rather than run for hours.
-  time_limit: 30
+# The peg's rims against the hole's cylinder and faces are contacts of smooth elements
+# (pipeline.contacts.revolution, on by default), so the enumeration is complete in seconds; with
+# contacts: {revolution: false} its 144 facets each become features and it does not finish.

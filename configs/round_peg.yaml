@@ -7,7 +7,5 @@ container: {mesh: ../meshes/round_peg/round_hole_block.step, tessellation: 2.0e-
 trajectory:
   mode: auto            # along the hole's axis, ending seated on the floor
 contact_horizon: 0.0001   # metres: the 50 um radial clearance plus perturbations
-contacts:
-  # Facet contacts of a tessellated round peg do not finish (docs/contacts.md, issue 16): stop
-  # each critical point after 30 s and label the schedule INCOMPLETE rather than run for hours.
-  time_limit: 30
+# The rims, cylinders, cones and planes about the axis are contacts of smooth elements
+# (pipeline.contacts.revolution, on by default): no time limit is needed.

@@ -210,7 +210,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
     smooth_done = ()
     if verify and combos and rev is not None:
-        combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats)
+        combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc)
         # Combinations of sampled contacts are checked; those that mix them with facet contacts
         # (parts with other features beside their surfaces of revolution) are kept unchecked,
         # and counted.
@@ -299,7 +299,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                          **base)
 
 
-def _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats):
+def _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc):
     """The combinations of sampled contacts checked on the exact surfaces
     (:func:`.revolution.verify_revolution_witnesses`); the others pass unchanged (to the facet
     checks). Returns the combinations kept, realised witnesses in place."""
@@ -310,6 +310,7 @@ def _verify_revolution(insertor, container, critical_point, contacts, combos, re
     smooth = [c for c in combos if c.contacts and all(contacts[i].geometry is not None for i in c.contacts)]
     checked = verify_revolution_witnesses(insertor, container, critical_point.pose, contacts, smooth, pi, pc, K,
                                           length=size, geometric_tolerance=geometric, chord=rev[5],
+                                          container_features=fc,
                                           window=max(10.0 * max((c.margin for c in combos), default=0.0),
                                                      10.0 * geometric))
     kept, unrealised = [], stats.setdefault("unrealised", [])

@@ -160,6 +160,22 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
     faces = np.asarray(mesh.faces)
     fn = np.asarray(mesh.face_normals)
     V = np.asarray(part.vertices)
+    # Planar patches across the axis at one height with one side are one face (a mesh may cut a
+    # flat annulus into pieces): merged before their extent is read.
+    from dataclasses import replace as _replace
+
+    merged, planes = [], {}
+    for p in keep:
+        if p.kind != "plane":
+            merged.append(p)
+            continue
+        h = float((p.point - o) @ a)
+        planes.setdefault(int(np.round(h / tol)), []).append(p)  # flipped pieces (folds) join their face
+    for group in planes.values():
+        main = max(group, key=lambda q: q.area)  # the face's side: its largest piece's
+        merged.append(_replace(main, triangles=np.concatenate([q.triangles for q in group]),
+                               area=float(sum(q.area for q in group))))
+    keep = merged
     segments, normals, kinds, owner_tris = [], [], [], []
     for p in keep:
         tris = p.triangles
@@ -174,26 +190,10 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         n_z = float(np.mean(fn[tris] @ a))
         if p.kind == "plane":
             z0 = float(np.mean(z))
-            edges = _boundary_edges(faces[tris])
-            loops = _loops(edges)
-            inner = 0.0
-            outer = np.inf
-            for loop in loops:
-                pts = V[np.unique(loop)]
-                r_l, _ = _meridian(pts, o, a)
-                seg_r = _edge_axis_distance(V[loop[:, 0]], V[loop[:, 1]], o, a)
-                # A circle about the axis: its vertices (on the exact circle) at one radius, and
-                # enough of them to be a tessellated round (a square's four corners are not).
-                if len(pts) >= 12 and np.ptp(r_l) <= tol:
-                    radius = float(r_l.max())
-                    if len(loops) > 1 and radius < float(rho.max()) - tol:
-                        inner = max(inner, radius)
-                    else:
-                        outer = min(outer, radius)
-                else:
-                    outer = min(outer, float(seg_r.min()))
-            if not np.isfinite(outer) or outer <= inner:
+            span = _plane_span(V, faces[tris], o, a, tol)
+            if span is None:
                 continue
+            inner, outer = span
             ends = np.array([[inner, z0], [outer, z0]])
             nrm = np.array([0.0, 1.0 if n_z > 0 else -1.0])
         else:
@@ -271,6 +271,58 @@ def facet_filter(pi: Profile, pc: Profile, fi, fc):
         return not (pi.vertex_mask[ea].all() or pc.vertex_mask[eb].all())
 
     return keep
+
+
+def _plane_span(V, tri_faces, o, a, tol, samples: int = 720):
+    """``(inner, outer)`` radii of a planar face across the axis: inner 0 for a disc the axis
+    pierces, else the smallest radius of its vertices (a round hole's rim); outer the largest
+    circle about the axis that the face covers all round (bisection). None when the face does not
+    go round the axis (a piece of a face, or a face beside the axis). Coverage is tested at
+    ``samples`` azimuths, so that folds and cracks of a mesh's boundary do not matter."""
+    b1, b2 = _basis(a)
+    P = np.stack([(V - o) @ b1, (V - o) @ b2], axis=1)
+    T = P[tri_faces]  # (t, 3, 2)
+    e = [T[:, (i + 1) % 3] - T[:, i] for i in range(3)]
+
+    def covered(Q):
+        out = np.zeros(len(Q), dtype=bool)
+        for lo in range(0, len(Q), 256):
+            q = Q[lo:lo + 256, None, :]
+            d = [e[i][None, :, 0] * (q[..., 1] - T[None, :, i, 1]) - e[i][None, :, 1] * (q[..., 0] - T[None, :, i, 0])
+                 for i in range(3)]
+            inside = ((d[0] >= -1e-15) & (d[1] >= -1e-15) & (d[2] >= -1e-15)) | \
+                     ((d[0] <= 1e-15) & (d[1] <= 1e-15) & (d[2] <= 1e-15))
+            out[lo:lo + 256] = inside.any(axis=1)
+        return out
+
+    ang = 2 * np.pi * (np.arange(samples) + 0.5) / samples
+    ring = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    rho = np.linalg.norm(P[np.unique(tri_faces)], axis=1)
+    top = float(rho.max())
+    inner = 0.0 if covered(np.zeros((1, 2)))[0] else float(rho.min())
+    step = max(tol, 1e-3 * (top - inner))
+    if top - inner <= 2 * step or not covered(ring * (inner + step)).all():
+        return None
+    lo, hi = inner + step, top
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if covered(ring * mid).all():
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 0.1 * tol:
+            break
+    # An outer boundary that is a tessellated circle (its vertices at one radius, all round):
+    # its radius, not the polygon's inscribed one.
+    ids = np.unique(_boundary_edges(tri_faces))
+    r_b = np.linalg.norm(P[ids], axis=1)
+    rim = ids[r_b >= lo - tol]
+    if len(rim) >= 12:
+        r_rim = np.linalg.norm(P[rim], axis=1)
+        ang = np.sort(np.arctan2(P[rim, 1], P[rim, 0]))
+        if np.ptp(r_rim) <= tol and np.diff(np.r_[ang, ang[0] + 2 * np.pi]).max() < 0.5:
+            lo = float(r_rim.mean())
+    return inner, lo
 
 
 def _boundary_edges(tri_faces):
@@ -495,7 +547,10 @@ def revolution_contacts(pi: Profile, pc: Profile, critical_point, trajectory, pe
             # The exact gap's data: the circle's material point in its own part's frame, the
             # surface as its part's meridian line.
             prof, seg_id = surface
+            own, c_id = (pi, elements[0]) if moving_circle else (pc, elements[0])
             geo = {"elements": list(elements),
+                   "circle": {"origin": own.origin.tolist(), "axis": own.axis.tolist(),
+                              "rho": float(own.circles[c_id][0]), "z": float(own.circles[c_id][1])},
                    "point": (R.T @ (x - p) if moving_circle else x).tolist(), "origin": prof.origin.tolist(),
                    "axis": prof.axis.tolist(), "line": prof.segments[seg_id].tolist(),
                    "normal2": prof.normals[seg_id].tolist()}
@@ -543,6 +598,25 @@ def point_and_normal(kind: str, geo: dict, R, p):
     return point, -(R @ (n_rho * u + n_z * axis))
 
 
+def nearest_on_circle(kind: str, geo: dict, R, p, X) -> tuple:
+    """For points ``X`` (m, 3, container frame), the nearest points of the contact's circle and the
+    contact normals there (container into insertor), the insertor at ``(R, p)``: where a rim
+    contact is, wherever round its circle it has moved. Returns ``(points (m, 3), normals (m, 3))``."""
+    c = geo["circle"]
+    o, a = np.asarray(c["origin"], dtype=float), np.asarray(c["axis"], dtype=float)
+    if kind == "circle-surface":  # the insertor's circle
+        o, a = R @ o + p, R @ a
+    centre = o + c["z"] * a
+    v = np.atleast_2d(X) - centre
+    v = v - np.outer(v @ a, a)
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    v = np.where(norm > 0, v / np.maximum(norm, 1e-300), np.asarray(geo["circle"].get("u", [1.0, 0.0, 0.0])))
+    pts = centre + c["rho"] * v
+    normals = np.array([point_and_normal(kind, {**geo, "point": (R.T @ (x - p) if kind == "circle-surface" else x)
+                                                .tolist()}, R, p)[1] for x in pts])
+    return pts, normals
+
+
 def exact_revolution_gaps(contacts, pose, dq) -> np.ndarray:
     """Exact gaps of sampled contacts at perturbations ``dq`` (m, 6): shape (len(contacts), m)."""
     from scipy.spatial.transform import Rotation
@@ -586,7 +660,7 @@ def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(
 
 def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts, combinations, pi: Profile,
                                 pc: Profile, K: int, *, length: float, geometric_tolerance: float,
-                                window: float, chord: float = 0.0) -> dict:
+                                window: float, chord: float = 0.0, container_features=None) -> dict:
     """Each searched combination's witness checked on the exact surfaces (module docstring).
 
     Returns
@@ -605,7 +679,7 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
     out = {}
     from ..parts import extract_features
 
-    fc = extract_features(container)
+    fc = container_features if container_features is not None else extract_features(container)
     # The meshes may overlap by the sampling's chord error (the model's) plus their own deviation
     # from the surfaces (the mesher's), and the geometric tolerance.
     erosion = geo + chord + max(pi.deviation, pc.deviation)

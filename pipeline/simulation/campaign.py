@@ -337,6 +337,9 @@ class _PointContext:
     params: object
     schedule_options: object
     slip_angle: float = float(np.radians(10.0))
+    start_overlap: float = 0.0
+    """Metres: how far a witness exact on surfaces of revolution may overlap the meshes (the
+    samples' chord error, the tessellation's deviation and the geometric tolerance)."""
 
 
 def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign: CampaignOptions) -> _PointContext:
@@ -356,7 +359,16 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
                          _insertion(point, sim.reference), command, tuple(covers), params,
                          ScheduleOptions(forces=params, reference=tuple(sim.reference.tolist()),
                                          torque_scale=options["torque_scale"]),
-                         float(options.get("slip_angle") or np.radians(10.0)))
+                         float(options.get("slip_angle") or np.radians(10.0)), _start_overlap(point))
+
+
+def _start_overlap(point: dict) -> float:
+    stats = point.get("contact_stats") or {}
+    rev = stats.get("revolution")
+    if not rev:
+        return 0.0
+    return float(rev.get("chord_error", 0.0)) + float(rev.get("deviation", 0.0)) + \
+        float(stats.get("geometric_tolerance", 0.0))
 
 
 def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, campaign: CampaignOptions,
@@ -425,7 +437,11 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             entry["observed"] = {"outcome": "not meaningful",
                                  "note": f"the witness was not realised (largest gap {residual:.3g} m after Newton steps)"}
         else:
-            obs = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, slidings=slidings)
+            smooth = any(c.geometry is not None for c in claimed)
+            overlap = ctx.start_overlap if smooth else 0.0
+            tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * overlap) if smooth else None
+            obs = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, slidings=slidings,
+                            realise_tol=tol, separate=overlap)
             cl = classify(obs, f_max=ctx.f_max, progress_threshold=threshold, rotation_limit=ctx.rotation_limit,
                           duration=sim.options.duration)
             entry["observed"] = _observed(obs, cl)

@@ -287,9 +287,24 @@ def convex_pieces(part: Part, features: Features, thickness: float) -> list:
     out = []
     order = np.argsort(features.triangle_face, kind="stable")
     splits = np.flatnonzero(np.diff(features.triangle_face[order])) + 1
-    for tris in np.split(order, splits):
+    groups = np.split(order, splits)
+    # Which side of each face the material is on, by a point half a slab behind it (a mesh's
+    # flipped or folded triangles have normals that say otherwise): a slab goes into the material
+    # or, where neither side is (a fold of zero thickness), nowhere.
+    mesh = part.trimesh()
+    first = np.array([g[0] for g in groups], dtype=int)
+    faces_of = features.triangle_face[first]
+    centres = part.vertices[part.faces[first]].mean(axis=1)
+    normals = features.face_normals[faces_of]
+    behind = np.asarray(mesh.contains(centres - 0.5 * thickness * normals), dtype=bool)
+    ahead = np.asarray(mesh.contains(centres + 0.5 * thickness * normals), dtype=bool)
+    for tris, back, front in zip(groups, behind, ahead):
         face = int(features.triangle_face[tris[0]])
         n = features.face_normals[face]
+        if not back and front:
+            n = -n  # a flipped face: its material is in front of it
+        elif not back:
+            continue  # no material on either side: a fold, no slab
         u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         u /= np.linalg.norm(u)
         v = np.cross(n, u)

@@ -232,7 +232,8 @@ _NONE = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
 
 
 def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
-              realise_tol: float | None = None, speed_per_newton: float | None = None, slidings=None) -> Observation:
+              realise_tol: float | None = None, speed_per_newton: float | None = None, slidings=None,
+              separate: float = 0.0) -> Observation:
     """Simulate the insertor starting at rest at ``pose`` under a constant ``wrench``.
 
     Parameters
@@ -251,6 +252,11 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     realise_tol : float, optional
         Metres: largest claimed gap, and deepest other penetration, accepted at the start (default
         ``options.start_tolerance``, or twice the model's surface error when that is larger).
+    separate : float
+        Metres: a start that overlaps the container's mesh by up to this much (a pose exact on
+        the smooth surfaces of revolution, :mod:`pipeline.contacts.revolution`, against their
+        chordal meshes) is first moved out along the overlapping contacts' normals (up to three
+        steps); 0: the pose as given.
     speed_per_newton : float, optional
         The trial's admittance (:meth:`SimulationOptions.trial_admittance`); default the options'.
     slidings : sequence of (3,) or None, optional
@@ -286,6 +292,15 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     is_insertor = np.zeros(model.ngeom, dtype=bool)
     is_insertor[sim.insertor_geoms] = True
     _place(sim, data, R0, p0)
+    if separate > 0:
+        for _ in range(3):
+            _, nrm0, _, dist0 = _contacts(is_insertor, data)
+            if not dist0.size or dist0.min() >= 0 or -dist0.min() > separate:
+                break
+            k = int(np.argmin(dist0))
+            p0 = p0 + nrm0[k] * (-dist0[k]) * 1.05
+            _place(sim, data, R0, p0)
+        pose = Pose(R0, p0)
     note = ""
     gaps = [abs(exact_gap(k, pose, fi, fc)) for k in claimed]
     if gaps and max(gaps) > tol:
@@ -333,6 +348,15 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
                 radius = _radii(cp, size)
             dd = np.linalg.norm(pos[:, None] - cp[None], axis=2)
             align = nrm @ cn.T
+            # A rim's contact is wherever round its circle it has moved (one pair of smooth
+            # elements, pipeline.contacts.revolution): matched to the circle's nearest point.
+            for j, k in enumerate(claimed):
+                if k.geometry is not None and pos.shape[0]:
+                    from ..contacts.revolution import nearest_on_circle
+
+                    near, nn = nearest_on_circle(k.kind, k.geometry, R, t, pos)
+                    dd[:, j] = np.linalg.norm(pos - near, axis=1)
+                    align[:, j] = np.einsum("ij,ij->i", nrm, nn)
             score = np.where((dd <= radius[None]) & (align >= _COS45), dd - 1e-3 * radius[None] * align, np.inf)
             best = np.argmin(score, axis=1)
             owner = np.where(np.isfinite(score[np.arange(pos.shape[0]), best]), best, -1)
