@@ -4,7 +4,7 @@ For the generated chamfered round peg and blind hole (meshes/make_round_peg.py) 
 288 sides, its STEP solids, and the Factory round pair: critical points, states of smooth
 elements, combinations (sampled directions), the contact states' time (serial, all critical
 points), ``pipeline run``'s wall time, and the command at each point; then the facet model
-(``contacts.revolution: false``) for comparison, with a time limit per point.
+(``contacts.revolution: false``) for comparison: its enumeration alone, with a time limit per point.
 
 Run from the repository root: ``python benchmarks/revolution.py [--facets-limit 20]``.
 """
@@ -39,6 +39,9 @@ def generated(folder: Path, sides: int, revolution: bool = True, limit=None) -> 
 
 
 def measure(path: Path, horizon: float, revolution: bool = True, limit=None):
+    """Counts and times of one configuration; the facet model (``revolution`` False) by its
+    enumeration alone (``verify=False``: its witnesses' exact checks and refinement take longer
+    than the enumeration) and without ``pipeline run``."""
     from pipeline.config import contact_horizon
 
     with warnings.catch_warnings():
@@ -48,12 +51,14 @@ def measure(path: Path, horizon: float, revolution: bool = True, limit=None):
         t = time.perf_counter()
         states = contact_states_along(s.ins, s.con, s.traj, s.cps, s.pert, clearance=s.cfg.contacts.clearance,
                                       insertor_features=s.fi, container_features=s.fc, revolution=revolution,
-                                      horizon=h, time_limit=limit)
+                                      horizon=h, time_limit=limit, verify=revolution)
         contacts = time.perf_counter() - t
     smooth = sum(len(revolution_states(st.candidates, st.combinations, st.stats["revolution"]["sectors"]))
                  for st in states if "revolution" in st.stats)
     combos = sum(len(st.combinations) for st in states)
     complete = all(st.stats["complete"] for st in states)
+    if not revolution:
+        return len(s.cps), 0, combos, complete, contacts, float("nan"), []
     with tempfile.TemporaryDirectory() as out:
         t = time.perf_counter()
         run = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(path), "-o", out, "-q"],

@@ -257,3 +257,26 @@ def test_simulation_options_refuse_nonsense():
         CampaignOptions(samples=-1)
     with pytest.raises(InputError, match="duration"):
         SimulationOptions(duration=1e-4)
+
+
+def test_slabs_go_into_the_material_even_under_flipped_faces():
+    """A mesh whose top face has a flipped triangle (as the Factory round hole's has): its slab
+    must go down into the block, not stand above the face (which made every start at the rim
+    "inside the container"). Independent check: every slab vertex inside or on the block."""
+    import trimesh
+
+    from pipeline.parts import Part
+    from pipeline.simulation.model import convex_pieces
+
+    b = trimesh.creation.box(bounds=[[0, 0, 0], [0.01, 0.01, 0.01]])
+    V, F = np.asarray(b.vertices), np.asarray(b.faces).copy()
+    top = np.flatnonzero(np.asarray(b.face_normals)[:, 2] > 0.9)[0]
+    F[top] = F[top][::-1]  # one top triangle flipped
+    part = Part("flipped", "", V, F)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        features = extract_features(part)
+    pieces = convex_pieces(part, features, 1e-4)
+    assert pieces
+    for pts, _ in pieces:
+        assert pts.min() >= -1e-12 and pts.max() <= 0.01 + 1e-12

@@ -691,7 +691,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
     perms = [s.permutation[:K] for s in group[1:]]
     # The time limit counts this process's CPU time of the search itself, from here: neither the
     # set-up nor other processes sharing the cores (so the answer does not depend on --workers).
-    start = time.process_time()
+    start = time.process_time()  # the time limit counts this process's CPU time
+    wall = time.perf_counter()
 
     def orbit(members):
         """The distinct images of a set, with the symmetry that maps ``members`` onto each."""
@@ -804,5 +805,5 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
              "lps": prob.lps, "batches": batches, "batched_dead": batched_dead, "reach": prob.reach,
              "complete": stopped is None, "stopped": stopped, "unexamined": unexamined,
              "resolution": prob.tol, "degenerate": degenerate, "degenerate_sets": degenerate_sets[:200],
-             "degenerate_unchecked": max(0, len(below) - DEGENERATE_CHECKS), "seconds": time.perf_counter() - start}
+             "degenerate_unchecked": max(0, len(below) - DEGENERATE_CHECKS), "seconds": time.perf_counter() - wall}
     return tuple(found), stats

@@ -281,16 +281,16 @@ def convex_pieces(part: Part, features: Features, thickness: float) -> list:
     """
     from ..contacts import offset_faces
 
+    from dataclasses import replace
+
     F = features.face_normals.shape[0]
-    eroded, _ = offset_faces(part, features, np.full(F, float(thickness)))
-    inner = eroded.vertices
-    out = []
     order = np.argsort(features.triangle_face, kind="stable")
     splits = np.flatnonzero(np.diff(features.triangle_face[order])) + 1
     groups = np.split(order, splits)
     # Which side of each face the material is on, by a point half a slab behind it (a mesh's
     # flipped or folded triangles have normals that say otherwise): a slab goes into the material
-    # or, where neither side is (a fold of zero thickness), nowhere.
+    # or, where neither side is (a fold of zero thickness), nowhere. The erosion that shapes the
+    # slabs' inner sides uses the corrected normals too.
     mesh = part.trimesh()
     first = np.array([g[0] for g in groups], dtype=int)
     faces_of = features.triangle_face[first]
@@ -298,13 +298,20 @@ def convex_pieces(part: Part, features: Features, thickness: float) -> list:
     normals = features.face_normals[faces_of]
     behind = np.asarray(mesh.contains(centres - 0.5 * thickness * normals), dtype=bool)
     ahead = np.asarray(mesh.contains(centres + 0.5 * thickness * normals), dtype=bool)
-    for tris, back, front in zip(groups, behind, ahead):
+    sign = np.ones(F)
+    sign[faces_of[~behind & ahead]] = -1.0
+    skip = set(faces_of[~behind & ~ahead].tolist())
+    if (sign < 0).any():
+        features = replace(features, face_normals=features.face_normals * sign[:, None],
+                           face_offsets=features.face_offsets * sign)
+    eroded, _ = offset_faces(part, features, np.full(F, float(thickness)))
+    inner = eroded.vertices
+    out = []
+    for tris in groups:
         face = int(features.triangle_face[tris[0]])
-        n = features.face_normals[face]
-        if not back and front:
-            n = -n  # a flipped face: its material is in front of it
-        elif not back:
+        if face in skip:
             continue  # no material on either side: a fold, no slab
+        n = features.face_normals[face]
         u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         u /= np.linalg.norm(u)
         v = np.cross(n, u)

@@ -231,6 +231,41 @@ def _contacts(is_insertor: np.ndarray, data):
 _NONE = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
 
 
+def _settle(sim: SimulationModel, data, is_insertor, claimed, R, p, distance: float):
+    """Bring the insertor onto its claimed contacts on the meshes: a start exact on the smooth
+    surfaces of revolution can be up to the tessellation's deviation off the chordal meshes, more
+    than a trial moves. A unit force towards the claimed contacts (minus their normals' sum) drives
+    it, fast, until the contacts carry half of it or it has gone ``distance`` metres twice; the
+    pose reached is returned (at rest). Returns ``(R, p)``."""
+    import mujoco
+
+    from .model import set_admittance
+
+    if not claimed:
+        return R, p
+    _, cn = _claimed_geometry(sim, claimed, R, p)
+    push = -cn.sum(axis=0)
+    if np.linalg.norm(push) == 0:
+        return R, p
+    push /= np.linalg.norm(push)
+    speed = 1e-3  # m/s per N while settling
+    set_admittance(sim, speed)
+    model, body = sim.model, sim.body
+    steps = int(np.ceil(2 * distance / (speed * sim.options.timestep))) + 10
+    for _ in range(0, steps, 5):
+        data.xfrc_applied[body, :3] = push
+        data.xfrc_applied[body, 3:] = 0.0
+        mujoco.mj_step(model, data, nstep=5)
+        _, nrm, frc, _ = _contacts(is_insertor, data)
+        if frc.size and float(np.maximum(-(nrm @ push), 0.0) @ frc) >= 0.5:
+            break
+    data.xfrc_applied[body] = 0.0
+    R1 = data.xmat[body].reshape(3, 3).copy()
+    p1 = data.xpos[body] - R1 @ sim.reference
+    _place(sim, data, R1, p1)
+    return R1, p1
+
+
 def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
               realise_tol: float | None = None, speed_per_newton: float | None = None, slidings=None,
               separate: float = 0.0) -> Observation:
@@ -301,6 +336,9 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             p0 = p0 + nrm0[k] * (-dist0[k]) * 1.05
             _place(sim, data, R0, p0)
         pose = Pose(R0, p0)
+        R0, p0 = _settle(sim, data, is_insertor, claimed, R0, p0, separate)
+        pose = Pose(R0, p0)
+        set_admittance(sim, speed_per_newton or opts.speed_per_newton)
     note = ""
     gaps = [abs(exact_gap(k, pose, fi, fc)) for k in claimed]
     if gaps and max(gaps) > tol:
