@@ -130,3 +130,63 @@ def test_tessellation_independence(configs):
             assert states_n == states_0, n
             # The critical points are the facets' events: they move by the sagitta along the path.
             assert abs(s_n - s_0) * s.traj.length < 2 * 4.05e-3 * (1 - np.cos(np.pi / 36)) + 1e-9
+
+
+@pytest.mark.parametrize("mu, depth", [(0.25, 5e-3), (0.5, 2e-3)])
+def test_whitney_round_peg_two_point_section_is_the_planar_region(configs, mu, depth):
+    """Whitney's round peg in two-point contact: the peg's rim on the wall at one side, the hole's
+    rim on the peg's side at the other, ``depth`` apart along the axis. The wrench region of the two
+    sampled contacts (jamming rows only), cut by the plane of tilt (Fy = Mx = Mz = 0), is the planar
+    two-point region of pipeline.paper for the same (mu, L, r): Whitney's closed form."""
+    from dataclasses import replace
+
+    from pipeline.criticalpoints import CriticalPoint
+    from pipeline.forceconstraints import ForceParameters, combination_force_constraints
+    from pipeline.paper import whitney_halfspace
+    from pipeline.polyhedron import Polyhedron
+    from pipeline.projection import project
+    from pipeline.statics import quasi_statics_matrix
+    from pipeline.testing import assert_same_region
+    from pipeline.contacts.revolution import revolution_contacts
+
+    s = configured_pair(configs[72])
+    pi, pc = coaxial_profiles(s.ins, s.wide, s.traj)
+    goal = s.traj.pose(1.0)  # seated
+    # Lift the peg so that its rim (the chamfer's upper edge, 4 mm) is `depth` below the hole's
+    # chamfer edge (4.05 mm), both as heights along the container's axis.
+    hole_edge = pc.circles[np.argmin(pc.circles[:, 0])]
+    junction = [c for c in pi.circles if abs(c[0] - 4e-3) < 1e-9 and c[1] < pi.circles[:, 1].max() - 1e-3][0]
+    x = goal.rotation @ (pi.origin + junction[1] * pi.axis) + goal.translation
+    lift = (hole_edge[1] - depth) - float((x - pc.origin) @ pc.axis)
+    pose = replace(goal, translation=goal.translation + lift * pc.axis)
+    cp = CriticalPoint(1.0, (1.0, 1.0), pose, "", (), (), (), 0.0)
+    cands, guards, K = revolution_contacts(pi, pc, cp, s.traj, s.pert, horizon=1e-4, reach=1e-3, geometric=1e-9)
+    rim = [c for c in cands + guards if c.kind == "circle-surface" and pc.kinds[c.pair.container] == "cylinder"
+           and c.normal_insertor[0] < -0.999 and abs(c.point_insertor[0] - 4e-3) < 1e-9]
+    side = [c for c in cands + guards if c.kind == "surface-circle" and pi.kinds[c.pair.insertor] == "cylinder"
+            and c.normal_insertor[0] > 0.999]
+    assert len(rim) == 1 and len(side) == 1
+    a, b = rim[0], side[0]
+    # The planar frame: x across, y = the insertion axis (up), origin midway between the contacts
+    # across (the peg's rim at 4 mm, the hole's at 4.05 mm) at the wall contact's height.
+    ref = a.point_insertor
+    L = float(b.point_insertor[2] - ref[2])
+    r = 0.5 * float(a.point_insertor[0] - b.point_insertor[0])
+    assert L == pytest.approx(depth, abs=1e-9) and r == pytest.approx(4.025e-3, abs=1e-9)
+    centre = ref - np.array([r, 0.0, 0.0])
+    params = ForceParameters(mu, f_min=None, f_max=None, lateral_mu=None)
+    P = combination_force_constraints([b.normal_insertor, a.normal_insertor],
+                                      [b.sliding_direction, a.sliding_direction], params)
+    A = quasi_statics_matrix([b.point_insertor, a.point_insertor], reference=centre)
+    region = project(P, A, method="dd").region
+    # The section Fy = Mx = Mz = 0, in (Fx, Fz, My); the planar moment about the out-of-plane axis
+    # of (x, y = z) is -My.
+    keep = [0, 2, 4]
+    flip = np.array([1.0, 1.0, -1.0])
+    N, d = region.normals[:, keep] * flip, region.offsets
+    live = np.linalg.norm(N, axis=1) > 1e-12
+    assert (d[~live] >= -1e-12).all()  # rows of Fy, Mx, Mz only hold on the section
+    E = region.eq_normals[:, keep] * flip if region.eq_normals.size else np.zeros((0, 3))
+    assert np.allclose(E, 0.0) or E.shape[0] == 0
+    section = Polyhedron(N[live], d[live])
+    assert_same_region(section, whitney_halfspace(mu, L, r))

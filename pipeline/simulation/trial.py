@@ -248,17 +248,21 @@ def _settle(sim: SimulationModel, data, is_insertor, claimed, R, p, distance: fl
     if np.linalg.norm(push) == 0:
         return R, p
     push /= np.linalg.norm(push)
-    speed = 1e-3  # m/s per N while settling
+    # Slowly (a tenth of a micrometre per timestep at most), so that the soft contacts' force
+    # keeps up and the settling does not overshoot into them; then four of their time constants
+    # at the same push, so that the start is their equilibrium, not a compressed spring.
+    speed = 1e-4  # m/s per N while settling
     set_admittance(sim, speed)
     model, body = sim.model, sim.body
     steps = int(np.ceil(2 * distance / (speed * sim.options.timestep))) + 10
+    data.xfrc_applied[body, :3] = push
+    data.xfrc_applied[body, 3:] = 0.0
     for _ in range(0, steps, 5):
-        data.xfrc_applied[body, :3] = push
-        data.xfrc_applied[body, 3:] = 0.0
         mujoco.mj_step(model, data, nstep=5)
         _, nrm, frc, _ = _contacts(is_insertor, data)
         if frc.size and float(np.maximum(-(nrm @ push), 0.0) @ frc) >= 0.5:
             break
+    mujoco.mj_step(model, data, nstep=4 * int(sim.options.contact_timeconst))
     data.xfrc_applied[body] = 0.0
     R1 = data.xmat[body].reshape(3, 3).copy()
     p1 = data.xpos[body] - R1 @ sim.reference
