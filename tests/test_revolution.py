@@ -190,3 +190,28 @@ def test_whitney_round_peg_two_point_section_is_the_planar_region(configs, mu, d
     assert np.allclose(E, 0.0) or E.shape[0] == 0
     section = Polyhedron(N[live], d[live])
     assert_same_region(section, whitney_halfspace(mu, L, r))
+
+
+def test_commands_and_regions_converge_with_the_side_count(configs):
+    """At the generated pair's second critical point (the rim entering the bore): the same command
+    wrench at 36 to 288 sides, and the merged command region's support values in the twelve axis
+    directions (newtons, newton metres) within three times the 36-, 72- and 144-gon's relative
+    sagitta, 1 - cos(pi / N), of the 288-gon's (measured: 2.3, 2.2 and 1.8 times)."""
+    from pipeline.schedule import schedule_point
+
+    dirs = np.vstack([np.eye(6), -np.eye(6)])
+    out = {}
+    for n in (36, 72, 144, 288):
+        s, prof, states = _states(configs[n])
+        sp = schedule_point(states[1], "", s.cfg.schedule.for_insertor(s.ins))
+        assert sp.command_wrench is not None
+        out[n] = (np.asarray(sp.command_wrench), np.array([sp.merge["region"].support(d) for d in dirs]))
+    ref_w, ref_s = out[288]
+    gaps = []
+    for n in (36, 72, 144):
+        w, sup = out[n]
+        assert np.allclose(w, ref_w, atol=1e-9)
+        gap = float(np.abs(sup - ref_s).max())
+        assert gap <= 3 * (1 - np.cos(np.pi / n)), (n, gap)
+        gaps.append(gap)
+    assert gaps[0] > gaps[1] > gaps[2]
