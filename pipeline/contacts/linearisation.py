@@ -153,6 +153,19 @@ def _reach(x, p, perturbation: Perturbation) -> float:
     return float(np.linalg.norm(big[:3]) + np.linalg.norm(big[3:]) * np.linalg.norm(x - p))
 
 
+def sliding_direction(twist, pose, x, n):
+    """The unit direction of the nominal motion of the insertor point ``x`` in the tangent plane of
+    normal ``n`` (both container frame), in the insertor frame; None when the motion is along the
+    normal (or zero). ``twist``: the trajectory's ``[v, w]`` (container frame, of the insertor frame
+    origin)."""
+    vel = twist[:3] + _cross(twist[3:], x - pose.translation)
+    tangential = vel - np.dot(vel, n) * n
+    norm = np.linalg.norm(tangential)
+    if norm <= 1e-9 * max(np.linalg.norm(vel), 1e-300):
+        return None
+    return pose.rotation.T @ (tangential / norm)
+
+
 def box_reach(insertor: Part, pose, perturbation: Perturbation) -> float:
     """Metres: the largest displacement of any insertor vertex (at ``pose``) over the box, a bound
     on any gap's change; :func:`_reach` of the farthest vertex."""
@@ -223,12 +236,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
         return np.array(out, dtype=int)
 
     def sliding(x, n):
-        vel = twist[:3] + _cross(twist[3:], x - p)
-        tangential = vel - np.dot(vel, n) * n
-        norm = np.linalg.norm(tangential)
-        if norm <= 1e-9 * max(np.linalg.norm(vel), 1e-300):
-            return None
-        return R.T @ (tangential / norm)
+        return sliding_direction(twist, pose, x, n)
 
     def make(pair, x, n, g0, pieces, app):
         contacts.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, sliding(x, n), float(g0),

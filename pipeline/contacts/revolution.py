@@ -476,13 +476,10 @@ def revolution_contacts(pi: Profile, pc: Profile, critical_point, trajectory, pe
     twist = trajectory.twist(critical_point.s)
     candidates, guards = [], []
 
+    from .linearisation import sliding_direction
+
     def sliding(x, n):
-        vel = twist[:3] + _cross(twist[3:], x - p)
-        tangential = vel - np.dot(vel, n) * n
-        norm = np.linalg.norm(tangential)
-        if norm <= 1e-9 * max(np.linalg.norm(vel), 1e-300):
-            return None
-        return R.T @ (tangential / norm)
+        return sliding_direction(twist, pose, x, n)
 
     def family(kind, circle, neighbours, seg, nrm2, moving_circle, ids, surface, elements):
         """The K samples of one circle against one segment (meridian data in the container's
