@@ -248,9 +248,10 @@ def _settle(sim: SimulationModel, data, is_insertor, claimed, R, p, distance: fl
     if np.linalg.norm(push) == 0:
         return R, p
     push /= np.linalg.norm(push)
-    # Slowly (a tenth of a micrometre per timestep at most), so that the soft contacts' force
-    # keeps up and the settling does not overshoot into them; then four of their time constants
-    # at the same push, so that the start is their equilibrium, not a compressed spring.
+    # Slowly (a hundredth of a micrometre per timestep), so that the soft contacts' force keeps
+    # up and the settling does not overshoot into them; then the penetration the settling pressed
+    # is taken back geometrically (a trial's admittance is a hundred times stiffer: 0.1 um of it
+    # would start the trial against a 100 N spring).
     speed = 1e-4  # m/s per N while settling
     set_admittance(sim, speed)
     model, body = sim.model, sim.body
@@ -262,11 +263,17 @@ def _settle(sim: SimulationModel, data, is_insertor, claimed, R, p, distance: fl
         _, nrm, frc, _ = _contacts(is_insertor, data)
         if frc.size and float(np.maximum(-(nrm @ push), 0.0) @ frc) >= 0.5:
             break
-    mujoco.mj_step(model, data, nstep=4 * int(sim.options.contact_timeconst))
     data.xfrc_applied[body] = 0.0
     R1 = data.xmat[body].reshape(3, 3).copy()
     p1 = data.xpos[body] - R1 @ sim.reference
     _place(sim, data, R1, p1)
+    for _ in range(3):
+        _, nrm, _, dist = _contacts(is_insertor, data)
+        if not dist.size or dist.min() >= 0:
+            break
+        k = int(np.argmin(dist))
+        p1 = p1 + nrm[k] * (-dist[k])
+        _place(sim, data, R1, p1)
     return R1, p1
 
 
