@@ -398,6 +398,15 @@ def _cmd_contacts(args) -> int:
             print(f"    INCOMPLETE: {missing}")
         for kind, n in s.get("by_type", {}).items():
             print(f"    {n:5d} x {kind}")
+        rev = s.get("revolution")
+        if rev:
+            print(f"    {len(rev['states'])} states of smooth elements (rims against surfaces of revolution, "
+                  f"{rev['sectors']} sampled directions; chord error {rev['chord_error'] * 1e6:.3g} um):")
+            for g in rev["states"]:
+                pairs = " + ".join(f"{k} (circle {c}, surface {sg})" for k, c, sg in g["pairs"])
+                spans = ", ".join(f"{len(d)} of {rev['sectors']} ({min(d):g} to {max(d):g} deg)"
+                                  for d in g["directions_deg"] if d)
+                print(f"      {pairs}: {len(g['combinations'])} combinations, directions {spans}")
     return 0
 
 

@@ -215,3 +215,17 @@ def test_commands_and_regions_converge_with_the_side_count(configs):
         assert gap <= 3 * (1 - np.cos(np.pi / n)), (n, gap)
         gaps.append(gap)
     assert gaps[0] > gaps[1] > gaps[2]
+
+
+def test_cli_contacts_lists_the_states_of_smooth_elements(configs):
+    import subprocess
+    import sys
+
+    s, prof, states = _states(configs[72])
+    out = subprocess.run([sys.executable, "-m", "pipeline.cli", "contacts", configs[72]], capture_output=True,
+                         text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    counts = [int(line.split()[0]) for line in out.stdout.splitlines() if "states of smooth elements" in line]
+    assert counts == [len(revolution_states(st.candidates, st.combinations, st.stats["revolution"]["sectors"]))
+                      for st in states]
+    assert "32 sampled directions" in out.stdout and "circle-surface (circle" in out.stdout
