@@ -713,9 +713,12 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
             out[combo.contacts] = (None, None, f"as a finite pose the insertor's mesh is more than {erosion:.3g} m "
                                                f"inside the container's elsewhere")
             continue
-        out[combo.contacts] = (dq, margin, None if margin > geo else
+        # Another pair of elements nearer than the samples' chord error (plus the geometric
+        # tolerance) is not told apart from this state by the model: not a distinct state.
+        out[combo.contacts] = (dq, margin, None if margin > geo + chord else
                                f"as a finite pose another rim and surface are {margin:.3g} m apart, within the "
-                               f"geometric tolerance")
+                               f"model's resolution ({geo + chord:.3g} m: the samples' chord error and the "
+                               f"geometric tolerance)")
     return out
 
 
