@@ -267,14 +267,21 @@ def _settle(sim: SimulationModel, data, is_insertor, claimed, R, p, distance: fl
     R1 = data.xmat[body].reshape(3, 3).copy()
     p1 = data.xpos[body] - R1 @ sim.reference
     _place(sim, data, R1, p1)
+    return R1, _push_out(sim, data, is_insertor, R1, p1)
+
+
+def _push_out(sim: SimulationModel, data, is_insertor, R, p, limit: float = np.inf, factor: float = 1.0):
+    """Move the insertor at ``(R, p)`` out of the container along its deepest contact's normal, by
+    ``factor`` times the depth, up to three times, while the depth is at most ``limit`` metres.
+    Returns the new ``p`` (the insertor placed there)."""
     for _ in range(3):
         _, nrm, _, dist = _contacts(is_insertor, data)
-        if not dist.size or dist.min() >= 0:
+        if not dist.size or dist.min() >= 0 or -dist.min() > limit:
             break
         k = int(np.argmin(dist))
-        p1 = p1 + nrm[k] * (-dist[k])
-        _place(sim, data, R1, p1)
-    return R1, p1
+        p = p + nrm[k] * (-dist[k]) * factor
+        _place(sim, data, R, p)
+    return p
 
 
 def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
@@ -339,14 +346,7 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     is_insertor[sim.insertor_geoms] = True
     _place(sim, data, R0, p0)
     if separate > 0:
-        for _ in range(3):
-            _, nrm0, _, dist0 = _contacts(is_insertor, data)
-            if not dist0.size or dist0.min() >= 0 or -dist0.min() > separate:
-                break
-            k = int(np.argmin(dist0))
-            p0 = p0 + nrm0[k] * (-dist0[k]) * 1.05
-            _place(sim, data, R0, p0)
-        pose = Pose(R0, p0)
+        p0 = _push_out(sim, data, is_insertor, R0, p0, limit=separate, factor=1.05)
         R0, p0 = _settle(sim, data, is_insertor, claimed, R0, p0, separate)
         pose = Pose(R0, p0)
         set_admittance(sim, speed_per_newton or opts.speed_per_newton)
