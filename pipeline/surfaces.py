@@ -22,9 +22,8 @@ the surface; the first accepted of plane, cylinder, cone is the patch's type, el
 tessellated round: the default, 20 degrees, keeps prisms of up to 17 sides (a hexagon's 60
 degrees, a 12-gon's 30) and reads tessellations of 18 sides or more as round.
 
-Not yet done (issue 16): contacts between these surfaces (circles and smooth faces as
-features of the contact states), STEP input, tessellation-independent schedules. The patches
-are reported by ``pipeline inspect``.
+The patches are reported by ``pipeline inspect``; those that are surfaces of revolution about
+the insertion axis become the contact states' smooth elements (:mod:`pipeline.contacts.revolution`).
 """
 
 from __future__ import annotations

@@ -34,10 +34,13 @@ Circle-circle pairs (normal undefined) and segment-segment pairs (line and surfa
 represented by their circles' contacts, as parallel edges are by their ends'.
 
 Facet features on the profile's patches take no part; the parts' other features keep the facet
-model. Witnesses are checked on the exact surfaces (:func:`verify_revolution_witnesses`): the
-claimed contacts closed by Newton steps on the exact gaps of the circle points, no other sample
-of any pair (at four times the azimuths) inside a surface, and the tessellated parts apart by FCL
-beyond the tessellation's own deviation from the surfaces.
+model. The samples' chord error (:func:`chord_error`) is part of the model's resolution.
+Witnesses are checked on the exact surfaces (:func:`verify_revolution_witnesses`): the claimed
+contacts closed by Newton steps on the exact gaps of the circle points, no rim passing through
+a surface by more than the chord error (at four times the sampled azimuths), every other pair
+of elements farther than the chord error plus the geometric tolerance (else the two states are
+not told apart), and the tessellated parts overlapping by FCL no more than the chord error,
+the tessellation's own deviation from the surfaces and the geometric tolerance.
 """
 
 from __future__ import annotations
