@@ -26,6 +26,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/parts.py
 	$(BIN)/python benchmarks/criticalpoints.py
 	$(BIN)/python benchmarks/contacts.py
+	$(BIN)/python benchmarks/revolution.py
 	$(BIN)/python benchmarks/schedule.py
 	$(BIN)/python benchmarks/simulate.py
 	$(BIN)/python benchmarks/report.py
