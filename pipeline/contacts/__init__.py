@@ -150,6 +150,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     from .resolution import default_geometric_tolerance
 
     geometric = default_geometric_tolerance(container) if geometric_tolerance is None else float(geometric_tolerance)
+    reach = box_reach(insertor, critical_point.pose, perturbation)
     rev = None  # (insertor profile, container profile, samples, candidates, guards)
     keep = None
     point = critical_point
@@ -160,8 +161,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         if prof:
             h = horizon if horizon is not None else max((q.gap for q in critical_point.pairs), default=0.0)
             got = revolution_contacts(prof[0], prof[1], critical_point, trajectory, perturbation, horizon=h,
-                                      reach=box_reach(insertor, critical_point.pose, perturbation),
-                                      geometric=geometric)
+                                      reach=reach, geometric=geometric)
             if got is not None:
                 rev = (prof[0], prof[1], got[2], got[0], got[1])
                 keep = facet_filter(prof[0], prof[1], fi, fc)
@@ -196,7 +196,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         # The sampled directions' chord error belongs to the model's resolution too.
         from .revolution import chord_error
 
-        chord = chord_error(box_reach(insertor, critical_point.pose, perturbation), rev[2])
+        chord = chord_error(reach, rev[2])
         limit = error + chord + geometric
         rev = rev + (chord,)
     if clearance > 0 and geometric > clearance:
@@ -206,7 +206,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     combos, stats = enumerate_combinations(contacts, perturbation, max_size=max_size, tol=tol, backend=backend,
                                            guards=guards, maximise=maximise, time_limit=time_limit,
                                            symmetry=symmetry, resolution=geometric,
-                                           reach_bound=box_reach(insertor, critical_point.pose, perturbation))
+                                           reach_bound=reach)
     stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
     smooth_done = ()
     if verify and combos and rev is not None:
@@ -235,8 +235,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         # own poses, then checked once more (their orbit images follow their representative).
         refined = {}
         for c in combos:
-            if c.image is None and checked[c.contacts][1] is not None and \
-                    all(contacts[i].geometry is None for i in c.contacts):
+            if c.image is None and checked[c.contacts][1] is not None:
                 last = [None]
 
                 def passes(dq, t, c=c):
@@ -326,7 +325,6 @@ def _verify_revolution(insertor, container, critical_point, contacts, combos, re
             continue
         witness = dq if c.image is None else c.image[1].twist @ dq
         kept.append(replace(c, witness=witness, exact_margin=m))
-    stats["possible"] = len(kept)
     return tuple(kept)
 
 

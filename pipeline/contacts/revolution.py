@@ -334,33 +334,6 @@ def _boundary_edges(tri_faces):
     return u[count == 1]
 
 
-def _loops(edges):
-    """Connected components of boundary edges, each an (m, 2) array of its edges."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    if len(edges) == 0:
-        return []
-    n = int(edges.max()) + 1
-    g = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    _, label = connected_components(g, directed=False)
-    lab = label[edges[:, 0]]
-    return [edges[lab == k] for k in np.unique(lab)]
-
-
-def _edge_axis_distance(P, Q, o, a):
-    """Smallest distance from the axis to each segment PQ, projected across the axis (n,)."""
-    def flat(X):
-        d = X - o
-        return d - np.outer(d @ a, a)
-
-    p, q = flat(P), flat(Q)
-    t = q - p
-    L2 = np.maximum(np.einsum("ij,ij->i", t, t), 1e-300)
-    lam = np.clip(-np.einsum("ij,ij->i", p, t) / L2, 0.0, 1.0)
-    return np.linalg.norm(p + lam[:, None] * t, axis=1)
-
-
 def _deviation(V, faces, tris, o, a, segments, kinds, owner_tris) -> float:
     """How far the patches' facets (edge midpoints and centroids) leave their segments' surfaces."""
     worst = 0.0
@@ -610,7 +583,7 @@ def nearest_on_circle(kind: str, geo: dict, R, p, X) -> tuple:
     v = np.atleast_2d(X) - centre
     v = v - np.outer(v @ a, a)
     norm = np.linalg.norm(v, axis=1, keepdims=True)
-    v = np.where(norm > 0, v / np.maximum(norm, 1e-300), np.asarray(geo["circle"].get("u", [1.0, 0.0, 0.0])))
+    v = np.where(norm > 0, v / np.maximum(norm, 1e-300), np.array([1.0, 0.0, 0.0]))  # a point on the axis: any
     pts = centre + c["rho"] * v
     normals = np.array([point_and_normal(kind, {**geo, "point": (R.T @ (x - p) if kind == "circle-surface" else x)
                                                 .tolist()}, R, p)[1] for x in pts])
