@@ -1,7 +1,7 @@
 """Round pegs with contacts of smooth elements (pipeline.contacts.revolution), side by side.
 
 For the generated chamfered round peg and blind hole (meshes/make_round_peg.py) at 36, 72, 144 and
-288 sides, its STEP solids, and the Factory round pair: critical points, states of smooth
+288 sides, its STEP solids, the STEP peg with a filleted tip, and the Factory round pair: critical points, states of smooth
 elements, combinations (sampled directions), the contact states' time (serial, all critical
 points), ``pipeline run``'s wall time, and the command at each point; then the facet model
 (``contacts.revolution: false``) for comparison: its enumeration alone, with a time limit per point.
@@ -79,6 +79,7 @@ def main(argv=None) -> None:
         folder = Path(tmp)
         cases = [(f"generated, {n} sides", generated(folder, n)) for n in args.sides]
         cases += [("generated, STEP", ROOT / "configs" / "round_peg.yaml"),
+                  ("generated with a filleted tip, STEP", ROOT / "configs" / "round_peg_fillet.yaml"),
                   ("Factory round 8 mm", ROOT / "configs" / "factory_round.yaml")]
         for name, path in cases:
             rows.append((name, "smooth") + measure(path, 1e-4))

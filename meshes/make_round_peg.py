@@ -8,7 +8,9 @@ z = -DEPTH; the peg stands on its tip at z = 0 in its own frame, its axis z.
 
 - ``round_peg.step``, ``round_hole_block.step``: exact B-reps (cylinders, 45 degree cones, planes);
 - ``round_peg_<N>.stl``, ``round_hole_block_<N>.stl``: the same solids tessellated with N sides
-  around (vertices on the exact circles), for the tessellation-independence checks.
+  around (vertices on the exact circles), for the tessellation-independence checks;
+- ``round_peg_fillet.step``: the peg with a 0.5 mm fillet (a torus, tangent to the cylinder and
+  to the tip's face) in place of the chamfer, for the same hole.
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ PEG_LENGTH = 20.0
 HOLE_RADIUS = 4.05  # 50 um radial clearance
 DEPTH = 10.0
 CHAMFER = 0.5  # 45 degrees, on the peg's tip and on the hole's rim
+FILLET = 0.5  # the filleted peg's tip
 BLOCK = (20.0, 20.0, 15.0)
 
 
 def step_parts(folder: Path) -> None:
     """The exact solids, as STEP."""
-    from build123d import Align, Axis, Box, Cylinder, Pos, chamfer, export_step
+    from build123d import Align, Axis, Box, Cylinder, Pos, chamfer, export_step, fillet
 
     peg = Cylinder(PEG_RADIUS, PEG_LENGTH, align=(Align.CENTER, Align.CENTER, Align.MIN))
     peg = chamfer(peg.edges().group_by(Axis.Z)[0], CHAMFER)
@@ -39,6 +42,8 @@ def step_parts(folder: Path) -> None:
                                   else False)
     block = chamfer(rim, CHAMFER)
     export_step(peg, str(folder / "round_peg.step"))
+    rounded = Cylinder(PEG_RADIUS, PEG_LENGTH, align=(Align.CENTER, Align.CENTER, Align.MIN))
+    export_step(fillet(rounded.edges().group_by(Axis.Z)[0], FILLET), str(folder / "round_peg_fillet.step"))
     export_step(block, str(folder / "round_hole_block.step"))
 
 

@@ -59,6 +59,8 @@ class ExactSurface:
         torus: the major radius.
     half_angle : float or None
         Cone: radians between the axis and the surface.
+    minor_radius : float or None
+        Torus: metres, the tube's radius (a fillet's).
     """
 
     kind: str
@@ -67,12 +69,15 @@ class ExactSurface:
     point: np.ndarray | None
     radius: float | None
     half_angle: float | None
+    minor_radius: float | None = None
 
     def text(self) -> str:
         """E.g. ``cylinder r = 4 mm, axis [0, 0, 1], 201 mm^2``."""
         out = self.kind
         if self.radius is not None:
             out += f" r = {self.radius * 1e3:.6g} mm"
+        if self.minor_radius is not None:
+            out += f", tube r = {self.minor_radius * 1e3:.6g} mm"
         if self.half_angle is not None:
             out += f", half-angle {np.degrees(self.half_angle):.4g} deg"
         if self.axis is not None:
@@ -85,6 +90,7 @@ class ExactSurface:
                 "point_mm": None if self.point is None else (self.point * 1e3).tolist(),
                 "radius_mm": None if self.radius is None else self.radius * 1e3,
                 "half_angle_deg": None if self.half_angle is None else float(np.degrees(self.half_angle)),
+                "minor_radius_mm": None if self.minor_radius is None else self.minor_radius * 1e3,
                 "text": self.text()}
 
 
@@ -102,12 +108,15 @@ class StepSolid:
         One per B-rep face.
     deflection : float
         Metres: the linear deflection the tessellation was made with.
+    triangle_surface : ndarray of int, shape (t,)
+        Per triangle, the B-rep face (index into ``surfaces``) it tessellates.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     surfaces: tuple
     deflection: float
+    triangle_surface: np.ndarray | None = None
 
 
 def _require_build123d(path):
@@ -131,7 +140,7 @@ def _surface(face) -> ExactSurface:
     def vec(d):
         return np.array([d.X(), d.Y(), d.Z()], dtype=float)
 
-    axis = point = radius = angle = None
+    axis = point = radius = angle = minor = None
     if kind == GeomAbs_Plane:
         pos = adaptor.Plane().Position()
         axis = vec(pos.Direction())
@@ -151,9 +160,10 @@ def _surface(face) -> ExactSurface:
     elif kind == GeomAbs_Torus:
         t = adaptor.Torus()
         axis, point, radius, name = vec(t.Axis().Direction()), vec(t.Location()) * 1e-3, t.MajorRadius() * 1e-3, "torus"
+        minor = t.MinorRadius() * 1e-3
     else:
         name = str(kind).split(".")[-1].replace("GeomAbs_", "").lower().replace("surfaceof", "")
-    return ExactSurface(name, area, axis, point, radius, angle)
+    return ExactSurface(name, area, axis, point, radius, angle, minor)
 
 
 def read_step(path, deflection: float | None = None, *, angular: float = ANGULAR_DEFLECTION) -> StepSolid:
@@ -211,18 +221,25 @@ def read_step(path, deflection: float | None = None, *, angular: float = ANGULAR
         # An absolute deflection (build123d's own meshing makes it relative to each edge's
         # size, up to five times the deviation asked for); tessellate() then collects it.
         BRepMesh_IncrementalMesh(solid.wrapped, tol * 1e3, False, angular, True)
-        pts, tris = solid.tessellate(tol * 1e3, angular)
+        # Face by face (each keeps the mesh just made), so that every triangle knows its face.
+        pts, tris, owner = [], [], []
+        for k, face in enumerate(solid.faces()):
+            fp, ft = face.tessellate(tol * 1e3, angular)
+            tris.append(np.asarray(ft, dtype=np.int64).reshape(-1, 3) + len(pts))
+            pts += [[q.X, q.Y, q.Z] for q in fp]
+            owner.append(np.full(len(ft), k, dtype=np.int64))
     except Exception as exc:
         raise MeshError(f"{path}: OpenCASCADE could not tessellate the solid ({type(exc).__name__}: {exc})") from exc
     import trimesh
 
-    faces = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    faces = np.vstack(tris) if tris else np.zeros((0, 3), dtype=np.int64)
     if faces.shape[0] == 0:
         raise MeshError(f"{path}: the tessellation of the solid has no triangles")
     # BRepMesh meshes each face on its own over shared edge points: weld them into one mesh.
-    mesh = trimesh.Trimesh(np.array([[p.X, p.Y, p.Z] for p in pts], dtype=float) * 1e-3, faces, process=False)
+    mesh = trimesh.Trimesh(np.array(pts, dtype=float) * 1e-3, faces, process=False)
     mesh.merge_vertices()
-    return StepSolid(np.asarray(mesh.vertices), np.asarray(mesh.faces), tuple(_surface(f) for f in solid.faces()), tol)
+    return StepSolid(np.asarray(mesh.vertices), np.asarray(mesh.faces), tuple(_surface(f) for f in solid.faces()), tol,
+                     np.concatenate(owner))
 
 
 def _closed(solid) -> bool:

@@ -287,6 +287,10 @@ def _critical_points(config, insertor, container, traj):
         fi, fc = extract_features(insertor), extract_features(container)
     find = critical_points_sampled if rotates else critical_points
     points = find(insertor, container, traj, horizon, insertor_features=fi, container_features=fc)
+    if not rotates and config.contacts.revolution:
+        from .contacts.revolution import smooth_critical_points
+
+        points = smooth_critical_points(insertor, container, traj, horizon, points, fi=fi, fc=fc)
     tol = path_tolerance(config, container)
     for p, depth in zip(points, penetration_depths(insertor, container, [p.pose for p in points])):
         if depth > tol:  # never compute contact states at a penetrating pose
@@ -627,13 +631,14 @@ def _print_simulation(config, result: dict, out: Path) -> None:
     print(f"  container {model['container_pieces']} convex slabs ({model['slab_thickness'] * 1e3:.3g} mm), "
           f"insertor {model['insertor_pieces']} piece(s); surface error {model['surface_error']:.2g} m")
     print(f"  {'s':>9}  {'command (covered)':>17}  {'command (all)':>16}  {'baseline push':>16}  {'inside agrees':>16}  "
-          f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}  {'thin':>5}")
+          f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}  {'thin':>5}  {'line shares':>11}")
     for p in result["critical_points"]:
         s = p["summary"]
         print(f"  {p['s']:9.6f}  {_pct(s['command'], 'success'):>17}  {_pct(s['command_all'], 'success'):>16}  "
               f"{_pct(s['baseline'], 'success'):>16}  "
               f"{_pct(s['inside'], 'agree'):>16}  {_pct(s['outside'], 'agree'):>16}  {_pct(s['far'], 'agree'):>14}  "
-              f"{s['not_meaningful']:>5} of {s['trials']:<6}  {s['inside'].get('thin', 0):>5}")
+              f"{s['not_meaningful']:>5} of {s['trials']:<6}  {s['inside'].get('thin', 0):>5}  "
+              f"{s['outside'].get('unresolved', 0) + s['far'].get('unresolved', 0):>11}")
     t = result["summary"]
     per = t["seconds_per_trial"]
     print(f"  {t['trials']} trials, {per * 1e3:.1f} ms each" if per else "  no trials")

@@ -57,6 +57,9 @@ class Part:
         The exact surfaces of a part read from STEP, one per B-rep face (empty for meshes).
     deflection : float or None
         Metres: a STEP part's tessellation deflection (None for meshes).
+    triangle_surface : ndarray of int, shape (t,), or None
+        A STEP part's: per triangle, the B-rep face (index into ``surfaces``) it tessellates
+        (-1 where none is known); None for meshes.
     """
 
     name: str
@@ -66,6 +69,7 @@ class Part:
     repairs: tuple = ()
     surfaces: tuple = ()
     deflection: float | None = None
+    triangle_surface: np.ndarray | None = None
 
     def trimesh(self):
         """The part as a ``trimesh.Trimesh`` (no further processing)."""
@@ -502,7 +506,14 @@ def _load_step(path: Path, unit, name, union: bool, deflection) -> Part:
     solid = read_step(path, deflection)
     part = part_from_arrays(solid.vertices, solid.faces, name=name or path.stem, source=str(path), unit="m",
                             union=union)
-    return replace(part, surfaces=solid.surfaces, deflection=solid.deflection)
+    # The loaded part's triangles (welded, degenerate ones dropped, maybe turned) matched to the
+    # tessellation's by their corners: which B-rep face each one tessellates.
+    def keys(V, F):
+        return [tuple(sorted(map(tuple, np.round(V[f] / solid.deflection * 16).astype(np.int64).tolist()))) for f in F]
+
+    owner = dict(zip(keys(solid.vertices, solid.faces), solid.triangle_surface.tolist()))
+    which = np.array([owner.get(k, -1) for k in keys(part.vertices, part.faces)], dtype=np.int64)
+    return replace(part, surfaces=solid.surfaces, deflection=solid.deflection, triangle_surface=which)
 
 
 def _group_triangles(adj, angles, flat_tol, t):

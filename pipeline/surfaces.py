@@ -22,6 +22,9 @@ the surface; the first accepted of plane, cylinder, cone is the patch's type, el
 tessellated round: the default, 20 degrees, keeps prisms of up to 17 sides (a hexagon's 60
 degrees, a 12-gon's 30) and reads tessellations of 18 sides or more as round.
 
+A part read from STEP has its B-rep faces instead (:func:`brep_patches`): the exact surfaces,
+including tori (fillets), whose tangent joins no crease would split.
+
 The patches are reported by ``pipeline inspect``; those that are surfaces of revolution about
 the insertion axis become the contact states' smooth elements (:mod:`pipeline.contacts.revolution`).
 """
@@ -34,7 +37,7 @@ import numpy as np
 
 from .parts import Part
 
-__all__ = ["SurfacePatch", "smooth_patches", "CREASE_ANGLE", "FIT_TOLERANCE"]
+__all__ = ["SurfacePatch", "smooth_patches", "brep_patches", "CREASE_ANGLE", "FIT_TOLERANCE"]
 
 CREASE_ANGLE = float(np.radians(20.0))
 """Radians: adjacent triangles whose normals differ by more than this meet at a crease."""
@@ -67,6 +70,9 @@ class SurfacePatch:
         Cone: radians between the axis and the surface.
     residual : float
         Metres: the largest distance of a vertex from the fitted surface.
+    minor_radius : float or None
+        Torus (from STEP only): the tube's radius, metres; ``radius`` is then the major radius and
+        ``point`` the centre.
     """
 
     kind: str
@@ -77,6 +83,7 @@ class SurfacePatch:
     radius: float | None
     half_angle: float | None
     residual: float
+    minor_radius: float | None = None
 
     def describe(self, unit: float = 1e-3) -> str:
         """One line, lengths in ``unit`` metres (millimetres by default)."""
@@ -90,6 +97,9 @@ class SurfacePatch:
         if self.kind == "cone":
             return (f"cone, half-angle {np.degrees(self.half_angle):.4g} deg, axis {axis}, apex "
                     f"{np.round(self.point / unit, 4).tolist()} {u}, {len(self.triangles)} triangles")
+        if self.kind == "torus":
+            return (f"torus, radius {self.radius / unit:.6g} {u}, tube {self.minor_radius / unit:.6g} {u}, axis {axis}, "
+                    f"{len(self.triangles)} triangles")
         return f"facets (no plane, cylinder or cone within the tolerance), {len(self.triangles)} triangles"
 
 
@@ -242,3 +252,55 @@ def smooth_patches(part: Part, *, crease_angle: float = CREASE_ANGLE, tolerance:
             continue
         out.append(SurfacePatch("facets", tris, total, n, c, None, None, res))
     return sorted(out, key=lambda p: (-p.area, int(p.triangles[0])))
+
+
+def brep_patches(part: Part) -> list:
+    """A STEP part's smooth patches: one per exact surface (B-rep faces on one plane, cylinder,
+    cone or torus merged: CAD tools split a cylinder at its seam), with the triangles that
+    tessellate it; other surfaces (splines, spheres, ...) are ``"facets"``.
+
+    Returns
+    -------
+    list of SurfacePatch, largest area first; empty when the part carries no B-rep faces.
+    """
+    if not part.surfaces or part.triangle_surface is None:
+        return []
+    size = float(np.ptp(part.vertices, axis=0).max())
+    q = FIT_TOLERANCE * size
+    mesh = part.trimesh()
+    area = np.asarray(mesh.area_faces)
+    groups = {}
+    for k, x in enumerate(part.surfaces):
+        tris = np.flatnonzero(part.triangle_surface == k)
+        if tris.size == 0:
+            continue
+        if x.kind in ("plane", "cylinder", "cone", "torus") and x.axis is not None:
+            a = np.asarray(x.axis, dtype=float)
+            sign = 1.0 if x.kind == "plane" else (1.0 if a[np.argmax(np.abs(a))] > 0 else -1.0)
+            a = sign * a
+            if x.kind == "plane":
+                where = (round(float(a @ x.point) / q),)
+            else:  # a point of the axis line: the one nearest the origin
+                c = np.asarray(x.point, dtype=float)
+                where = tuple(np.round((c - (c @ a) * a) / q).astype(int).tolist())
+                if x.kind != "cylinder":
+                    where += (round(float(c @ a) / q),)
+            key = (x.kind, tuple(np.round(a * 1e6).astype(int).tolist()), where,
+                   round((x.radius or 0.0) / q), round((x.minor_radius or 0.0) / q),
+                   round(float(x.half_angle or 0.0) * 1e6))
+        else:
+            key = ("facets", k)
+        groups.setdefault(key, []).append((k, tris))
+    out = []
+    for key, members in groups.items():
+        tris = np.sort(np.concatenate([t for _, t in members]))
+        x = part.surfaces[members[0][0]]
+        kind = key[0]
+        axis = np.asarray(x.axis, dtype=float) if x.axis is not None else np.zeros(3)
+        point = np.asarray(x.point, dtype=float) if x.point is not None else np.zeros(3)
+        out.append(SurfacePatch(kind, tris, float(area[tris].sum()), axis, point,
+                                x.radius if kind in ("cylinder", "torus") else None,
+                                x.half_angle if kind == "cone" else None, 0.0,
+                                x.minor_radius if kind == "torus" else None))
+    out.sort(key=lambda p: -p.area)
+    return out

@@ -151,3 +151,62 @@ def test_cli_inspect_of_a_step_file(peg_step):
     bad = subprocess.run([sys.executable, "-m", "pipeline.cli", "inspect", str(ROOT / "meshes/square_peg/square_peg.stl"),
                           "--tessellation", "1e-5"], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and "STEP files only" in bad.stderr
+
+
+def _exact_distance(x, pts):
+    """Distance (m) of points (n, 3) from an ExactSurface (plane, cylinder, cone, torus)."""
+    a = None if x.axis is None else np.asarray(x.axis) / np.linalg.norm(x.axis)
+    d = pts - x.point
+    if x.kind == "plane":
+        return np.abs(d @ a)
+    z = d @ a
+    rho = np.linalg.norm(d - np.outer(z, a), axis=1)
+    if x.kind == "cylinder":
+        return np.abs(rho - x.radius)
+    if x.kind == "cone":  # apex at point: rho = |z| tan(half)
+        return np.abs(rho * np.cos(x.half_angle) - np.abs(z) * np.sin(x.half_angle))
+    if x.kind == "torus":
+        return np.abs(np.hypot(rho - x.radius, z) - x.minor_radius)
+    raise AssertionError(x.kind)
+
+
+def test_every_triangle_knows_its_face_and_lies_on_it():
+    """The filleted peg's and the hole block's triangles each carry their B-rep face, and their
+    vertices lie on that face's exact surface (within the tessellation's deflection)."""
+    for name in ("round_peg_fillet.step", "round_hole_block.step"):
+        part = load_part(ROOT / "meshes" / "round_peg" / name, None, deflection=2e-6)
+        owner = part.triangle_surface
+        assert owner is not None and owner.shape == (part.faces.shape[0],) and (owner >= 0).all()
+        for k, x in enumerate(part.surfaces):
+            ids = np.unique(part.faces[owner == k])
+            assert ids.size, (name, k)
+            assert _exact_distance(x, part.vertices[ids]).max() < 1e-9, (name, x.kind)
+
+
+def test_a_filleted_peg_is_a_profile_with_one_arc():
+    """The fillet (a torus: tube 0.5 mm, centre circle 3.5 mm, 0.5 mm above the tip) tangent to the
+    cylinder and the tip's face: read from the B-rep (no crease separates them on the mesh) as
+    chords of its meridian arc whose ends lie on the exact arc, no farther inside it than
+    ARC_SAGITTA, all of them one element with its circles, the arc's ends where the tip's face
+    and the cylinder begin."""
+    from pipeline.contacts.revolution import ARC_SAGITTA, profile
+
+    part = load_part(ROOT / "meshes" / "round_peg" / "round_peg_fillet.step", None, deflection=2e-6)
+    assert [p.kind for p in smooth_patches(part)].count("cylinder") == 0  # the crease patches cannot see it
+    prof = profile(part)
+    arc = [j for j, k in enumerate(prof.kinds) if k == "torus"]
+    assert len(arc) >= 10 and len({int(prof.segment_element[j]) for j in arc}) == 1
+    element = int(prof.segment_element[arc[0]])
+    centre, r = np.array([3.5e-3, 0.5e-3]), 0.5e-3
+    ends = prof.segments[arc].reshape(-1, 2)
+    assert np.abs(np.linalg.norm(ends - centre, axis=1) - r).max() < 1e-9
+    mids = prof.segments[arc].mean(axis=1)
+    inside = r - np.linalg.norm(mids - centre, axis=1)
+    assert (inside > 0).all() and inside.max() <= ARC_SAGITTA * (1 + 1e-9) and prof.sagitta == pytest.approx(inside.max())
+    on_arc = [c for c in range(len(prof.circles)) if prof.circle_element[c] == element]
+    assert len(on_arc) == len(arc) + 1  # the chords' ends, the two tangent ones included
+    pts = {tuple(np.round(prof.circles[c] * 1e6).astype(int)) for c in on_arc}
+    assert (3500, 0) in pts and (4000, 500) in pts
+    # The only other circle is the top rim.
+    others = [c for c in range(len(prof.circles)) if c not in on_arc]
+    assert len(others) == 1 and np.allclose(prof.circles[others[0]], [4e-3, 20e-3], atol=1e-9)

@@ -115,8 +115,8 @@ def _signature(st):
 
 
 def test_tessellation_independence(configs):
-    """The generated peg and hole at 36, 72, 144 and 288 sides: the same critical points (within the
-    36-gon's sagitta along the path) with the same states of smooth elements at each."""
+    """The generated peg and hole at 36, 72, 144 and 288 sides: the same critical points (the smooth
+    elements' own events) with the same states of smooth elements at each."""
     base = None
     for n in (36, 72, 144, 288):
         s, prof, states = _states(configs[n])
@@ -128,8 +128,8 @@ def test_tessellation_independence(configs):
         assert len(sig) == len(base), n
         for (states_n, s_n), (states_0, s_0) in zip(sig, base):
             assert states_n == states_0, n
-            # The critical points are the facets' events: they move by the sagitta along the path.
-            assert abs(s_n - s_0) * s.traj.length < 2 * 4.05e-3 * (1 - np.cos(np.pi / 36)) + 1e-9
+            # The critical points are the smooth elements' own events: the same s at every count.
+            assert abs(s_n - s_0) * s.traj.length < 1e-9
 
 
 @pytest.mark.parametrize("mu, depth", [(0.25, 5e-3), (0.5, 2e-3)])
@@ -195,8 +195,11 @@ def test_whitney_round_peg_two_point_section_is_the_planar_region(configs, mu, d
 def test_commands_and_regions_converge_with_the_side_count(configs):
     """At the generated pair's second critical point (the rim entering the bore): the same command
     wrench at 36 to 288 sides, and the merged command region's support values in the twelve axis
-    directions (newtons, newton metres) within three times the 36-, 72- and 144-gon's relative
-    sagitta, 1 - cos(pi / N), of the 288-gon's (measured: 2.3, 2.2 and 1.8 times)."""
+    directions (newtons, newton metres) the same as the 288-gon's within 1e-6 of the largest: the
+    critical points are the smooth elements' own events (the same s at every side count) and the
+    profiles are fitted to vertices on the exact surfaces, so nothing of the facets is left (with
+    the facets' events, which move by the sagitta, they differed by up to 2.3 times the relative
+    sagitta, 1 - cos(pi / N))."""
     from pipeline.schedule import schedule_point
 
     dirs = np.vstack([np.eye(6), -np.eye(6)])
@@ -212,9 +215,8 @@ def test_commands_and_regions_converge_with_the_side_count(configs):
         w, sup = out[n]
         assert np.allclose(w, ref_w, atol=1e-9)
         gap = float(np.abs(sup - ref_s).max())
-        assert gap <= 3 * (1 - np.cos(np.pi / n)), (n, gap)
+        assert gap <= 1e-6 * float(np.abs(ref_s).max()), (n, gap)
         gaps.append(gap)
-    assert gaps[0] > gaps[1] > gaps[2]
 
 
 def test_cli_contacts_lists_the_states_of_smooth_elements(configs):
@@ -229,3 +231,135 @@ def test_cli_contacts_lists_the_states_of_smooth_elements(configs):
     assert counts == [len(revolution_states(st.candidates, st.combinations, st.stats["revolution"]["sectors"]))
                       for st in states]
     assert "32 sampled directions" in out.stdout and "circle-surface (circle" in out.stdout
+
+
+def test_line_contacts_are_the_ends_of_parallel_elements(configs):
+    """The chamfer entry's only state is the peg's chamfer lying on the hole's: by the construction
+    (both chamfers at 45 degrees), its two sampled contacts are the ends of one line, the hole's
+    chamfer bounded by the hole's circle of the other contact, the peg's chamfer by the peg's circle
+    of the first; at the seated point, a rim and a wall at directions more than one and a half
+    sectors apart (a tilted peg's two-point contact) are never one line."""
+    from pipeline.contacts.revolution import line_contacts
+
+    s, (pi, pc), states = _states(configs[72])
+    entry, seated = states[0], states[-1]
+    K = entry.stats["revolution"]["sectors"]
+    for combo in entry.combinations:
+        members = [entry.candidates[i] for i in combo.contacts]
+        P = perturbed_pose(entry.pose, combo.witness)
+        groups = line_contacts([c.kind for c in members], [c.geometry for c in members], P.rotation,
+                               P.translation, K)
+        assert groups == [(0, 1), (0, 1)], (combo.contacts, groups)
+        # The construction: both chamfers' meridians at 45 degrees, the ends their circles.
+        for c in members:
+            a, b = np.asarray(c.geometry["line"])
+            assert abs(abs((b - a)[0]) - abs((b - a)[1])) < 1e-9
+    apart = 0
+    for combo in seated.combinations:
+        members = [seated.candidates[i] for i in combo.contacts]
+        if len(members) < 2 or any(c.geometry is None for c in members):
+            continue
+        P = perturbed_pose(seated.pose, combo.witness)
+        groups = line_contacts([c.kind for c in members], [c.geometry for c in members], P.rotation,
+                               P.translation, K)
+        pts = np.array([c.geometry["point"] for c in members])
+        for j in range(len(members)):
+            for k in groups[j]:
+                if k == j:
+                    continue
+                # Grouped ends point the same way round the axis (within 1.5 sectors).
+                X = [P.apply(pts[q]) if members[q].kind == "circle-surface" else pts[q] for q in (j, k)]
+                az = [np.arctan2(x[1], x[0]) for x in X]
+                d = abs((az[0] - az[1] + np.pi) % (2 * np.pi) - np.pi)
+                assert d <= 3 * np.pi / K + 1e-9
+            apart += len(groups[j]) == 1
+    assert apart > 0
+
+
+def test_a_pushed_chamfer_on_chamfer_keeps_its_line_in_mujoco(configs):
+    """The chamfer entry's line state in MuJoCo under a 5 N push along the insertion (the schedule's
+    command there): MuJoCo loads one place of the line (where the 72-gon's chords meet), so the
+    other end carries nothing, but stays closed within the point's resolution; judged as one line
+    the state is kept and the peg progresses, judged as two point contacts one is lost."""
+    pytest.importorskip("mujoco", reason="pipeline[sim] (mujoco) is not installed")
+    from pipeline.contacts.revolution import line_contacts
+    from pipeline.realisation import ContactSpec, realise_witness
+    from pipeline.simulation.model import build_model
+    from pipeline.simulation.trial import classify, run_trial
+
+    s, prof, states = _states(configs[72])
+    st = states[0]
+    sim = build_model(s.ins, s.wide, mu=0.25, insertor_features=s.fi, container_features=s.fw)
+    combo = st.combinations[0]
+    members = [st.candidates[i] for i in combo.contacts]
+    claimed = [ContactSpec(c.kind, c.pair.insertor, c.pair.container, tuple(c.normal.tolist()), c.geometry)
+               for c in members]
+    dq, residual = realise_witness(st.pose, combo.witness, claimed, s.fi, s.fw, length=sim.rotational_length)
+    start = perturbed_pose(st.pose, dq)
+    groups = line_contacts([c.kind for c in claimed], [c.geometry for c in claimed], start.rotation,
+                           start.translation, st.stats["revolution"]["sectors"])
+    assert groups == [(0, 1), (0, 1)]
+    rev = st.stats["revolution"]
+    overlap = rev["chord_error"] + rev["deviation"] + st.stats["geometric_tolerance"]
+    u = s.traj.twist()[:3] / np.linalg.norm(s.traj.twist()[:3])
+    wrench = np.r_[5.0 * (start.rotation.T @ u), 0, 0, 0]
+    obs = run_trial(sim, start, wrench, claimed, u, separate=overlap, groups=groups, speed_per_newton=1e-6,
+                    realise_tol=max(sim.options.start_tolerance, 2 * overlap))
+    assert obs.realised, obs.note
+    closure = st.stats["resolution"] + overlap
+    assert sum(obs.final_forces) > 1.0 and max(obs.final_gaps) < closure
+    line = classify(obs, f_max=50, progress_threshold=1e-7, rotation_limit=0.05, duration=sim.options.duration,
+                    closure=closure)
+    assert line["outcome"] == "progress", line
+    alone = classify(obs.__class__(**{**obs.__dict__, "groups": ((0,), (1,))}), f_max=50, progress_threshold=1e-7,
+                     rotation_limit=0.05, duration=sim.options.duration, closure=closure)
+    assert min(obs.final_forces) > 1e-3 or alone["outcome"] == "contact lost"
+
+
+def test_a_filleted_peg_meets_the_hole_where_the_exact_torus_does():
+    """The generated peg with a 0.5 mm fillet (STEP, pipeline[cad]) in the chamfered hole: the first
+    critical point is where the exact torus comes within the horizon of the hole's chamfer edge
+    (closed form: |Q - C(s)| - r = h), not where the facets' events end (0.257, the rim passing the
+    bore, before the smooth elements' events); there the state is that edge on the fillet, at the
+    seated point the fillet on the floor; every witness closes its contacts on the surfaces and
+    leaves the meshes apart (FCL) beyond the chords', samples' and mesher's errors."""
+    pytest.importorskip("build123d")
+    from pipeline.realisation import penetration
+
+    path = str(ROOT / "configs" / "round_peg_fillet.yaml")
+    s, (pi, pc), states = _states(path)
+    assert len(s.cps) == len(states) >= 3
+    h = s.cfg.contact_horizon
+    Q = np.array([4.05e-3, -0.5e-3])  # the chamfer's lower edge (rho, z), container frame
+    r, centre = 0.5e-3, np.array([3.5e-3, 0.5e-3, 0.0])  # the fillet's arc, peg frame (rho, z)
+
+    def distance(x):
+        C = s.traj.pose(x).apply(np.array([[centre[0], 0.0, centre[1]]]))[0]
+        return np.hypot(Q[0] - np.hypot(C[0], C[1]), Q[1] - C[2]) - r
+
+    from scipy.optimize import brentq
+
+    grid = np.linspace(0.0, 1.0, 2001)
+    inside = np.flatnonzero(np.array([distance(x) for x in grid]) <= h)
+    first = brentq(lambda x: distance(x) - h, grid[inside[0] - 1], grid[inside[0]])
+    assert abs(s.cps[0].s_range[0] - first) * s.traj.length < 2e-6, (s.cps[0].s_range, first)
+    arc = int(pi.segment_element[pi.kinds.index("torus")])
+    floor = next(j for j, k in enumerate(pc.kinds)  # the hole's floor: the plane out to the bore
+                 if k == "plane" and abs(pc.segments[j, :, 0].max() - 4.05e-3) < 1e-9)
+    entry, seated = states[0], states[-1]
+    pairs = {tuple(map(tuple, g["pairs"])) for g in revolution_states(entry.candidates, entry.combinations,
+                                                                          entry.stats["revolution"]["sectors"])}
+    assert (("surface-circle", 0, arc),) in pairs, pairs
+    fams = {tuple(seated.candidates[i].geometry["family"]) for c in seated.combinations for i in c.contacts
+            if seated.candidates[i].kind == "circle-surface"}
+    assert (arc, pc.family(segment=floor)) in fams, fams
+    for st in states:
+        assert st.stats["complete"]
+        for combo in st.combinations[:: max(1, len(st.combinations) // 20)]:
+            members = [st.candidates[i] for i in combo.contacts]
+            gaps = exact_revolution_gaps(members, st.pose, combo.witness)[:, 0]
+            assert np.abs(gaps).max() < 1e-3 * st.stats["geometric_tolerance"] + 1e-12
+            P = perturbed_pose(st.pose, combo.witness)
+            depth = (st.stats["geometric_tolerance"] + st.stats["revolution"]["deviation"]
+                     + st.stats["revolution"]["chord_error"])
+            assert not penetration(s.ins, s.wide, P, depth)

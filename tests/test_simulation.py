@@ -280,3 +280,19 @@ def test_slabs_go_into_the_material_even_under_flipped_faces():
     assert pieces
     for pts, _ in pieces:
         assert pts.min() >= -1e-12 and pts.max() <= 0.01 + 1e-12
+
+
+@pytest.mark.parametrize("forces, gaps, groups, lost", [
+    ((3.5, 0.0), (1e-6, 1e-6), ((0, 1), (0, 1)), []),        # one end carries the line, the other stays closed
+    ((3.5, 0.0), (1e-6, 3e-5), ((0, 1), (0, 1)), [1]),       # the other end opened beyond the closure
+    ((0.0, 0.0), (1e-6, 1e-6), ((0, 1), (0, 1)), [0, 1]),    # the line carries nothing: both lost
+    ((3.5, 0.0), (1e-6, 1e-6), ((0,), (1,)), [1]),           # two contacts alone: each by its own force
+])
+def test_ends_of_a_line_contact_are_judged_together(forces, gaps, groups, lost):
+    from pipeline.simulation.trial import Observation
+
+    obs = Observation(True, "", 1e-3, 1e-2, 0.0, tuple(f > 1e-3 for f in forces), forces, forces, max(forces), (),
+                      0.0, 0.0, Pose(np.eye(3), np.zeros(3)), final_gaps=gaps, groups=groups)
+    cl = classify(obs, f_max=50, progress_threshold=1e-6, rotation_limit=0.1, duration=0.05, closure=1e-5)
+    assert cl["lost"] == lost
+    assert cl["outcome"] == ("progress" if not lost else "contact lost")

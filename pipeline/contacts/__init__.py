@@ -196,7 +196,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         # The sampled directions' chord error belongs to the model's resolution too.
         from .revolution import chord_error
 
-        chord = chord_error(reach, rev[2])
+        chord = chord_error(reach, rev[2]) + max(rev[0].sagitta, rev[1].sagitta)
         limit = error + chord + geometric
         rev = rev + (chord,)
     if clearance > 0 and geometric > clearance:

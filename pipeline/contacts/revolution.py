@@ -54,10 +54,17 @@ from ..parts import Part
 from .states import Contact, Perturbation, _cross
 
 __all__ = ["Profile", "profile", "coaxial_profiles", "sectors", "revolution_contacts", "REVOLUTION_CHORD",
-           "point_and_normal", "facet_filter", "chord_error",
+           "point_and_normal", "line_contacts", "facet_filter", "chord_error", "smooth_critical_points",
            "REVOLUTION_KINDS", "exact_revolution_gaps", "verify_revolution_witnesses", "revolution_states"]
 
 REVOLUTION_KINDS = ("circle-surface", "surface-circle")
+
+ARC_SAGITTA = 5e-7
+"""Metres: a torus's meridian arc is read as chords at most this far inside it (a 0.5 mm fillet:
+5.7 degree pieces), their ends circles; the sagitta joins the samples' chord error in the model's
+resolution."""
+ARC_PIECES = 64
+"""At most this many chords per arc."""
 
 REVOLUTION_CHORD = 5e-3
 """The samples' chord error as a fraction of the box's reach: ``1 - cos(pi / K) <= this``
@@ -94,6 +101,12 @@ class Profile:
         The part's mesh triangles on them.
     deviation : float
         Metres: how far the mesh's facets leave the surfaces (edge midpoints and centroids).
+    segment_element, circle_element : ndarray of int, shapes (S,) and (C,)
+        The smooth element each segment and circle belongs to: its own index, or ``-(m + 1)``
+        for the pieces and circles of arc ``m`` (a torus, a fillet, is read as the chords of its
+        meridian arc, :data:`ARC_SAGITTA`; its samples are one element, one state).
+    sagitta : float
+        Metres: how far the arcs' chords are inside the exact arcs, at most (0 without arcs).
     """
 
     origin: np.ndarray
@@ -106,6 +119,15 @@ class Profile:
     vertex_mask: np.ndarray
     triangle_mask: np.ndarray
     deviation: float
+    segment_element: np.ndarray | None = None
+    circle_element: np.ndarray | None = None
+    sagitta: float = 0.0
+
+    def family(self, circle: int | None = None, segment: int | None = None):
+        """The smooth element of a circle or a segment (see ``circle_element``)."""
+        if circle is not None:
+            return int(self.circle_element[circle]) if self.circle_element is not None else int(circle)
+        return int(self.segment_element[segment]) if self.segment_element is not None else int(segment)
 
     def neighbours(self, c: int) -> np.ndarray:
         """The other ends of circle ``c``'s two segments, shape (2, 2)."""
@@ -140,10 +162,11 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
     are kept. A segment's ends are its patch's extreme points along the meridian; a planar patch's
     outer end is the largest circle about the axis inside it (the distance to its outer boundary).
     """
-    from ..surfaces import FIT_TOLERANCE, smooth_patches
+    from ..surfaces import FIT_TOLERANCE, brep_patches, smooth_patches
 
     mesh = part.trimesh()
-    patches = smooth_patches(part) if patches is None else patches
+    if patches is None:
+        patches = brep_patches(part) or smooth_patches(part)
     size = float(np.ptp(part.vertices, axis=0).max())
     tol = FIT_TOLERANCE * size if tolerance is None else float(tolerance)
     curved = [p for p in patches if p.kind in ("cylinder", "cone")]
@@ -158,7 +181,7 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         d = p.point - o
         return np.linalg.norm(d - (d @ a) * a) <= tol
 
-    keep = [p for p in patches if (p.kind in ("cylinder", "cone") and on_axis(p)) or
+    keep = [p for p in patches if (p.kind in ("cylinder", "cone", "torus") and on_axis(p)) or
             (p.kind == "plane" and np.linalg.norm(np.cross(p.axis, a)) <= _PARALLEL)]
     faces = np.asarray(mesh.faces)
     fn = np.asarray(mesh.face_normals)
@@ -179,11 +202,26 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         merged.append(_replace(main, triangles=np.concatenate([q.triangles for q in group]),
                                area=float(sum(q.area for q in group))))
     keep = merged
-    segments, normals, kinds, owner_tris = [], [], [], []
+    segments, normals, kinds, owner_tris, elements = [], [], [], [], []
+    arcs, sagitta, arc_turn = 0, 0.0, {}
     for p in keep:
         tris = p.triangles
         ids = np.unique(faces[tris])
         rho, z = _meridian(V[ids], o, a)
+        if p.kind == "torus":
+            got = _arc_pieces(p, V, faces, fn, o, a, rho, z)
+            if got is None:
+                continue
+            arcs += 1
+            for ends, nrm, t in zip(*got[:3]):
+                segments.append(ends)
+                normals.append(nrm)
+                kinds.append("torus")
+                owner_tris.append(t)
+                elements.append(-arcs)
+            sagitta = max(sagitta, got[3])
+            arc_turn[-arcs] = got[4]
+            continue
         # The patch's mean normal in the meridian frame: its side.
         c = V[faces[tris]].mean(axis=1)
         rc, zc = _meridian(c, o, a)
@@ -215,6 +253,7 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         normals.append(nrm)
         kinds.append(p.kind)
         owner_tris.append(tris)
+        elements.append(None)
     if not any(k != "plane" for k in kinds):
         return None
     # A canonical order (by height, then radius, of the segments' middles), so that the elements'
@@ -225,6 +264,8 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
     normals = [normals[k] for k in order]
     kinds = [kinds[k] for k in order]
     owner_tris = [owner_tris[k] for k in order]
+    elements = [elements[k] for k in order]
+    seg_element = np.array([j if e is None else e for j, e in enumerate(elements)], dtype=int)
     segments, normals = np.array(segments), np.array(normals)
     # Circles: segment ends that coincide, where the material corner is convex.
     circles, pairs = [], []
@@ -247,14 +288,69 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         order = np.lexsort((np.round(np.array(circles)[:, 0] / tol), np.round(np.array(circles)[:, 1] / tol)))
         circles = [circles[k] for k in order]
         pairs = [pairs[k] for k in order]
+    # A circle on an arc (between two of its chords, or where it joins a surface tangentially,
+    # within the chords' own turn) is the arc's element; the others are their own.
+    circle_element = []
+    for c, (i, j) in enumerate(pairs):
+        arc = [seg_element[q] for q in (i, j) if seg_element[q] < 0]
+        turn = float(np.arccos(np.clip(normals[i] @ normals[j], -1.0, 1.0)))
+        step = max((arc_turn[int(seg_element[q])] for q in (i, j) if seg_element[q] < 0), default=0.0)
+        circle_element.append(int(arc[0]) if arc and turn <= 1.01 * step + 1e-9 else c)
     tris = np.concatenate(owner_tris) if owner_tris else np.zeros(0, dtype=int)
     mask = np.zeros(len(V), dtype=bool)
     mask[np.unique(faces[tris])] = True
     tmask = np.zeros(len(faces), dtype=bool)
     tmask[tris] = True
-    deviation = _deviation(V, faces, tris, o, a, segments, kinds, owner_tris)
+    deviation = _deviation(V, faces, tris, o, a, segments, kinds, owner_tris, seg_element)
     return Profile(o, a, segments, normals, tuple(kinds), np.array(circles).reshape(-1, 2),
-                   np.array(pairs, dtype=int).reshape(-1, 2), mask, tmask, deviation)
+                   np.array(pairs, dtype=int).reshape(-1, 2), mask, tmask, deviation, seg_element,
+                   np.array(circle_element, dtype=int), sagitta)
+
+
+def _arc_pieces(p, V, faces, fn, o, a, rho, z):
+    """A torus patch about the axis as chords of its meridian arc: ``(ends (M, 2, 2), normals
+    (M, 2), triangles per chord, sagitta (m), turn between chords (rad))``, or None when its
+    vertices do not span an arc."""
+    r = float(p.minor_radius or 0.0)
+    if r <= 0:
+        return None
+    centre = np.array([float(p.radius), float((p.point - o) @ a)])
+    phi = np.arctan2(z - centre[1], rho - centre[0])
+    mean = np.arctan2(np.sin(phi).mean(), np.cos(phi).mean())
+    phi = mean + (phi - mean + np.pi) % (2 * np.pi) - np.pi
+    lo, hi = float(phi.min()), float(phi.max())
+    if hi - lo <= 1e-9:
+        return None
+    step = 2.0 * np.arccos(max(-1.0, 1.0 - ARC_SAGITTA / r))
+    M = int(np.clip(np.ceil((hi - lo) / step), 1, ARC_PIECES))
+    angles = np.linspace(lo, hi, M + 1)
+    P = centre + r * np.column_stack([np.cos(angles), np.sin(angles)])
+    # The material side: the facets' outward normals point away from the arc's centre (a convex
+    # fillet, material inside the tube) or towards it (a concave one).
+    tris = p.triangles
+    cen = V[faces[tris]].mean(axis=1)
+    rc, zc = _meridian(cen, o, a)
+    radial = (cen - o) - np.outer((cen - o) @ a, a)
+    radial /= np.maximum(np.linalg.norm(radial, axis=1), 1e-300)[:, None]
+    n2 = np.column_stack([np.einsum("ij,ij->i", fn[tris], radial), fn[tris] @ a])
+    d2 = np.column_stack([rc - centre[0], zc - centre[1]])
+    convex = float(np.mean(np.einsum("ij,ij->i", n2, d2))) > 0
+    ends, normals, owners = [], [], []
+    tphi = np.arctan2(zc - centre[1], rc - centre[0])
+    tphi = mean + (tphi - mean + np.pi) % (2 * np.pi) - np.pi
+    which = np.clip(np.searchsorted(angles, tphi) - 1, 0, M - 1)
+    for m in range(M):
+        A, B = P[m], P[m + 1]
+        d = (B - A) / np.linalg.norm(B - A)
+        nrm = np.array([d[1], -d[0]])
+        mid = 0.5 * (A + B) - centre
+        if (nrm @ mid > 0) != convex:
+            nrm = -nrm
+        ends.append(np.array([A, B]))
+        normals.append(nrm)
+        owners.append(tris[which == m])
+    half = 0.5 * (hi - lo) / M
+    return ends, normals, owners, r * (1.0 - np.cos(half)), 2.0 * half
 
 
 def facet_filter(pi: Profile, pc: Profile, fi, fc):
@@ -334,16 +430,20 @@ def _boundary_edges(tri_faces):
     return u[count == 1]
 
 
-def _deviation(V, faces, tris, o, a, segments, kinds, owner_tris) -> float:
-    """How far the patches' facets (edge midpoints and centroids) leave their segments' surfaces."""
+def _deviation(V, faces, tris, o, a, segments, kinds, owner_tris, elements=None) -> float:
+    """How far the patches' facets (edge midpoints and centroids) leave their segments' surfaces
+    (an arc's: the nearest of its chords)."""
     worst = 0.0
-    for ends, kind, t in zip(segments, kinds, owner_tris):
-        if kind == "plane":
+    elements = np.arange(len(segments)) if elements is None else np.asarray(elements)
+    for k, (kind, t) in enumerate(zip(kinds, owner_tris)):
+        if kind == "plane" or t.size == 0:
             continue
         T = V[faces[t]]
         pts = np.concatenate([T.mean(axis=1)] + [(T[:, i] + T[:, (i + 1) % 3]) / 2 for i in range(3)])
         rho, z = _meridian(pts, o, a)
-        d, _ = _segment_distance(np.column_stack([rho, z]), ends[0], ends[1])
+        P = np.column_stack([rho, z])
+        mine = np.flatnonzero(elements == elements[k]) if elements[k] < 0 else [k]
+        d = np.min([_segment_distance(P, segments[q][0], segments[q][1])[0] for q in mine], axis=0)
         worst = max(worst, float(d.max()))
     return worst
 
@@ -358,6 +458,106 @@ def coaxial_profiles(insertor: Part, container: Part, trajectory):
     if pi is None or pc is None:
         return None
     return pi, pc
+
+
+SMOOTH_MERGE = 1e-5
+"""Metres of travel: smooth elements' events nearer than this are one critical point (reported at
+the last): the model's resolution is a few micrometres (the linearisation's error over the
+bounds, :mod:`.resolution`), so states this close along the path are not told apart."""
+
+
+def smooth_critical_points(insertor: Part, container: Part, trajectory, horizon: float, points, *, fi, fc,
+                           profiles=None, merge_distance: float | None = None) -> list:
+    """The critical points of a coaxial insertion from the smooth elements' own events.
+
+    The facets of a tessellated or filleted round enter the horizon one after another, so that
+    their events chain into one critical point far past the first touch (a filleted peg's
+    chamfer entry was lost that way). Here each pair of smooth elements (a circle, or an arc's
+    circles together, against a segment of the other profile, both ways) is within the horizon
+    on one interval of s (the 2-D distance of a point moving along the axis from a convex
+    segment is convex); its ends are the events, grouped as :func:`pipeline.criticalpoints.
+    critical_points` groups the facets' (within ``merge_distance`` of travel, reported at the
+    last), but over ten micrometres by default (:data:`SMOOTH_MERGE`), not the horizon: the
+    exact events are few and each is a change of the state. Facet critical points whose events all involve the
+    profiles' features are replaced by these; the others (other features of the parts) are kept.
+    Each new point carries the facet pairs within the horizon there (for the facet model of the
+    parts' other features).
+
+    Returns
+    -------
+    list of CriticalPoint, by increasing s (``points`` itself when the parts are not coaxial
+    surfaces of revolution).
+    """
+    from ..criticalpoints import CriticalPoint, FeaturePair, _group_events, _intervals, fcl_distance, pairs_within
+
+    prof = profiles if profiles is not None else coaxial_profiles(insertor, container, trajectory)
+    if not prof:
+        return list(points)
+    pi, pc = prof
+    h = float(horizon)
+    start = _place(pi, pc, trajectory.pose(0.0), max(1e-9, 1e-6 * float(np.abs(pc.segments).max())))
+    end = _place(pi, pc, trajectory.pose(1.0), max(1e-9, 1e-6 * float(np.abs(pc.segments).max())))
+    if start is None or end is None:
+        return list(points)
+    # Heights move linearly with s: the insertor's circles and segments at s = 0 plus s * shift.
+    shift = float(end.ins_circles[0, 1] - start.ins_circles[0, 1]) if len(pi.circles) else \
+        float(end.ins_segments[0, 0, 1] - start.ins_segments[0, 0, 1])
+    pairs = []  # (description, point (2,) at s = 0, moving sign, segment (2, 2))
+    for i, c in enumerate(start.ins_circles):
+        for j, seg in enumerate(pc.segments):
+            pairs.append(((f"insertor circle {pi.family(circle=i)}", f"container surface {pc.family(segment=j)}"),
+                          c, 1.0, seg))
+    for w, c in enumerate(pc.circles):
+        for j, seg in enumerate(start.ins_segments):
+            pairs.append(((f"container circle {pc.family(circle=w)}", f"insertor surface {pi.family(segment=j)}"),
+                          c, -1.0, seg))
+    travel = float(np.linalg.norm(trajectory.goal.translation - trajectory.start.translation))
+    s_tol = 1e-9 if travel == 0 else max(1e-9, 1e-12 / travel)
+    events, labels = [], {}
+    if pairs:
+        P0 = np.array([q[1] for q in pairs])
+        sign = np.array([q[2] for q in pairs])
+        A = np.array([q[3][0] for q in pairs])
+        B = np.array([q[3][1] for q in pairs])
+
+        def phi(s_, k):
+            P = P0[k].copy()
+            P[:, 1] += sign[k] * np.asarray(s_) * shift
+            t = B[k] - A[k]
+            lam = np.clip(np.einsum("ij,ij->i", P - A[k], t) / np.maximum(np.einsum("ij,ij->i", t, t), 1e-300), 0, 1)
+            return np.linalg.norm(P - (A[k] + lam[:, None] * t), axis=1)
+
+        s_in, s_out, ok = _intervals(phi, len(pairs), h)
+        spans = {}
+        for k in np.flatnonzero(ok):
+            lo, hi = spans.get(pairs[k][0], (np.inf, -np.inf))
+            spans[pairs[k][0]] = (min(lo, float(s_in[k])), max(hi, float(s_out[k])))
+        for key, (lo, hi) in spans.items():
+            for x, what in ((lo, "enter"), (hi, "leave")):
+                if s_tol < x < 1 - s_tol:
+                    events.append(round(x, 12))
+                    labels.setdefault(round(x, 12), []).append((what, key))
+            if lo >= 1 - s_tol:  # entering at the goal: the part seats there
+                events.append(1.0)
+                labels.setdefault(1.0, []).append(("enter at the goal", key))
+    keep = facet_filter(pi, pc, fi, fc)
+    other = [p for p in points if any(keep(q.kind, q.insertor, q.container) for q in p.entering + p.leaving)]
+    merge = float(SMOOTH_MERGE if merge_distance is None else merge_distance)
+    groups = _group_events(sorted(set(events)), lambda a, b: (b - a) * travel, max(merge, s_tol * travel))
+    out = list(other)
+    for group in groups:
+        s_ = group[-1]
+        if any(abs(p.s - s_) * travel <= max(merge, h) for p in other):
+            continue  # the facet model's point there (the parts' other features) stands for it
+        pose = trajectory.pose(s_)
+        within = pairs_within(insertor, container, pose, h, fi, fc)
+        fps = tuple(FeaturePair(k, a, b, g) for (k, a, b), g in sorted(within.items()))
+        said = [f"{what} {x} - {y}" for e in group for what, (x, y) in labels.get(e, [])]
+        out.append(CriticalPoint(s_, (group[0], group[-1]), pose, "smooth elements: " + "; ".join(said[:6]) +
+                                 (f"; and {len(said) - 6} more" if len(said) > 6 else ""), fps, (), (),
+                                 fcl_distance(insertor, container, pose)))
+    out.sort(key=lambda p: p.s)
+    return out
 
 
 def sectors(reach: float, tolerance: float = REVOLUTION_CHORD) -> int:
@@ -521,7 +721,8 @@ def revolution_contacts(pi: Profile, pc: Profile, critical_point, trajectory, pe
             # surface as its part's meridian line.
             prof, seg_id = surface
             own, c_id = (pi, elements[0]) if moving_circle else (pc, elements[0])
-            geo = {"elements": list(elements),
+            fam = (own.family(circle=c_id), prof.family(segment=seg_id))
+            geo = {"elements": list(elements), "family": list(fam),
                    "circle": {"origin": own.origin.tolist(), "axis": own.axis.tolist(),
                               "rho": float(own.circles[c_id][0]), "z": float(own.circles[c_id][1])},
                    "point": (R.T @ (x - p) if moving_circle else x).tolist(), "origin": prof.origin.tolist(),
@@ -569,6 +770,85 @@ def point_and_normal(kind: str, geo: dict, R, p):
     radial = (Y - origin) - ((Y - origin) @ axis) * axis
     u = radial / max(np.linalg.norm(radial), 1e-300)
     return point, -(R @ (n_rho * u + n_z * axis))
+
+
+LINE_NORMAL_TOL = 1e-2
+"""Largest difference of two sampled contacts' meridian normals (unit, in the (rho, z) plane)
+for :func:`line_contacts` to take them for ends of one line: parallel meridian lines (the
+insertor's tilt within the bounds turns them by a few milliradians)."""
+
+
+def line_contacts(kinds, geometries, R, p, sectors: int) -> list:
+    """The sampled contacts of one state that are the two ends of one line contact.
+
+    Two smooth elements whose meridian lines are parallel (a chamfer lying on a chamfer, a
+    cylinder along a bore) touch along a segment, which the model represents by the circles at
+    its ends (like parallel edges by their ends). Two sampled contacts are ends of one line
+    when, the insertor at ``(R, p)``, their meridian normals agree within
+    :data:`LINE_NORMAL_TOL`, their points lie on one meridian line of the container (within 2 %
+    of their distance and a micrometre) and their azimuths are within one and a half sectors
+    (``3 pi / sectors``) of each other: adjacent samples of the same direction round the axis
+    (the half sector allows for the pose's lateral offset turning a circle's point about the
+    container's axis). How the load is shared along
+    the segment is not a property of point contacts: a point-contact simulator puts it where
+    the meshes' chords meet (:mod:`pipeline.simulation.campaign`).
+
+    Parameters
+    ----------
+    kinds : sequence of str
+        Per contact, its kind; those not in :data:`REVOLUTION_KINDS` are never grouped.
+    geometries : sequence of dict or None
+        Per contact, its ``geometry`` (:class:`pipeline.contacts.Contact`).
+    R : ndarray, shape (3, 3)
+    p : ndarray, shape (3,)
+        The pose, insertor2container.
+    sectors : int
+        The samples per circle (``contact_stats.revolution.sectors``).
+
+    Returns
+    -------
+    list of tuple of int
+        Every contact's group (its own index alone when it is no end of a line), in index order.
+    """
+    n = len(kinds)
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    smooth = [j for j in range(n) if kinds[j] in REVOLUTION_KINDS and geometries[j] is not None]
+    info = {}
+    for j in smooth:
+        geo = geometries[j]
+        X, nrm = point_and_normal(kinds[j], geo, R, p)
+        axis, origin = np.asarray(geo["axis"], dtype=float), np.asarray(geo["origin"], dtype=float)
+        if kinds[j] == "surface-circle":  # the insertor's surface: its axis in the container frame
+            axis, origin = R @ axis, R @ origin + p
+        radial = (X - origin) - ((X - origin) @ axis) * axis
+        rho = float(np.linalg.norm(radial))
+        u = radial / max(rho, 1e-300)
+        info[j] = (X, np.array([nrm @ u, nrm @ axis]), u, axis, origin)
+    width = 3.0 * np.pi / max(int(sectors), 1)
+    for a, j in enumerate(smooth):
+        Xj, mj, uj, axis, origin = info[j]
+        for k in smooth[a + 1:]:
+            Xk, mk, uk, _, _ = info[k]
+            if np.linalg.norm(mj - mk) > LINE_NORMAL_TOL:
+                continue
+            if np.arccos(np.clip(uj @ uk, -1.0, 1.0)) > width:
+                continue
+            d2 = np.array([np.linalg.norm((Xk - origin) - ((Xk - origin) @ axis) * axis)
+                           - np.linalg.norm((Xj - origin) - ((Xj - origin) @ axis) * axis), (Xk - Xj) @ axis])
+            if abs(d2 @ mj) > 0.02 * np.linalg.norm(d2) + 1e-6:
+                continue
+            parent[find(k)] = find(j)
+    groups = {}
+    for j in range(n):
+        groups.setdefault(find(j), []).append(j)
+    return [tuple(groups[find(j)]) for j in range(n)]
 
 
 def nearest_on_circle(kind: str, geo: dict, R, p, X) -> tuple:
@@ -626,7 +906,7 @@ def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(
                 near = over & (d <= window)
                 if near.any():
                     deepest = min(deepest, float(((P[near] - A) @ surf_prof.normals[j]).min()))
-                if (which, i, j) not in skip:
+                if (which, circ_prof.family(circle=i), surf_prof.family(segment=j)) not in skip:
                     best = min(best, float(d.min()))
     return best, deepest
 
@@ -675,10 +955,8 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
         P = perturbed_pose(pose, dq)
         skip = set()
         for c in members:
-            if c.kind == "circle-surface":
-                skip.add((0, c.pair.insertor // K, c.pair.container))
-            else:
-                skip.add((1, c.pair.container // K, c.pair.insertor))
+            fam = tuple(c.geometry.get("family", c.geometry["elements"]))
+            skip.add((0 if c.kind == "circle-surface" else 1,) + fam)
         margin, deepest = _all_pair_gaps(pi, pc, P.rotation, P.translation, 4 * K, frozenset(skip), window)
         if deepest < -(geo + chord):
             out[combo.contacts] = (None, None, f"as a finite pose a rim is {-deepest:.3g} m inside a surface "
@@ -706,12 +984,9 @@ def revolution_states(contacts, combinations, K: int) -> list:
         key, dirs = [], []
         for i in combo.contacts:
             c = contacts[i]
-            if c.kind == "circle-surface":
-                key.append((c.kind, c.pair.insertor // K, c.pair.container))
-                dirs.append(c.pair.insertor % K)
-            elif c.kind == "surface-circle":
-                key.append((c.kind, c.pair.container // K, c.pair.insertor))
-                dirs.append(c.pair.container % K)
+            if c.kind in REVOLUTION_KINDS:
+                key.append((c.kind,) + tuple(int(x) for x in c.geometry.get("family", c.geometry["elements"])))
+                dirs.append((c.pair.insertor if c.kind == "circle-surface" else c.pair.container) % K)
             else:
                 key.append((c.kind, c.pair.insertor, c.pair.container))
                 dirs.append(None)

@@ -706,7 +706,8 @@ def enumerate_combinations(contacts, perturbation: Perturbation, *, max_size: in
         best = min(orbit(members))
         return best, best == members
 
-    family = [None if getattr(c, "geometry", None) is None else (c.kind, tuple(c.geometry["elements"]))
+    family = [None if getattr(c, "geometry", None) is None else
+              (c.kind, tuple(c.geometry.get("family", c.geometry["elements"])))
               for c in contacts]
     found = []
     dead = set()  # sets whose margin is not positive even without non-member constraints (representatives)

@@ -36,6 +36,12 @@ samples of a region thinner than ``band`` (no point is that far inside every fac
 facets, where either outcome is within the model's error: they are run and recorded with
 ``excluded``, and counted as ``thin`` in the summary, not in the agreement.
 
+Line contacts (the ends of one segment of contact between smooth elements with parallel
+meridians, :func:`pipeline.contacts.revolution.line_contacts`) are judged together: MuJoCo loads
+a line where the meshes' chords meet, so an unloaded end is held while the line carries force
+and the end stays closed within the point's resolution and the start overlap; violation trials
+that cross only force bounds of single ends are ``unresolved`` (recorded, not counted).
+
 Success. The baseline's criterion, ``push_success`` of the command and baseline trials alike:
 progress, or resting on something ahead (a contact whose normal opposes the insertion carrying
 force), with no force above ``f_max``; contacts may be lost (the figure of the issue that set the
@@ -287,7 +293,7 @@ def _agrees(kind: str, predicted: dict, cl: dict, obs, f_max, moving: float = 0.
         if what == "breaking" and j in cl["lost"]:
             return True
         if what == "excess" and (cl["excess"] or (f_max is not None and 0 <= j < len(obs.final_forces)
-                                                  and obs.final_forces[j] > f_max)):
+                                                  and _end_force(obs, j) > f_max)):
             return True
         if what in ("jamming", "backwards") and not cl["advanced"]:
             return True
@@ -310,11 +316,27 @@ def _agrees(kind: str, predicted: dict, cl: dict, obs, f_max, moving: float = 0.
     return False
 
 
+def _line_shares_only(predicted: dict, obs) -> bool:
+    """Whether every constraint a violation trial crosses is a force bound (breaking, excess) of
+    one end of a line contact (``obs.groups``)."""
+    groups = obs.groups or ()
+    cons = predicted.get("constraints") or []
+    return bool(cons) and all(what in ("breaking", "excess") and 0 <= j < len(groups) and len(groups[j]) > 1
+                              for j, what in cons)
+
+
+def _end_force(obs, j: int) -> float:
+    """Contact ``j``'s settled force; for an end of a line contact, the line's mean per end."""
+    g = obs.groups[j] if obs.groups else (j,)
+    return float(np.mean([obs.final_forces[k] for k in g]))
+
+
 def _observed(obs, cl) -> dict:
     return {"outcome": cl["outcome"], "progress": obs.progress, "speed": obs.speed, "held": list(obs.held),
             "lost": cl["lost"], "largest_force": obs.largest_force, "settled_force": obs.settled_force,
             "contact_forces": list(obs.contact_forces), "final_forces": list(obs.final_forces),
             "slides": list(obs.slides), "friction_ratio": list(obs.friction_ratio),
+            "final_gaps": list(obs.final_gaps), "groups": [list(g) for g in obs.groups],
             "new_contacts": obs.new_contacts and [c for c in obs.new_contacts] or [], "rotation": obs.rotation,
             "penetration": obs.penetration, "blocked": obs.blocked, "note": obs.note}
 
@@ -340,6 +362,11 @@ class _PointContext:
     start_overlap: float = 0.0
     """Metres: how far a witness exact on surfaces of revolution may overlap the meshes (the
     samples' chord error, the tessellation's deviation and the geometric tolerance)."""
+    sectors: int = 0
+    """Samples per circle of the smooth contacts (0: none)."""
+    closure: float = 0.0
+    """Metres: how far an end of a line contact carrying no force may be open and still be held
+    (the point's resolution and the start overlap; :func:`pipeline.simulation.trial.classify`)."""
 
 
 def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign: CampaignOptions) -> _PointContext:
@@ -359,7 +386,16 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
                          _insertion(point, sim.reference), command, tuple(covers), params,
                          ScheduleOptions(forces=params, reference=tuple(sim.reference.tolist()),
                                          torque_scale=options["torque_scale"]),
-                         float(options.get("slip_angle") or np.radians(10.0)), _start_overlap(point))
+                         float(options.get("slip_angle") or np.radians(10.0)), _start_overlap(point),
+                         int(((point.get("contact_stats") or {}).get("revolution") or {}).get("sectors", 0)),
+                         _resolution(point) + _start_overlap(point))
+
+
+def _resolution(point: dict) -> float:
+    res = point.get("resolution")
+    if isinstance(res, dict):
+        return float(res.get("resolution", 0.0))
+    return float(res or 0.0)
 
 
 def _start_overlap(point: dict) -> float:
@@ -388,6 +424,12 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
     dq, residual = realise_witness(pose, combo["witness"], claimed, sim.insertor_features,
                                    sim.container_features, length=sim.rotational_length)
     start = perturbed_pose(pose, dq)
+    groups = None
+    if ctx.sectors and any(c.geometry is not None for c in claimed):
+        from ..contacts.revolution import line_contacts
+
+        groups = line_contacts([c.kind for c in claimed], [c.geometry for c in claimed], start.rotation,
+                               start.translation, ctx.sectors)
     seating = combo.get("mode") == "seating"
     contacts = combo["contacts"]
     slidings = [c["sliding_direction"] for c in contacts]
@@ -441,9 +483,9 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             overlap = ctx.start_overlap if smooth else 0.0
             tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * overlap) if smooth else None
             obs = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, slidings=slidings,
-                            realise_tol=tol, separate=overlap)
+                            realise_tol=tol, separate=overlap, groups=groups)
             cl = classify(obs, f_max=ctx.f_max, progress_threshold=threshold, rotation_limit=ctx.rotation_limit,
-                          duration=sim.options.duration)
+                          duration=sim.options.duration, closure=ctx.closure)
             entry["observed"] = _observed(obs, cl)
             if cl["outcome"] != "not meaningful":
                 if kind in ("command", "baseline"):
@@ -461,6 +503,12 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
                     # lie on its facets, where either answer is within the model's error. They
                     # are run and recorded, not counted (summary "thin").
                     entry["excluded"] = "the region is thinner than the band"
+                elif kind in ("outside", "far") and _line_shares_only(predicted, obs):
+                    # The crossed facets ask only how the load is shared between the ends of a
+                    # line contact, which a point-contact simulator does not resolve (it loads
+                    # the line where the meshes' chords meet): run and recorded, not counted.
+                    entry["unresolved"] = ("the crossed facets bound the load's share between the ends of a "
+                                           "line contact, which the simulator does not resolve")
                 else:
                     entry["agrees"] = _agrees(kind, predicted, cl, obs, ctx.f_max, threshold / sim.options.duration,
                                               sim_slip=np.tan(ctx.slip_angle), mu=ctx.params.mu)
@@ -537,7 +585,8 @@ def summarise(trials, seconds: float = 0.0, wall: float | None = None) -> dict:
         ts = [t for t in pick(kind) if t["agrees"] is not None]
         ok = sum(bool(t["agrees"]) for t in ts)
         out[kind] = {"trials": len(pick(kind)), "meaningful": len(ts), "agree": ok, "rate": _rate(ok, len(ts)),
-                     "thin": sum(bool(t.get("excluded")) for t in pick(kind))}
+                     "thin": sum(bool(t.get("excluded")) for t in pick(kind)),
+                     "unresolved": sum(bool(t.get("unresolved")) for t in pick(kind))}
     return out
 
 

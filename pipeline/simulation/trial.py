@@ -86,6 +86,13 @@ class Observation:
     friction_ratio : tuple of float
         Per claimed contact: its friction force over its normal force, over the last fifth of
         the trial (0 when it carries no load).
+    final_gaps : tuple of float
+        Per claimed contact: its exact gap at the end pose (:func:`pipeline.realisation.exact_gap`:
+        on the features, or on the smooth surfaces of revolution), metres; negative inside.
+    groups : tuple of tuple of int
+        Per claimed contact, the claimed contacts that are ends of one line contact with it
+        (:func:`pipeline.contacts.revolution.line_contacts`; itself alone when none): judged
+        together by :func:`classify`.
     slides : tuple of dict
         With predicted sliding directions (:func:`run_trial`), per claimed contact: ``along``,
         the speed of its point along that direction in its tangent plane (m/s; None for a
@@ -110,6 +117,8 @@ class Observation:
     slides: tuple = ()
     settled_force: float = 0.0
     friction_ratio: tuple = ()
+    final_gaps: tuple = ()
+    groups: tuple = ()
 
     def to_dict(self) -> dict:
         return {"realised": self.realised, "note": self.note, "progress": self.progress, "speed": self.speed,
@@ -117,8 +126,8 @@ class Observation:
                 "final_forces": list(self.final_forces), "largest_force": self.largest_force,
                 "new_contacts": list(self.new_contacts), "penetration": self.penetration, "blocked": self.blocked,
                 "slides": list(self.slides), "settled_force": self.settled_force,
-                "friction_ratio": list(self.friction_ratio),
-                "end_pose": self.end_pose.to_dict()}
+                "friction_ratio": list(self.friction_ratio), "final_gaps": list(self.final_gaps),
+                "groups": [list(g) for g in self.groups], "end_pose": self.end_pose.to_dict()}
 
 
 def _quat(R):
@@ -286,7 +295,7 @@ def _push_out(sim: SimulationModel, data, is_insertor, R, p, limit: float = np.i
 
 def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
               realise_tol: float | None = None, speed_per_newton: float | None = None, slidings=None,
-              separate: float = 0.0) -> Observation:
+              separate: float = 0.0, groups=None) -> Observation:
     """Simulate the insertor starting at rest at ``pose`` under a constant ``wrench``.
 
     Parameters
@@ -316,6 +325,11 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
         Per claimed contact, the sliding direction the schedule predicts (insertor frame; None:
         static): the observation then says how each contact's point moved relative to it over
         the second half (``Observation.slides``).
+    groups : sequence of tuple of int, optional
+        Per claimed contact, the ends of one line contact it belongs to (default: each alone).
+        A MuJoCo contact on the segment between two ends (within the matching radius, normal
+        within 45 degrees) belongs to the nearer end: a point-contact simulator puts a line's
+        load where the meshes' chords meet, anywhere along it.
 
     Returns
     -------
@@ -371,6 +385,8 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     positions = np.empty((n_samples + 1, 3))
     positions[0] = data.xpos[body]
     radius = None
+    groups = tuple(tuple(int(x) for x in g) for g in groups) if groups is not None else tuple((j,) for j in range(K))
+    line_pairs = sorted({(g[a], g[b]) for g in groups for a in range(len(g)) for b in range(a + 1, len(g))})
     for s in range(n_samples):
         # The body's pose as MuJoCo last computed it (with its contacts): xpos, xmat.
         R = data.xmat[body].reshape(3, 3)
@@ -406,6 +422,13 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
                     near, nn = nearest_on_circle(k.kind, k.geometry, R, t, pos)
                     dd[:, j] = np.linalg.norm(pos - near, axis=1)
                     align[:, j] = np.einsum("ij,ij->i", nrm, nn)
+            for j, k in line_pairs:  # on the segment between two ends of one line: the nearer end's
+                end0, along = cp[j], cp[k] - cp[j]
+                frac = np.clip((pos - end0) @ along / max(along @ along, 1e-300), 0.0, 1.0)
+                seg = np.linalg.norm(pos - (end0 + frac[:, None] * along), axis=1)
+                nearer = np.where(frac <= 0.5, j, k)
+                rows = np.flatnonzero(seg < dd[np.arange(pos.shape[0]), nearer])
+                dd[rows, nearer[rows]] = seg[rows]
             score = np.where((dd <= radius[None]) & (align >= _COS45), dd - 1e-3 * radius[None] * align, np.inf)
             best = np.argmin(score, axis=1)
             owner = np.where(np.isfinite(score[np.arange(pos.shape[0]), best]), best, -1)
@@ -436,7 +459,9 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             new.append({"point": x_ins.tolist(), "normal": n_ins.tolist(), "force": float(smooth(series).max()),
                         "final_force": float(series[-last:].mean())})
     largest = max([float(peaks.max()) if K else 0.0] + [c["force"] for c in new])
-    settled = max([float(final.max()) if K else 0.0] + [c["final_force"] for c in new])
+    # The settled force of a line contact is its ends' mean (the model's limit is per end; where
+    # along the line the simulator puts the load is not the model's to say).
+    settled = max([max(float(final[list(g)].mean()) for g in groups) if K else 0.0] + [c["final_force"] for c in new])
     mujoco.mj_kinematics(model, data)  # the end pose (the samples lag one step, all alike)
     R1 = data.xmat[body].reshape(3, 3).copy()
     end = Pose(R1, data.xpos[body] - R1 @ c)
@@ -472,13 +497,14 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             along = float(tang @ mw)
             out.append({"along": along / span, "across": float(np.linalg.norm(tang - along * mw)) / span})
         slides = tuple(out)
+    final_gaps = tuple(float(exact_gap(k, end, fi, fc)) for k in claimed)
     return Observation(not note, note, progress, speed, rotation, held, tuple(peaks.tolist()),
                        tuple(final.tolist()), largest, tuple(new), deepest, float(blocked[-last:].mean()), end, finals,
-                       slides, settled, friction_ratio)
+                       slides, settled, friction_ratio, final_gaps, groups)
 
 
 def classify(obs: Observation, *, f_max: float | None, progress_threshold: float, rotation_limit: float,
-             duration: float) -> dict:
+             duration: float, closure: float = 0.0) -> dict:
     """The outcome of a trial (module docstring) with its evidence.
 
     Parameters
@@ -493,6 +519,10 @@ def classify(obs: Observation, *, f_max: float | None, progress_threshold: float
         Radians.
     duration : float
         Seconds, the trial's.
+    closure : float
+        Metres: an end of a line contact (``obs.groups``) that carries no force is still held
+        while the line carries force and the end's exact gap at the end is within this (the
+        point's resolution); a contact alone is held only by its force.
 
     Returns
     -------
@@ -501,7 +531,16 @@ def classify(obs: Observation, *, f_max: float | None, progress_threshold: float
         were not held), ``excess`` (bool), ``new_contacts`` (count), ``rotated`` (bool),
         ``advanced`` (bool: progress, whatever else happened).
     """
-    lost = [j for j, h in enumerate(obs.held) if not h]
+    groups = obs.groups or tuple((j,) for j in range(len(obs.held)))
+    gaps = obs.final_gaps or (np.inf,) * len(obs.held)
+    lost = []
+    for j, h in enumerate(obs.held):
+        g = groups[j]
+        if h:
+            continue
+        if len(g) > 1 and any(obs.held[k] for k in g) and gaps[j] <= closure:
+            continue  # an end of a line that carries its load elsewhere along it, still closed
+        lost.append(j)
     excess = f_max is not None and obs.settled_force > f_max * (1.0 + 1e-3)
     rotated = obs.rotation > rotation_limit
     # Advancing in the second half of the trial, when the contacts have settled (a settling move
