@@ -249,7 +249,8 @@ def _cmd_inspect(args) -> int:
             for x in r["exact_surfaces"]:
                 kinds[x["kind"]] = kinds.get(x["kind"], 0) + 1
             print(f"  STEP B-rep: {len(r['exact_surfaces'])} faces ({', '.join(f'{n} {k}' for k, n in kinds.items())}), "
-                  f"tessellated to {r['tessellation_m'] * 1e3:.3g} mm")
+                  f"tessellated to {r['tessellation_m'] * 1e3:.3g} mm; the contact states read these faces, "
+                  f"not the crease patches above")
             for x in r["exact_surfaces"]:
                 if x["kind"] != "plane":
                     print(f"    exact {x['text']}")

@@ -810,15 +810,13 @@ def line_contacts(kinds, geometries, R, p, sectors: int) -> list:
     list of tuple of int
         Every contact's group (its own index alone when it is no end of a line), in index order.
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     n = len(kinds)
-    parent = list(range(n))
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
+    if n == 0:
+        return []
+    links = []
     smooth = [j for j in range(n) if kinds[j] in REVOLUTION_KINDS and geometries[j] is not None]
     info = {}
     for j in smooth:
@@ -844,11 +842,10 @@ def line_contacts(kinds, geometries, R, p, sectors: int) -> list:
                            - np.linalg.norm((Xj - origin) - ((Xj - origin) @ axis) * axis), (Xk - Xj) @ axis])
             if abs(d2 @ mj) > 0.02 * np.linalg.norm(d2) + 1e-6:
                 continue
-            parent[find(k)] = find(j)
-    groups = {}
-    for j in range(n):
-        groups.setdefault(find(j), []).append(j)
-    return [tuple(groups[find(j)]) for j in range(n)]
+            links.append((j, k))
+    a = np.array(links, dtype=int).reshape(-1, 2)
+    _, label = connected_components(coo_matrix((np.ones(len(a)), (a[:, 0], a[:, 1])), shape=(n, n)), directed=False)
+    return [tuple(int(k) for k in np.flatnonzero(label == label[j])) for j in range(n)]
 
 
 def nearest_on_circle(kind: str, geo: dict, R, p, X) -> tuple:
