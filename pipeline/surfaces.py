@@ -98,8 +98,8 @@ class SurfacePatch:
             return (f"cone, half-angle {np.degrees(self.half_angle):.4g} deg, axis {axis}, apex "
                     f"{np.round(self.point / unit, 4).tolist()} {u}, {len(self.triangles)} triangles")
         if self.kind == "torus":
-            return (f"torus, radius {self.radius / unit:.6g} {u}, tube {self.minor_radius / unit:.6g} {u}, axis {axis}, "
-                    f"{len(self.triangles)} triangles")
+            return (f"torus, radius {self.radius / unit:.6g} {u}, tube {self.minor_radius / unit:.6g} {u}, "
+                    f"axis {axis}, {len(self.triangles)} triangles")
         return f"facets (no plane, cylinder or cone within the tolerance), {len(self.triangles)} triangles"
 
 

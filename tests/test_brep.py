@@ -202,7 +202,8 @@ def test_a_filleted_peg_is_a_profile_with_one_arc():
     assert np.abs(np.linalg.norm(ends - centre, axis=1) - r).max() < 1e-9
     mids = prof.segments[arc].mean(axis=1)
     inside = r - np.linalg.norm(mids - centre, axis=1)
-    assert (inside > 0).all() and inside.max() <= ARC_SAGITTA * (1 + 1e-9) and prof.sagitta == pytest.approx(inside.max())
+    assert (inside > 0).all() and inside.max() <= ARC_SAGITTA * (1 + 1e-9)
+    assert prof.sagitta == pytest.approx(inside.max())
     on_arc = [c for c in range(len(prof.circles)) if prof.circle_element[c] == element]
     assert len(on_arc) == len(arc) + 1  # the chords' ends, the two tangent ones included
     pts = {tuple(np.round(prof.circles[c] * 1e6).astype(int)) for c in on_arc}

@@ -478,8 +478,9 @@ def smooth_critical_points(insertor: Part, container: Part, trajectory, horizon:
     segment is convex); its ends are the events, grouped as :func:`pipeline.criticalpoints.
     critical_points` groups the facets' (within ``merge_distance`` of travel, reported at the
     last), but over ten micrometres by default (:data:`SMOOTH_MERGE`), not the horizon: the
-    exact events are few and each is a change of the state. Facet critical points whose events all involve the
-    profiles' features are replaced by these; the others (other features of the parts) are kept.
+    exact events are few and each is a change of the state. Facet critical points whose events
+    all involve the profiles' features are replaced by these; the others (other features of the
+    parts) are kept.
     Each new point carries the facet pairs within the horizon there (for the facet model of the
     parts' other features).
 
