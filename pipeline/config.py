@@ -38,6 +38,10 @@ container's size, i.e. contact, for zero-clearance nominal parts.
                             #   (same combinations, several times more LPs; default false)
       time_limit: null      # seconds per critical point after which the enumeration stops and
                             #   says it is incomplete (default null: no limit)
+      round_bounds: false   # true: the lateral offset in a disc (radius: the smallest translation
+                            #   bound) and the tilt in a cone (the smallest rotation bound) about
+                            #   the insertion axis, as 32-gons, in place of the box's corners
+                            #   (rotation-invariant; default false: the box)
       revolution: true      # rims against coaxial cylinders, cones and planes as contacts of smooth
                             #   elements, the contact direction sampled (default true;
                             #   pipeline.contacts.revolution); false: every facet a feature
@@ -158,6 +162,9 @@ class ContactsSpec:
     geometric_tolerance: float | None = None
     revolution: bool = True
     """Rims and surfaces of revolution as smooth contacts (pipeline.contacts.revolution)."""
+    round_bounds: bool = False
+    """Rotation-invariant perturbation bounds about the insertion axis
+    (:meth:`pipeline.contacts.Perturbation.rounded`)."""
 
 
 def _fields(data, where: str, file: Path, allowed: set, required: set = frozenset()) -> dict:
@@ -280,7 +287,8 @@ def _contacts(data, file: Path) -> ContactsSpec:
     if data is None:
         return ContactsSpec()
     d = _fields(data, "contacts", file, {"clearance", "translation", "rotation", "max_size", "maximise_margins",
-                                         "time_limit", "symmetry", "geometric_tolerance", "revolution"})
+                                         "time_limit", "symmetry", "geometric_tolerance", "revolution",
+                                         "round_bounds"})
     size = d.get("max_size", 6)
     if isinstance(size, bool) or not isinstance(size, int) or size < 1:
         raise ConfigError(f"{file}: contacts.max_size must be a positive integer; got {size!r}")
@@ -294,6 +302,9 @@ def _contacts(data, file: Path) -> ContactsSpec:
     revolution = d.get("revolution", True)
     if not isinstance(revolution, bool):
         raise ConfigError(f"{file}: contacts.revolution must be true or false; got {revolution!r}")
+    round_bounds = d.get("round_bounds", False)
+    if not isinstance(round_bounds, bool):
+        raise ConfigError(f"{file}: contacts.round_bounds must be true or false; got {round_bounds!r}")
     clearance = _number(d.get("clearance", 0.0), "contacts.clearance", file, nonnegative=True)
     geometric = _number(d.get("geometric_tolerance"), "contacts.geometric_tolerance (metres)", file, nonnegative=True)
     if geometric is not None and clearance and geometric > clearance:
@@ -301,7 +312,7 @@ def _contacts(data, file: Path) -> ContactsSpec:
                           f"({clearance:g} m): no contact state inside the cavity could be told apart")
     return ContactsSpec(clearance, _triple(d.get("translation"), "contacts.translation", file),
                         _triple(d.get("rotation"), "contacts.rotation", file), size, maximise, limit, symmetry,
-                        geometric, revolution)
+                        geometric, revolution, round_bounds)
 
 
 def _schedule(forces, sched, file: Path):
@@ -601,10 +612,11 @@ def contact_horizon(config: Config, container: Part) -> float:
     return 1e-6 * float(np.ptp(container.vertices, axis=0).max())
 
 
-def build_perturbation(config: Config, insertor: Part, container: Part):
+def build_perturbation(config: Config, insertor: Part, container: Part, trajectory=None):
     """The configured perturbation bounds (:class:`pipeline.contacts.Perturbation`), defaults
     filled in: translation = the contact horizon, rotation = horizon / the insertor's radius
-    (largest distance of a vertex from the insertor frame origin)."""
+    (largest distance of a vertex from the insertor frame origin); with ``contacts.round_bounds``,
+    rounded about the insertion direction of ``trajectory`` (needed then)."""
     from .contacts import Perturbation
 
     h = contact_horizon(config, container)
@@ -612,7 +624,16 @@ def build_perturbation(config: Config, insertor: Part, container: Part):
     translation = spec.translation if spec.translation is not None else (h,) * 3
     radius = float(np.linalg.norm(insertor.vertices, axis=1).max())
     rotation = spec.rotation if spec.rotation is not None else (h / radius,) * 3
-    return Perturbation.box(translation, rotation)
+    box = Perturbation.box(translation, rotation)
+    if not spec.round_bounds:
+        return box
+    if trajectory is None:
+        raise InputError(f"{config.source}: contacts.round_bounds needs the trajectory (its insertion axis)")
+    v = np.asarray(trajectory.twist()[:3], dtype=float)
+    if np.linalg.norm(v) == 0 or np.linalg.norm(trajectory.twist()[3:]) > 0:
+        raise ConfigError(f"{config.source}: contacts.round_bounds needs a straight insertion without rotation "
+                          "(the bounds are round about its axis)")
+    return box.rounded(v)
 
 
 def build_schedule_options(config: Config, insertor: Part):

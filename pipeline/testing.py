@@ -257,4 +257,4 @@ def configured_pair(path, clearance: float | None = None):
     c = cfg.contacts.clearance if clearance is None else clearance
     wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], c)
     return SimpleNamespace(cfg=cfg, ins=ins, con=con, fi=fi, fc=fc, traj=traj, cps=cps, wide=wide, fw=fw,
-                           pert=build_perturbation(cfg, ins, con))
+                           pert=build_perturbation(cfg, ins, con, traj))

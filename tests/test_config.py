@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import build_parts, build_trajectory, load_config
-from pipeline.errors import ConfigError
+from pipeline.errors import ConfigError, InputError
 from pipeline.parts import MeshRepairWarning
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -59,6 +59,8 @@ def write(tmp_path, text):
      "contacts.maximise_margins must be true or false; got 1"),
     (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ncontacts: {{time_limit: 0}}\n",
      r"contacts.time_limit \(seconds, or null for no limit\) must be positive; got 0"),
+    (f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\ncontacts: {{round_bounds: yes please}}\n",
+     "contacts.round_bounds must be true or false; got 'yes please'"),
 ])
 def test_config_errors_name_the_field(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message):
@@ -114,3 +116,23 @@ def test_configured_axis_gives_the_same_trajectory_as_the_symmetry(tmp_path):
                           "trajectory: {axis: [0, 0, 0]}\n")
     with pytest.raises(ConfigError, match="trajectory.axis must be three finite numbers, not all zero"):
         load_config(bad)
+
+
+def test_round_bounds_follow_the_insertion_axis(tmp_path):
+    """contacts.round_bounds: the perturbation rounded about the trajectory's insertion direction,
+    the box kept as its outer bound."""
+    from pipeline.config import build_perturbation
+
+    config = load_config(write(tmp_path, f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
+                                         "contacts: {round_bounds: true}\n"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(config)
+    traj = build_trajectory(config, ins, con)
+    pert = build_perturbation(config, ins, con, traj)
+    v = traj.twist()[:3] / np.linalg.norm(traj.twist()[:3])
+    assert np.allclose(pert.axis, v) and pert.cuts.shape == (64, 6)
+    assert np.abs(pert.cuts[:, :3] @ v).max() < 1e-12 and np.abs(pert.cuts[:, 3:] @ v).max() < 1e-12
+    assert pert.to_dict()["shape"] == "round" and pert.to_dict()["sides"] == 32
+    with pytest.raises(InputError, match="round_bounds needs the trajectory"):
+        build_perturbation(config, ins, con)

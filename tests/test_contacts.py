@@ -640,3 +640,63 @@ def test_edge_edge_levers_come_from_the_edges_not_the_far_crossing_of_their_line
     assert _Problem(ee, pert, DEFAULT, "highspy", 0.0, bound).reach <= bound
     _, stats = enumerate_combinations(ee, pert, reach_bound=bound)
     assert stats["reach"] <= bound
+
+
+def test_round_bounds_are_the_circumscribed_polygons():
+    """Perturbation.rounded about an oblique axis: LP support values (scipy, over the box and the
+    cuts) of the lateral offset and the tilt are the radius across a side, radius / cos(pi / 32)
+    at a corner and between the two elsewhere; the sides' normals lie across the axis; an
+    asymmetric box is refused."""
+    from scipy.optimize import linprog
+
+    box = Perturbation.box([1e-4, 2e-4, 3e-4], [0.01, 0.02, 0.03])
+    a = np.array([0.3, -0.4, 0.866])
+    a /= np.linalg.norm(a)
+    pert = box.rounded(a)
+    r, tilt = 1e-4, 0.01
+    b1 = pert.cuts[0, :3]  # the first side's normal, across the axis
+    b2 = np.cross(a, b1)
+    bounds = list(zip(pert.lower, pert.upper))
+    for k, (lin, val) in enumerate(((0, r), (3, tilt))):
+        for angle, expect in ((0.0, val), (np.pi / 32, val / np.cos(np.pi / 32)), (np.pi / 5, None)):
+            d = np.zeros(6)
+            d[lin:lin + 3] = np.cos(angle) * b1 + np.sin(angle) * b2
+            res = linprog(-d, A_ub=pert.cuts, b_ub=pert.cut_offsets, bounds=bounds, method="highs")
+            got = -res.fun
+            if expect is not None:
+                assert got == pytest.approx(expect, rel=1e-9), (k, angle)
+            else:
+                assert val <= got <= val / np.cos(np.pi / 32) * (1 + 1e-12)
+    assert abs(b1 @ a) < 1e-12
+    with pytest.raises(InputError, match="symmetric"):
+        Perturbation(-np.ones(6) * 1e-4, np.ones(6) * 2e-4).rounded([0, 0, 1])
+
+
+def test_round_bounds_keep_a_subset_of_the_box_states():
+    """AGH square peg, enumeration alone (verify=False): with the round bounds every possible set is
+    one of the box's (a disc inside the box: margins can only shrink), some of the box's (corner
+    states) are gone, every witness lies inside the circumscribed polygons, and the problem keeps
+    its 8 symmetries (the polygons are checked onto themselves)."""
+    from pipeline.contacts import contact_states_along
+
+    s = configured_pair(CONFIGS / "agh_square.yaml")
+    h = contact_horizon(s.cfg, s.con)
+    axis = s.traj.twist()[:3] / np.linalg.norm(s.traj.twist()[:3])
+    round_ = s.pert.rounded(axis)
+    got = {}
+    for name, pert in (("box", s.pert), ("round", round_)):
+        got[name] = contact_states_along(s.ins, s.con, s.traj, s.cps, pert, clearance=s.cfg.contacts.clearance,
+                                         insertor_features=s.fi, container_features=s.fc, horizon=h, verify=False)
+    fewer = 0
+    r, tilt = round_.cut_offsets[0], round_.cut_offsets[-1]
+    for a, b in zip(got["box"], got["round"]):
+        A, B = {c.contacts for c in a.combinations}, {c.contacts for c in b.combinations}
+        assert B <= A
+        fewer += len(A - B)
+        assert b.stats["symmetries"] == a.stats["symmetries"] == 8
+        for c in b.combinations:
+            w = np.asarray(c.witness)
+            lat, tw = w[:3] - (w[:3] @ axis) * axis, w[3:] - (w[3:] @ axis) * axis
+            assert np.linalg.norm(lat) <= r / np.cos(np.pi / 32) * (1 + 1e-9)
+            assert np.linalg.norm(tw) <= tilt / np.cos(np.pi / 32) * (1 + 1e-9)
+    assert fewer > 0

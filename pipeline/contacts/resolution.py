@@ -279,7 +279,8 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
     for _ in range(iterations):
         P = perturbed_pose(pose0, dq)
         cp = replace(critical_point, pose=P)
-        box = _Box(np.minimum(perturbation.lower - dq, 0.0), np.maximum(perturbation.upper - dq, 0.0))
+        box = _Box(np.minimum(perturbation.lower - dq, 0.0), np.maximum(perturbation.upper - dq, 0.0),
+                   perturbation.cuts, np.maximum(perturbation.cut_offsets - perturbation.cuts @ dq, 0.0))
         cands, _, guards = linearise_contacts(insertor, container, cp, trajectory, box, insertor_features=fi,
                                               container_features=fc, tol=tol)
         if obstacles:

@@ -47,6 +47,10 @@ class _Problem:
         self.K = len(contacts)
         self.lower, self.upper = perturbation.lower, perturbation.upper
         self.backend = backend
+        # The round bounds' polygons (Perturbation.rounded), rows A z <= b of every program.
+        self.cut_rows = np.hstack([perturbation.cuts, np.zeros((perturbation.cuts.shape[0], 1))])
+        self.cut_b = np.asarray(perturbation.cut_offsets, dtype=float)
+        self._scaled_cut_part = None
         self.G = np.array([c.gap_row for c in contacts]).reshape(-1, 6)
         self.g0 = np.array([c.gap for c in contacts], dtype=float)
         center = 0.5 * (self.lower + self.upper)
@@ -163,10 +167,14 @@ class _Problem:
             self._solver = new_highs()
         return self._solver
 
-    def _rows(self, members, member_piece, choices):
+    def _rows(self, members, member_piece, choices, cuts: bool = True):
         """Rows ``A z <= b`` of the margin LP in dq-space (z = (dq, t)), their owners (-1 for
-        members' rows), and the equalities."""
+        members' rows and the round bounds' cuts, included with ``cuts``), and the equalities."""
         rows, rhs, owners = [], [], []
+        if cuts and self.cut_b.size:
+            rows.append(self.cut_rows)
+            rhs.append(self.cut_b)
+            owners += [-1] * self.cut_b.size
         for j in members:
             Vr, v0 = self.contacts[j].pieces[member_piece[j]]
             Ar, a0 = self.contacts[j].applicability
@@ -245,12 +253,21 @@ class _Problem:
         key = (j, piece)
         out = self._scaled_members.get(key)
         if out is None:
-            A_ub, b_ub, _, A_eq, b_eq = self._rows((j,), {j: piece}, [])
+            A_ub, b_ub, _, A_eq, b_eq = self._rows((j,), {j: piece}, [], cuts=False)
             (A1, b1), (A2, b2) = self._scaled(A_ub, b_ub), self._scaled(A_eq, b_eq)
             out = self._scaled_members[key] = (np.concatenate([A1.ravel(), A2.ravel()]),
                                                np.concatenate([np.full(b1.shape, -np.inf), b2]),
                                                np.concatenate([b1, b2]))
         return out
+
+    def scaled_cuts(self) -> list:
+        """The round bounds' cuts laid out as :meth:`scaled_member`'s rows (none: an empty list)."""
+        if not self.cut_b.size:
+            return []
+        if self._scaled_cut_part is None:
+            A, b = self._scaled(self.cut_rows, self.cut_b)
+            self._scaled_cut_part = (np.ascontiguousarray(A.ravel()), np.full(b.shape, -np.inf), b)
+        return [self._scaled_cut_part]
 
     def scaled_choice(self, q, choice):
         """The rows of :meth:`_choice_rows`, scaled and laid out for highspy's ``addRows``
@@ -318,7 +335,7 @@ class _Problem:
         for k, members in enumerate(sets):
             pieces = [len(self.contacts[j].pieces) for j in members]
             for combo in (itertools.product(*map(range, pieces)) if max(pieces) > 1 else ((0,) * len(members),)):
-                block = [self.scaled_member(j, q) for j, q in zip(members, combo)]
+                block = [self.scaled_member(j, q) for j, q in zip(members, combo)] + self.scaled_cuts()
                 owner.append(k)
                 combos.append(combo)
                 parts += block
@@ -563,7 +580,7 @@ class _IncrementalLP:
     def __init__(self, prob: "_Problem", members, member_piece):
         self.highspy, self.h = prob.incremental_solver()
         self.prob, self.members, self.member_piece = prob, members, member_piece
-        parts = [prob.scaled_member(j, member_piece[j]) for j in members]
+        parts = [prob.scaled_member(j, member_piece[j]) for j in members] + prob.scaled_cuts()
         if len(parts) == 1:
             values, lower, upper = parts[0]
         else:

@@ -33,17 +33,69 @@ def _unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
+ROUND_SIDES = 32
+"""Sides of the polygons of :meth:`Perturbation.rounded` (the disc's radius overshoots by
+``1 / cos(pi / 32) - 1``, half a percent)."""
+
+
 @dataclass(frozen=True, eq=False)
 class Perturbation:
     """Bounds on the perturbation twist ``dq = (dp, dw)`` (container frame, about the insertor
-    frame origin): ``lower <= dq <= upper``, shape (6,), metres then radians."""
+    frame origin): ``lower <= dq <= upper``, shape (6,), metres then radians, and optionally
+    ``cuts @ dq <= cut_offsets`` (shapes (m, 6) and (m,)): the round bounds of :meth:`rounded`.
+
+    Attributes
+    ----------
+    lower, upper : ndarray, shape (6,)
+    cuts : ndarray, shape (m, 6)
+    cut_offsets : ndarray, shape (m,)
+    axis : ndarray, shape (3,) or None
+        The insertion axis (container frame) the round bounds are about; None for a box.
+    """
 
     lower: np.ndarray
     upper: np.ndarray
+    cuts: np.ndarray | None = None
+    cut_offsets: np.ndarray | None = None
+    axis: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "lower", check_vector(self.lower, "perturbation lower", size=6))
         object.__setattr__(self, "upper", check_vector(self.upper, "perturbation upper", size=6))
+        cuts = np.zeros((0, 6)) if self.cuts is None else np.asarray(self.cuts, dtype=float).reshape(-1, 6)
+        offs = np.zeros(0) if self.cut_offsets is None else np.asarray(self.cut_offsets, dtype=float).reshape(-1)
+        if offs.shape[0] != cuts.shape[0]:
+            raise InputError(f"perturbation cuts: {cuts.shape[0]} rows but {offs.shape[0]} offsets")
+        object.__setattr__(self, "cuts", cuts)
+        object.__setattr__(self, "cut_offsets", offs)
+
+    def rounded(self, axis, sides: int = ROUND_SIDES) -> "Perturbation":
+        """The rotation-invariant bounds about ``axis`` (the insertion direction, container frame):
+        the lateral offset in a disc of radius ``r`` and the tilt in a cone of half-angle
+        ``theta`` (``r``, ``theta``: the smallest translation and rotation bounds of the box,
+        which must be symmetric), each as the regular polygon of ``sides`` sides (a multiple of 8,
+        azimuth 0 on the container axis most across ``axis``, so the box's signed permutations
+        that keep the axis keep it) circumscribed about the disc; the offset along the axis and
+        the turn about it keep the box's bounds."""
+        if not np.allclose(self.lower, -self.upper, rtol=0, atol=1e-15):
+            raise InputError("round perturbation bounds need a box symmetric about zero; got lower "
+                             f"{self.lower.tolist()}, upper {self.upper.tolist()}")
+        if sides < 8 or sides % 8:
+            raise InputError(f"round perturbation bounds need a multiple of 8 sides; got {sides!r}")
+        a = np.asarray(axis, dtype=float)
+        a = a / np.linalg.norm(a)
+        k = int(np.argmin(np.abs(a)))
+        b1 = np.zeros(3)
+        b1[k] = 1.0
+        b1 -= (b1 @ a) * a
+        b1 /= np.linalg.norm(b1)
+        b2 = np.cross(a, b1)
+        theta = 2 * np.pi * np.arange(sides) / sides
+        U = np.outer(np.cos(theta), b1) + np.outer(np.sin(theta), b2)  # (sides, 3)
+        r, tilt = float(self.upper[:3].min()), float(self.upper[3:].min())
+        cuts = np.vstack([np.hstack([U, np.zeros_like(U)]), np.hstack([np.zeros_like(U), U])])
+        offs = np.concatenate([np.full(sides, r), np.full(sides, tilt)])
+        return Perturbation(self.lower, self.upper, cuts, offs, a)
 
     @classmethod
     def box(cls, translation, rotation) -> "Perturbation":
@@ -67,7 +119,11 @@ class Perturbation:
         return None
 
     def to_dict(self) -> dict:
-        return {"lower": self.lower.tolist(), "upper": self.upper.tolist()}
+        out = {"lower": self.lower.tolist(), "upper": self.upper.tolist()}
+        if self.axis is not None:
+            out.update(shape="round", axis=self.axis.tolist(), sides=int(self.cuts.shape[0] // 2),
+                       radius=float(self.cut_offsets[0]), tilt=float(self.cut_offsets[-1]))
+        return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -72,7 +72,8 @@ def _gather(starts, lengths, order):
 
 def problem_symmetries(contacts, perturbation: Perturbation, guards=(), tol: Tolerances = DEFAULT) -> tuple:
     """The symmetries of the linearised problem: the signed permutations ``Q`` of the container
-    axes, acting about the insertor frame origin, that map the perturbation box onto itself and
+    axes, acting about the insertor frame origin, that map the perturbation box (and its round
+    bounds' polygons, :meth:`Perturbation.rounded`) onto itself and
     every candidate's data (gap, gap row, patch pieces, applicability rows) onto another
     candidate's of the same kind, to within ``tol.symmetry`` of their scales.
 
@@ -127,6 +128,10 @@ def problem_symmetries(contacts, perturbation: Perturbation, guards=(), tol: Tol
     trees = {k: cKDTree(keys[idx]) for k, idx in kind_index.items()}
     lo, hi = perturbation.lower, perturbation.upper
     span = max(float(np.abs(np.concatenate([lo, hi])).max()), 1e-300)
+    cut_keys = cut_tree = None
+    if perturbation.cuts.shape[0]:
+        cut_keys = np.hstack([perturbation.cuts, perturbation.cut_offsets[:, None] / span])
+        cut_tree = cKDTree(cut_keys)
     out = [identity]
     for Q in _signed_permutations()[1:]:
         T = np.zeros((6, 6))
@@ -137,6 +142,10 @@ def problem_symmetries(contacts, perturbation: Perturbation, guards=(), tol: Tol
         img_lo, img_hi = np.where(s > 0, lo[k], -hi[k]), np.where(s > 0, hi[k], -lo[k])
         if not (np.allclose(img_lo, lo, rtol=0, atol=eps * span) and np.allclose(img_hi, hi, rtol=0, atol=eps * span)):
             continue
+        if cut_keys is not None:  # the round bounds' polygons onto themselves: {C T^T y <= c} = {C y <= c}
+            dist, _ = cut_tree.query(np.hstack([perturbation.cuts @ T.T, cut_keys[:, 6:]]))
+            if np.any(dist > eps):
+                continue
         image = np.hstack([g0[:, None], G @ T.T]) * weights
         perm = np.full(K, -1)
         for kind, idx in kind_index.items():
