@@ -17,8 +17,11 @@ tessellation puts on the exact surface, while its facets cut chords):
   heights.
 
 A fit is accepted when every vertex lies within ``tolerance`` (relative to the part's size) of
-the surface; the first accepted of plane, cylinder, cone is the patch's type, else ``"facets"``
-(kept as its planar facets, and said so). The crease angle decides what is a prism and what a
+the surface; the first accepted of plane, cylinder, cone is the patch's type. A patch none of
+them fits may be a tessellated surface of revolution whose pieces join tangentially (a fillet
+between a cylinder and a face): :func:`_revolved_patches` reads its vertices as rings about a
+principal axis and splits them into the runs that one line or one arc fits (cylinders, cones,
+planes, tori). Otherwise the patch is ``"facets"`` (kept as its planar facets, and said so). The crease angle decides what is a prism and what a
 tessellated round: the default, 20 degrees, keeps prisms of up to 17 sides (a hexagon's 60
 degrees, a 12-gon's 30) and reads tessellations of 18 sides or more as round.
 
@@ -250,6 +253,10 @@ def smooth_patches(part: Part, *, crease_angle: float = CREASE_ANGLE, tolerance:
         if cone is not None and cone[3] <= tol:
             out.append(SurfacePatch("cone", tris, total, cone[0], cone[1], None, cone[2], cone[3]))
             continue
+        revolved = _revolved_patches(part, mesh, tris, tol) if len(tris) >= 8 else None
+        if revolved:
+            out += revolved
+            continue
         out.append(SurfacePatch("facets", tris, total, n, c, None, None, res))
     return sorted(out, key=lambda p: (-p.area, int(p.triangles[0])))
 
@@ -304,3 +311,154 @@ def brep_patches(part: Part) -> list:
                                 x.minor_radius if kind == "torus" else None))
     out.sort(key=lambda p: -p.area)
     return out
+
+
+REVOLVED_TANGENTIAL = 0.1
+"""Largest tangential component (about the axis) of a patch's facet normals for
+:func:`_revolved_patches` to read it as a tessellated surface of revolution (a 72-gon's
+triangles: about 0.015)."""
+
+
+def _clusters(P: np.ndarray, tol: float) -> np.ndarray:
+    """Labels of the points ``P`` (n, 2) split first by their second coordinate, then by their
+    first, wherever sorted neighbours are more than ``tol`` apart (O(n log n))."""
+    label = np.zeros(len(P), dtype=int)
+    for axis in (1, 0):
+        order = np.lexsort((P[:, axis], label))
+        key, x = label[order], P[order, axis]
+        label = np.empty(len(P), dtype=int)
+        label[order] = np.cumsum(np.r_[True, (key[1:] != key[:-1]) | (np.diff(x) > tol)]) - 1
+    return label
+
+
+def _revolved_patches(part: Part, mesh, tris: np.ndarray, tol: float) -> list | None:
+    """A smooth patch that no single primitive fits (a fillet joining a cylinder and a face
+    tangentially, with no crease between them), read as a tessellated surface of revolution: its
+    vertices lie on rings about one of the part's principal axes; the rings, in order along the
+    meridian, are split greedily into the longest runs that one line (a cylinder, cone or plane)
+    or one circular arc (a torus: four rings at least, radius at most the part's size, and only
+    where it runs farther than the line) fits within ``tol``; each run's triangles are one patch. None
+    when the patch is not such a surface (normals off the meridian planes, rings that do not
+    form one meridian line)."""
+    faces = np.asarray(mesh.faces)[tris]
+    N = np.asarray(mesh.face_normals)[tris]
+    C = np.asarray(mesh.triangles_center)[tris]
+    o = np.asarray(mesh.center_mass, dtype=float)
+    best = None
+    for a in np.asarray(mesh.principal_inertia_vectors, dtype=float):
+        a = a / np.linalg.norm(a)
+        d = C - o
+        radial = d - np.outer(d @ a, a)
+        u = radial / np.maximum(np.linalg.norm(radial, axis=1), 1e-300)[:, None]
+        tangential = float(np.abs(np.einsum("ij,ij->i", N, np.cross(a, u))).max())
+        if best is None or tangential < best[0]:
+            best = (tangential, a)
+    if best is None or best[0] > REVOLVED_TANGENTIAL:
+        return None
+    a = best[1]
+    ids = np.unique(faces)
+    d = part.vertices[ids] - o
+    z = d @ a
+    rho = np.linalg.norm(d - np.outer(z, a), axis=1)
+    P = np.column_stack([rho, z])
+    # Rings: vertices at one (rho, z) within the tolerance (split in z, then in rho, where sorted
+    # neighbours are farther apart than it: every vertex of a ring is at one point of the plane).
+    ring = _clusters(P, tol)
+    where = np.full(int(ids.max()) + 1, -1)
+    where[ids] = ring
+    R = int(ring.max()) + 1
+    centre = np.array([P[ring == k].mean(axis=0) for k in range(R)])
+    spread = max(float(np.abs(P - centre[ring]).max()), 0.0)
+    if spread > tol:
+        return None
+    # The rings in order along the meridian: a path through the mesh's edges between rings.
+    fr = where[faces]
+    e = np.concatenate([fr[:, [0, 1]], fr[:, [1, 2]], fr[:, [2, 0]]])
+    e = np.unique(np.sort(e[e[:, 0] != e[:, 1]], axis=1), axis=0)
+    degree = np.bincount(e.ravel(), minlength=R)
+    if R < 2 or degree.max() > 2 or (degree == 1).sum() != 2:
+        return None
+    nxt = {k: [] for k in range(R)}
+    for x, y in e.tolist():
+        nxt[x].append(y)
+        nxt[y].append(x)
+    order = [int(np.flatnonzero(degree == 1)[0])]
+    while len(order) < R:
+        step = [y for y in nxt[order[-1]] if y not in order[-2:]]
+        if not step:
+            return None
+        order.append(step[0])
+    Q = centre[order]
+    size = float(np.ptp(part.vertices, axis=0).max())
+
+    def line_fits(i, j):
+        A, B = Q[i], Q[j]
+        t = B - A
+        L = float(np.linalg.norm(t))
+        if L == 0:
+            return False
+        nrm = np.array([t[1], -t[0]]) / L
+        return bool(np.abs((Q[i:j + 1] - A) @ nrm).max() <= tol)
+
+    def arc_fit(i, j):
+        X = Q[i:j + 1]
+        M = np.column_stack([2 * X[:, 0], 2 * X[:, 1], np.ones(len(X))])
+        sol, *_ = np.linalg.lstsq(M, (X * X).sum(axis=1), rcond=None)
+        c = sol[:2]
+        r = float(np.sqrt(max(sol[2] + c @ c, 0.0)))
+        if r <= 0 or np.abs(np.linalg.norm(X - c, axis=1) - r).max() > tol:
+            return None
+        return c, r
+
+    runs = []  # (kind, i, j, data)
+    i = 0
+    while i < R - 1:
+        j = i + 1
+        while j + 1 < R and line_fits(i, j + 1):
+            j += 1
+        # An arc needs four rings (any three lie on a circle) and must do better than the line.
+        k = i + 3
+        arc = None
+        while k < R and arc_fit(i, k) is not None and arc_fit(i, k)[1] <= size:
+            arc, k = (arc_fit(i, k), k), k + 1
+        if arc is not None and arc[1] > j:
+            (c, r), j = arc
+            runs.append(("torus", i, j, (c, r)))
+        else:
+            runs.append(("line", i, j, None))
+        i = j
+    position = np.empty(R, dtype=int)
+    position[order] = np.arange(R)
+    tri_lo, tri_hi = position[fr].min(axis=1), position[fr].max(axis=1)
+    area = np.asarray(mesh.area_faces)[tris]
+    out = []
+    # A face across the axis meshed from its rim alone (a disc's fan: every corner on one ring)
+    # is a plane of its own, not part of the run through that ring.
+    disc = (tri_lo == tri_hi) & (np.abs(N @ a) > 1.0 - 1e-6)
+    for k in np.unique(tri_lo[disc]):
+        mine = disc & (tri_lo == k)
+        nrm = a if float(np.mean(N[mine] @ a)) > 0 else -a
+        out.append(SurfacePatch("plane", tris[mine], float(area[mine].sum()), nrm, o + Q[k, 1] * a, None, None, 0.0))
+    taken = disc.copy()
+    for kind, i, j, data in runs:
+        mine = (tri_lo >= i) & (tri_hi <= j) & ~taken
+        taken |= mine
+        t = tris[mine]
+        if t.size == 0:
+            continue
+        A, B = Q[i], Q[j]
+        if kind == "torus":
+            c, r = data
+            patch = SurfacePatch("torus", t, float(area[mine].sum()), a, o + c[1] * a, float(c[0]), None, 0.0, r)
+        elif abs(B[0] - A[0]) <= tol:
+            patch = SurfacePatch("cylinder", t, float(area[mine].sum()), a, o, float(0.5 * (A[0] + B[0])), None, 0.0)
+        elif abs(B[1] - A[1]) <= tol:
+            nrm = a if float(np.mean(N[mine] @ a)) > 0 else -a
+            patch = SurfacePatch("plane", t, float(area[mine].sum()), nrm, o + 0.5 * (A[1] + B[1]) * a, None, None, 0.0)
+        else:
+            slope = (B[0] - A[0]) / (B[1] - A[1])  # d rho / d z
+            apex = A[1] - A[0] / slope
+            patch = SurfacePatch("cone", t, float(area[mine].sum()), a, o + apex * a, None,
+                                 float(np.arctan(abs(slope))), 0.0)
+        out.append(patch)
+    return out if sum(len(p.triangles) for p in out) == len(tris) else None

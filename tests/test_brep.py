@@ -185,14 +185,16 @@ def test_every_triangle_knows_its_face_and_lies_on_it():
 
 def test_a_filleted_peg_is_a_profile_with_one_arc():
     """The fillet (a torus: tube 0.5 mm, centre circle 3.5 mm, 0.5 mm above the tip) tangent to the
-    cylinder and the tip's face: read from the B-rep (no crease separates them on the mesh) as
+    cylinder and the tip's face: read from the B-rep's faces (no crease separates them on the mesh) as
     chords of its meridian arc whose ends lie on the exact arc, no farther inside it than
     ARC_SAGITTA, all of them one element with its circles, the arc's ends where the tip's face
     and the cylinder begin."""
     from pipeline.contacts.revolution import ARC_SAGITTA, profile
 
     part = load_part(ROOT / "meshes" / "round_peg" / "round_peg_fillet.step", None, deflection=2e-6)
-    assert [p.kind for p in smooth_patches(part)].count("cylinder") == 0  # the crease patches cannot see it
+    from pipeline.surfaces import brep_patches
+
+    assert sorted(p.kind for p in brep_patches(part)) == ["cylinder", "plane", "plane", "torus"]
     prof = profile(part)
     arc = [j for j, k in enumerate(prof.kinds) if k == "torus"]
     assert len(arc) >= 10 and len({int(prof.segment_element[j]) for j in arc}) == 1

@@ -363,3 +363,32 @@ def test_a_filleted_peg_meets_the_hole_where_the_exact_torus_does():
             depth = (st.stats["geometric_tolerance"] + st.stats["revolution"]["deviation"]
                      + st.stats["revolution"]["chord_error"])
             assert not penetration(s.ins, s.wide, P, depth)
+
+
+def test_a_filleted_peg_from_stl_is_read_as_from_step(tmp_path):
+    """The filleted peg and the hole tessellated to STL (5 um, from the STEP files): the crease
+    patches cannot split the fillet from the cylinder and the tip (tangent joins), so the mesh is
+    read as a tessellated surface of revolution (rings about the principal axis, split into the
+    runs one line or one arc fits): a cylinder of 4 mm, a torus of 3.5 mm with a 0.5 mm tube, the
+    tip's disc; and the pair has the STEP pair's critical points and states of smooth elements."""
+    pytest.importorskip("build123d")
+    from pipeline.parts import load_part
+    from pipeline.surfaces import smooth_patches
+
+    for name in ("round_peg_fillet", "round_hole_block"):
+        load_part(MESHES / f"{name}.step", None, deflection=5e-6).trimesh().export(tmp_path / f"{name}.stl")
+    kinds = {p.kind: p for p in smooth_patches(load_part(tmp_path / "round_peg_fillet.stl", "m"))}
+    assert set(kinds) == {"cylinder", "torus", "plane"}
+    assert kinds["cylinder"].radius == pytest.approx(4e-3, abs=1e-8)
+    assert kinds["torus"].radius == pytest.approx(3.5e-3, abs=1e-8)
+    assert kinds["torus"].minor_radius == pytest.approx(0.5e-3, abs=1e-8)
+    path = tmp_path / "fillet.yaml"
+    path.write_text(f"insertor: {{mesh: {(tmp_path / 'round_peg_fillet.stl').as_posix()}, unit: m}}\n"
+                    f"container: {{mesh: {(tmp_path / 'round_hole_block.stl').as_posix()}, unit: m}}\n"
+                    "trajectory: {mode: auto}\ncontact_horizon: 0.0001\n")
+    s_stl, _, stl = _states(str(path))
+    s_step, _, step = _states(str(ROOT / "configs" / "round_peg_fillet.yaml"))
+    assert len(stl) == len(step)
+    for a, b in zip(stl, step):
+        assert abs(a.s - b.s) * s_step.traj.length < 1e-8
+        assert _signature(a) == _signature(b)

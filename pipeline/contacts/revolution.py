@@ -174,6 +174,8 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         return None
     ref = max(curved, key=lambda p: p.area)
     a, o = ref.axis / np.linalg.norm(ref.axis), ref.point
+    if a[int(np.argmax(np.abs(a)))] < 0:  # one sign for every reader of the part (fits, B-rep)
+        a = -a
 
     def on_axis(p):
         if np.linalg.norm(np.cross(p.axis, a)) > _PARALLEL:
