@@ -1,7 +1,7 @@
 """Round pegs with contacts of smooth elements (pipeline.contacts.revolution), side by side.
 
 For the generated chamfered round peg and blind hole (meshes/make_round_peg.py) at 36, 72, 144 and
-288 sides, its STEP solids, the STEP peg with a filleted tip, and the Factory round pair: critical points, states of smooth
+288 sides, its STEP solids, the STEP peg with a filleted tip (and its STL), and the Factory round pair: critical points, states of smooth
 elements, combinations (sampled directions), the contact states' time (serial, all critical
 points), ``pipeline run``'s wall time, and the command at each point; then the facet model
 (``contacts.revolution: false``) for comparison: its enumeration alone, with a time limit per point.
@@ -35,6 +35,21 @@ def generated(folder: Path, sides: int, revolution: bool = True, limit=None) -> 
                     f"insertor: {{mesh: {(mesh / f'round_peg_{sides}.stl').as_posix()}, unit: mm}}\n"
                     f"container: {{mesh: {(mesh / f'round_hole_block_{sides}.stl').as_posix()}, unit: mm}}\n"
                     f"trajectory: {{mode: auto}}\ncontact_horizon: 0.0001\n{extra}")
+    return path
+
+
+def filleted_stl(folder: Path) -> Path:
+    """The filleted STEP peg and the hole tessellated to STL (5 um): read as meshes."""
+    from pipeline.parts import load_part
+
+    mesh = ROOT / "meshes" / "round_peg"
+    for name in ("round_peg_fillet", "round_hole_block"):
+        load_part(mesh / f"{name}.step", None, deflection=5e-6).trimesh().export(folder / f"{name}.stl")
+    path = folder / "fillet_stl.yaml"
+    path.write_text("name: generated round peg with a filleted tip, STL\n"
+                    f"insertor: {{mesh: {(folder / 'round_peg_fillet.stl').as_posix()}, unit: m}}\n"
+                    f"container: {{mesh: {(folder / 'round_hole_block.stl').as_posix()}, unit: m}}\n"
+                    "trajectory: {mode: auto}\ncontact_horizon: 0.0001\n")
     return path
 
 
@@ -80,6 +95,7 @@ def main(argv=None) -> None:
         cases = [(f"generated, {n} sides", generated(folder, n)) for n in args.sides]
         cases += [("generated, STEP", ROOT / "configs" / "round_peg.yaml"),
                   ("generated with a filleted tip, STEP", ROOT / "configs" / "round_peg_fillet.yaml"),
+                  ("the same, tessellated to STL (5 um)", filleted_stl(folder)),
                   ("Factory round 8 mm", ROOT / "configs" / "factory_round.yaml")]
         for name, path in cases:
             rows.append((name, "smooth") + measure(path, 1e-4))

@@ -101,11 +101,22 @@ def generators_from_halfspaces(N, d, E=None, e=None, tol: Tolerances = DEFAULT) 
         return Generators(np.zeros((1, n)), np.zeros((0, n)), np.eye(n))
     rows, offs = rows / norm[:, None], offs / norm
     array = np.hstack([offs[:, None], -rows])
+    lin = set(np.flatnonzero(is_eq).tolist())
     try:
-        mat = cdd.matrix_from_array(array, lin_set=set(np.flatnonzero(is_eq).tolist()),
-                                    rep_type=cdd.RepType.INEQUALITY)
-        gen = cdd.copy_generators(cdd.polyhedron_from_matrix(mat))
-    except (RuntimeError, ValueError, MemoryError) as exc:
+        gen = _cdd_generators(cdd, array, lin)
+    except RuntimeError as exc:
+        if "inconsisten" not in str(exc):
+            raise BackendError(f"cddlib failed converting {rows.shape[0]} halfspaces in R^{n} to generators: "
+                               f"{exc!r}") from exc
+        # cddlib's floating-point run met a numerical inconsistency (nearly coincident input:
+        # this build has no exact arithmetic): the same input at 12 significant digits, on which
+        # the near-coincidences become exact ones, once.
+        try:
+            gen = _cdd_generators(cdd, np.array([[float(f"{x:.12g}") for x in r] for r in array]), lin)
+        except (RuntimeError, ValueError, MemoryError) as exc2:
+            raise BackendError(f"cddlib failed converting {rows.shape[0]} halfspaces in R^{n} to generators: "
+                               f"{exc!r} (and at 12 digits: {exc2!r})") from exc2
+    except (ValueError, MemoryError) as exc:
         raise BackendError(f"cddlib failed converting {rows.shape[0]} halfspaces in R^{n} to generators: {exc!r}") from exc
     out = _split_generators(np.array(gen.array, dtype=float).reshape(-1, n + 1), gen.lin_set, n)
     if out.empty:
@@ -119,6 +130,11 @@ def generators_from_halfspaces(N, d, E=None, e=None, tol: Tolerances = DEFAULT) 
         if res.optimal:
             return Generators(res.x[None, :], out.rays, out.lines)
     return out
+
+
+def _cdd_generators(cdd, array, lin_set):
+    mat = cdd.matrix_from_array(array, lin_set=lin_set, rep_type=cdd.RepType.INEQUALITY)
+    return cdd.copy_generators(cdd.polyhedron_from_matrix(mat))
 
 
 def _split_generators(arr: np.ndarray, lin_set, n: int) -> Generators:

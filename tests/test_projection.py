@@ -184,3 +184,41 @@ def test_region_difference_detects_a_missing_facet(section5):
     assert region_difference(region, fewer) == np.inf
     report = verify_projection(P, None, A, fewer, directions=region.normals)
     assert not report["ok"] and report["incomplete"] == [0]
+
+
+def test_cddlib_numerical_inconsistency_is_retried_and_right():
+    """Five halfspaces in R^3 from a filleted peg's seated state on which cddlib's floating-point
+    double description stops with 'Numerical inconsistency' (this build has no exact arithmetic):
+    generators_from_halfspaces retries at 12 significant digits, and the generators' support
+    values equal the LP's (HiGHS) in every direction where the set is bounded."""
+    from scipy.optimize import linprog
+
+    from pipeline.doubledescription import _cdd, _cdd_generators, generators_from_halfspaces
+
+    array = np.array([[-1.0000000000000002, -0.8314696123025267, -0.5555702330196022, 1.762789766773558e-07],
+                      [50.00000000000001, 0.8314696123025267, 0.5555702330196022, -1.762789766773558e-07],
+                      [0.0, 0.20166120717733194, 0.1347455746449534, 0.9701424573913785],
+                      [0.0, -0.7406432969864604, 0.6718984347570708, 1.559069357541874e-07],
+                      [0.0, 0.3373212927494388, -0.9413895821910515, -7.03990721757721e-08]])
+    try:
+        _cdd_generators(_cdd(), array, set())
+        plain_fails = False
+    except RuntimeError:
+        plain_fails = True
+    N, d = -array[:, 1:], array[:, 0]
+    gen = generators_from_halfspaces(N, d)
+    assert gen.points.shape[0] >= 1
+    rng = np.random.default_rng(0)
+    checked = 0
+    for c in rng.normal(size=(40, 3)):
+        res = linprog(-c, A_ub=N, b_ub=d, bounds=[(None, None)] * 3, method="highs")
+        unbounded_gen = gen.rays.shape[0] and (gen.rays @ c).max() > 1e-9 or gen.lines.shape[0] and \
+            np.abs(gen.lines @ c).max() > 1e-9
+        if res.status == 3:
+            assert unbounded_gen
+            continue
+        assert res.status == 0 and not unbounded_gen
+        assert float((gen.points @ c).max()) == pytest.approx(-res.fun, abs=1e-7 * (1 + abs(res.fun)))
+        checked += 1
+    assert checked > 0
+    assert plain_fails  # the input still trips cddlib's floating point (else this test checks nothing new)
