@@ -132,7 +132,7 @@ def square_simulation(tmp_path_factory):
 def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
     sim = json.loads((square_simulation / "simulation.json").read_text())
     sched = json.loads((square_simulation / "schedule.json").read_text())
-    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.0"
+    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.1"
     assert len(sim["critical_points"]) == len(sched["critical_points"]) == 3
     for p in sim["critical_points"]:
         summary = p["summary"]

@@ -69,7 +69,7 @@ from .trial import classify, run_trial
 __all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point",
            "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
 
-SIMULATION_SCHEMA_VERSION = "1.0"
+SIMULATION_SCHEMA_VERSION = "1.1"
 
 
 @dataclass(frozen=True)
