@@ -225,12 +225,7 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
             arc_turn[-arcs] = got[4]
             continue
         # The patch's mean normal in the meridian frame: its side.
-        c = V[faces[tris]].mean(axis=1)
-        rc, zc = _meridian(c, o, a)
-        radial = (c - o) - np.outer((c - o) @ a, a)
-        radial /= np.maximum(np.linalg.norm(radial, axis=1), 1e-300)[:, None]
-        n_rho = float(np.mean(np.einsum("ij,ij->i", fn[tris], radial)))
-        n_z = float(np.mean(fn[tris] @ a))
+        n_rho, n_z = _facet_meridian(V, faces, fn, tris, o, a)[1].mean(axis=0)
         if p.kind == "plane":
             z0 = float(np.mean(z))
             span = _plane_span(V, faces[tris], o, a, tol)
@@ -309,6 +304,15 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
                    np.array(circle_element, dtype=int), sagitta)
 
 
+def _facet_meridian(V, faces, fn, tris, o, a):
+    """Triangles ``tris``' centroids as ``(rho, z)`` and their unit normals' meridian components
+    ``(n_rho, n_z)``, shape (t, 2), about the axis ``(o, a)``."""
+    c = V[faces[tris]].mean(axis=1)
+    radial = (c - o) - np.outer((c - o) @ a, a)
+    radial /= np.maximum(np.linalg.norm(radial, axis=1), 1e-300)[:, None]
+    return _meridian(c, o, a), np.column_stack([np.einsum("ij,ij->i", fn[tris], radial), fn[tris] @ a])
+
+
 def _arc_pieces(p, V, faces, fn, o, a, rho, z):
     """A torus patch about the axis as chords of its meridian arc: ``(ends (M, 2, 2), normals
     (M, 2), triangles per chord, sagitta (m), turn between chords (rad))``, or None when its
@@ -330,11 +334,7 @@ def _arc_pieces(p, V, faces, fn, o, a, rho, z):
     # The material side: the facets' outward normals point away from the arc's centre (a convex
     # fillet, material inside the tube) or towards it (a concave one).
     tris = p.triangles
-    cen = V[faces[tris]].mean(axis=1)
-    rc, zc = _meridian(cen, o, a)
-    radial = (cen - o) - np.outer((cen - o) @ a, a)
-    radial /= np.maximum(np.linalg.norm(radial, axis=1), 1e-300)[:, None]
-    n2 = np.column_stack([np.einsum("ij,ij->i", fn[tris], radial), fn[tris] @ a])
+    (rc, zc), n2 = _facet_meridian(V, faces, fn, tris, o, a)
     d2 = np.column_stack([rc - centre[0], zc - centre[1]])
     convex = float(np.mean(np.einsum("ij,ij->i", n2, d2))) > 0
     ends, normals, owners = [], [], []
@@ -498,8 +498,8 @@ def smooth_critical_points(insertor: Part, container: Part, trajectory, horizon:
         return list(points)
     pi, pc = prof
     h = float(horizon)
-    start = _place(pi, pc, trajectory.pose(0.0), max(1e-9, 1e-6 * float(np.abs(pc.segments).max())))
-    end = _place(pi, pc, trajectory.pose(1.0), max(1e-9, 1e-6 * float(np.abs(pc.segments).max())))
+    coaxial = max(1e-9, 1e-6 * float(np.abs(pc.segments).max()))
+    start, end = (_place(pi, pc, trajectory.pose(x), coaxial) for x in (0.0, 1.0))
     if start is None or end is None:
         return list(points)
     # Heights move linearly with s: the insertor's circles and segments at s = 0 plus s * shift.
@@ -829,8 +829,7 @@ def line_contacts(kinds, geometries, R, p, sectors: int) -> list:
         if kinds[j] == "surface-circle":  # the insertor's surface: its axis in the container frame
             axis, origin = R @ axis, R @ origin + p
         radial = (X - origin) - ((X - origin) @ axis) * axis
-        rho = float(np.linalg.norm(radial))
-        u = radial / max(rho, 1e-300)
+        u = radial / max(float(np.linalg.norm(radial)), 1e-300)
         info[j] = (X, np.array([nrm @ u, nrm @ axis]), u, axis, origin)
     width = 3.0 * np.pi / max(int(sectors), 1)
     for a, j in enumerate(smooth):
@@ -841,8 +840,8 @@ def line_contacts(kinds, geometries, R, p, sectors: int) -> list:
                 continue
             if np.arccos(np.clip(uj @ uk, -1.0, 1.0)) > width:
                 continue
-            d2 = np.array([np.linalg.norm((Xk - origin) - ((Xk - origin) @ axis) * axis)
-                           - np.linalg.norm((Xj - origin) - ((Xj - origin) @ axis) * axis), (Xk - Xj) @ axis])
+            rho, z = _meridian(np.array([Xj, Xk]), origin, axis)
+            d2 = np.array([rho[1] - rho[0], z[1] - z[0]])
             if abs(d2 @ mj) > 0.02 * np.linalg.norm(d2) + 1e-6:
                 continue
             links.append((j, k))

@@ -379,6 +379,7 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
     pert = point.get("perturbation")
     rotation_limit = max(0.01, float(np.linalg.norm(np.asarray(pert["upper"])[3:]))) if pert else 0.05
     command, covers = _command(point)
+    overlap = _start_overlap(point)
     params = ForceParameters(mu=options["mu"], f_min=options.get("f_min"), f_max=f_max,
                              lateral_mu=options.get("lateral_mu"))
     return _PointContext(k, Pose(np.asarray(point["pose"]["rotation"]), np.asarray(point["pose"]["translation"])),
@@ -386,16 +387,14 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
                          _insertion(point, sim.reference), command, tuple(covers), params,
                          ScheduleOptions(forces=params, reference=tuple(sim.reference.tolist()),
                                          torque_scale=options["torque_scale"]),
-                         float(options.get("slip_angle") or np.radians(10.0)), _start_overlap(point),
+                         float(options.get("slip_angle") or np.radians(10.0)), overlap,
                          int(((point.get("contact_stats") or {}).get("revolution") or {}).get("sectors", 0)),
-                         _resolution(point) + _start_overlap(point))
+                         _resolution(point) + overlap)
 
 
 def _resolution(point: dict) -> float:
-    res = point.get("resolution")
-    if isinstance(res, dict):
-        return float(res.get("resolution", 0.0))
-    return float(res or 0.0)
+    """Metres: the point's resolution (schedule.json's ``resolution.resolution``; 0 when absent)."""
+    return float((point.get("resolution") or {}).get("resolution") or 0.0)
 
 
 def _start_overlap(point: dict) -> float:
