@@ -442,7 +442,7 @@ def _schedule_run(config, args):
 
     from .config import build_parts, build_perturbation, build_trajectory, part_fingerprints
     from .contacts import enlarge_cavity
-    from .schedule import schedule_along, schedule_to_dict
+    from .schedule import point_to_dict, schedule_along, schedule_to_dict
 
     from .processes import check_interrupted
 
@@ -461,6 +461,7 @@ def _schedule_run(config, args):
     fingerprints = part_fingerprints(config)
     options = config.schedule.for_insertor(insertor)
     report = []  # built a point at a time as the workers finish, while the others compute
+    entries = {}  # point index -> its entry of schedule.json
     with tqdm(total=len(points), desc="critical points", unit="point", disable=args.quiet, file=sys.stderr) as bar:
         done = [0]
 
@@ -469,18 +470,20 @@ def _schedule_run(config, args):
                 done[0] += 1
                 bar.set_postfix(combinations=done[0], refresh=False)
                 return
-            point = schedule_to_dict([scheduled], options=options, parts=fingerprints)
+            entries[k] = point_to_dict(scheduled)  # made once: the report's and schedule.json's
             if not report:
                 from .report import Report
 
-                report.append(Report(point, insertor, widened, name=config.name))
-            report[0].add(k, point["critical_points"][0])
+                report.append(Report(schedule_to_dict([], options=options, parts=fingerprints), insertor, widened,
+                                     name=config.name))
+            report[0].add(k, entries[k])
             bar.update()
 
         scheduled = schedule_along(insertor, container, traj, points, pert, options=options,
                                    contacts=_contact_options(args, spec, horizon), insertor_features=fi,
                                    container_features=fc, workers=workers, progress=progress)
-    data = schedule_to_dict(scheduled, config=str(config.source), options=options, parts=fingerprints)
+    data = schedule_to_dict(scheduled, config=str(config.source), options=options, parts=fingerprints,
+                            point_dicts=[entries[k] for k in range(len(scheduled))])
     if not report:  # no critical points
         from .report import Report
 

@@ -12,9 +12,13 @@ Ctrl-C or SIGTERM, even if an import swallowed the interrupt (:mod:`pipeline.pro
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
+import orjson
 
 from .errors import InputError
 
@@ -148,11 +152,48 @@ eye)."""
 
 
 def json_text(data) -> str:
-    """``json.dumps(data)``, indented by 2 when it is small, with a final newline."""
+    """The JSON text of ``data``, indented by 2 when it is small, with a final newline.
+
+    Encoded by orjson (a schedule of thousands of facets is megabytes: 0.02 s instead of the
+    standard library's 0.4 s); numbers are written in their shortest round-trip form. Standard
+    JSON has no infinities or NaN: orjson would write them as ``null``, so data holding one is
+    encoded by the standard library as before (``Infinity``, ``NaN``), never silently changed.
+    """
+    if _finite(data):
+        text = orjson.dumps(data, option=orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY).decode()
+        if len(text) <= PRETTY_JSON_LIMIT:
+            text = orjson.dumps(data, option=orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY
+                                | orjson.OPT_INDENT_2).decode()
+        return text + "\n"
     text = json.dumps(data, separators=(",", ":"))
     if len(text) <= PRETTY_JSON_LIMIT:
         text = json.dumps(data, indent=2)
     return text + "\n"
+
+
+def _finite(x) -> bool:
+    """Whether every number in nested dicts, lists and tuples is finite (numpy arrays included)."""
+    t = type(x)
+    if t is dict:
+        return all(_finite(v) for v in x.values())
+    if t is list or t is tuple:
+        for v in x:
+            tv = type(v)
+            if tv is float:
+                if not math.isfinite(v):
+                    return False
+            elif not (tv is int or tv is str or tv is bool or v is None) and not _finite(v):
+                return False
+        return True
+    if isinstance(x, float):
+        return math.isfinite(x)
+    if isinstance(x, np.ndarray):
+        return x.dtype.kind not in "fc" or bool(np.isfinite(x).all())
+    if isinstance(x, dict):
+        return all(_finite(v) for v in x.values())
+    if isinstance(x, (list, tuple)):
+        return all(_finite(v) for v in x)
+    return True
 
 
 def write_json(path, data) -> Path:

@@ -50,7 +50,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "choose_command", "select_command",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
-           "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict"]
+           "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict"]
 
 SCHEMA_VERSION = "2.2"
 
@@ -1059,10 +1059,12 @@ def _partial_dict(partial):
 
 
 def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = ScheduleOptions(),
-                     parts: dict | None = None) -> dict:
+                     parts: dict | None = None, point_dicts=None) -> dict:
     """The documented, versioned JSON form (see docs/schedule.md). ``parts``: what the schedule
     was computed for (:func:`pipeline.config.part_fingerprints`), so that a later stage can check
-    that it is given the same parts."""
+    that it is given the same parts. ``point_dicts``: the points' entries already made by
+    :func:`point_to_dict` (one per point, in order), used instead of making them again (a
+    seated point of hundreds of states takes a tenth of a second)."""
     out = {
         "schema": "pipeline.schedule", "version": SCHEMA_VERSION, "config": config, "parts": parts,
         "conventions": {"wrench": "[Fx, Fy, Fz, Mx, My, Mz] in newtons and newton metres",
@@ -1077,45 +1079,51 @@ def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = Sch
                     "slip_angle": options.slip_angle},
         "critical_points": [],
     }
-    for p in points:
-        combos = []
-        for r, combo in zip(p.regions, p.states.combinations):
-            cs = p.states.contacts_of(combo)
-            contacts = []
-            for c, m in zip(cs, r.slidings):
-                d = c.to_dict()
-                d["sliding_direction"] = None if m is None else np.asarray(m, dtype=float).tolist()
-                contacts.append(d)
-            entry = {"index": r.index, "type": p.states.signature(combo), "contacts": contacts,
-                     "witness": combo.witness.tolist(), "margin": combo.margin,
-                     "exact_margin": getattr(combo, "exact_margin", None), "dim": r.dim, "region": r.region.to_dict()}
-            if r.motion is not None:
-                entry.update(mode=r.motion.mode, motion=r.motion.to_dict(),
-                             command_region=None if r.command is None else r.command.to_dict(),
-                             command_labels=[list(x) for x in r.command_labels])
-            outcome = p.merge.get("outcomes", {}).get(r.index)
-            if outcome is not None:
-                entry["command_outcome"] = outcome
-            combos.append(entry)
-        m = p.merge
-        stats = p.states.stats
-        out["critical_points"].append({
-            "s": p.s, "pose": p.pose.to_dict(), "event": p.event,
-            "twist": None if p.states.twist is None else np.asarray(p.states.twist).tolist(),
-            "perturbation": p.states.perturbation.to_dict(),
-            "resolution": {"resolution": stats.get("resolution"), "linearisation_error": stats.get("linearisation_error"),
-                           "geometric_tolerance": stats.get("geometric_tolerance")},
-            "degenerate": {"count": stats.get("degenerate", 0), "unrealised": len(stats.get("unrealised", [])),
-                           "sets": stats.get("degenerate_sets", [])[:50], "unrealised_sets": stats.get("unrealised", [])[:50]},
-            "combinations": combos,
-            "merged": m["merged"], "covers": m.get("covers", m["merged"]), "uncovered": m.get("uncovered", []),
-            "uncoverable": m.get("uncoverable", []), "transient": m["transient"], "conflict": m["conflict"],
-            "explanation": m.get("explanation"), "consistent": m["consistent"], "region": m["region"].to_dict(),
-            "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),
-            "command_note": p.note, "robustness": p.radius, "guarantee": p.guarantee,
-            "partial": _partial_dict(p.partial),
-            "contact_stats": {k: v for k, v in stats.items() if k not in ("undecided_sets", "degenerate_sets",
-                                                                          "unrealised")},
-            "reason": p.states.reason,
-        })
+    if point_dicts is not None and len(point_dicts) != len(points):
+        raise ValueError(f"point_dicts: {len(point_dicts)} entries for {len(points)} points")
+    out["critical_points"] = list(point_dicts) if point_dicts is not None else [point_to_dict(p) for p in points]
     return out
+
+
+def point_to_dict(p) -> dict:
+    """A ScheduledPoint's entry of ``critical_points`` in the JSON form (docs/schedule.md)."""
+    combos = []
+    for r, combo in zip(p.regions, p.states.combinations):
+        cs = p.states.contacts_of(combo)
+        contacts = []
+        for c, m in zip(cs, r.slidings):
+            d = c.to_dict()
+            d["sliding_direction"] = None if m is None else np.asarray(m, dtype=float).tolist()
+            contacts.append(d)
+        entry = {"index": r.index, "type": p.states.signature(combo), "contacts": contacts,
+                 "witness": combo.witness.tolist(), "margin": combo.margin,
+                 "exact_margin": getattr(combo, "exact_margin", None), "dim": r.dim, "region": r.region.to_dict()}
+        if r.motion is not None:
+            entry.update(mode=r.motion.mode, motion=r.motion.to_dict(),
+                         command_region=None if r.command is None else r.command.to_dict(),
+                         command_labels=[list(x) for x in r.command_labels])
+        outcome = p.merge.get("outcomes", {}).get(r.index)
+        if outcome is not None:
+            entry["command_outcome"] = outcome
+        combos.append(entry)
+    m = p.merge
+    stats = p.states.stats
+    return {
+        "s": p.s, "pose": p.pose.to_dict(), "event": p.event,
+        "twist": None if p.states.twist is None else np.asarray(p.states.twist).tolist(),
+        "perturbation": p.states.perturbation.to_dict(),
+        "resolution": {"resolution": stats.get("resolution"), "linearisation_error": stats.get("linearisation_error"),
+                       "geometric_tolerance": stats.get("geometric_tolerance")},
+        "degenerate": {"count": stats.get("degenerate", 0), "unrealised": len(stats.get("unrealised", [])),
+                       "sets": stats.get("degenerate_sets", [])[:50], "unrealised_sets": stats.get("unrealised", [])[:50]},
+        "combinations": combos,
+        "merged": m["merged"], "covers": m.get("covers", m["merged"]), "uncovered": m.get("uncovered", []),
+        "uncoverable": m.get("uncoverable", []), "transient": m["transient"], "conflict": m["conflict"],
+        "explanation": m.get("explanation"), "consistent": m["consistent"], "region": m["region"].to_dict(),
+        "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),
+        "command_note": p.note, "robustness": p.radius, "guarantee": p.guarantee,
+        "partial": _partial_dict(p.partial),
+        "contact_stats": {k: v for k, v in stats.items() if k not in ("undecided_sets", "degenerate_sets",
+                                                                      "unrealised")},
+        "reason": p.states.reason,
+    }

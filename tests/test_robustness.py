@@ -14,7 +14,7 @@ import pytest
 from pipeline.config import load_config
 from pipeline.errors import ConfigError, InputError
 from pipeline.forceconstraints import ForceParameters
-from pipeline.output import write_files
+from pipeline.output import json_text, write_files
 
 ROOT = Path(__file__).resolve().parent.parent
 PEG = ROOT / "meshes" / "square_peg" / "square_peg.stl"
@@ -302,3 +302,23 @@ def test_full_disk_is_one_line_and_leaves_the_old_files(tmp_path, monkeypatch):
 def test_values_that_make_the_model_meaningless(tmp_path, extra, message):
     with pytest.raises(ConfigError, match=message):
         load_config(config_file(tmp_path, extra))
+
+
+def test_json_text_is_the_data_and_keeps_non_finite_numbers():
+    """orjson's text reads back as the standard library's; data with an infinity or NaN (which
+    orjson would write as null) keeps them, through the standard library."""
+    import math
+
+    import numpy as np
+
+    data = {"a": [0.1, 1e-05, -0.0, 1e300, 5e-324, 2 ** 60, None, True, "x"], "nested": [{"b": (1.5, [2.0])}],
+            "array": np.arange(3.0)}
+    text = json_text(data)
+    assert json.loads(text) == {**json.loads(json.dumps({k: v for k, v in data.items() if k != "array"})),
+                                "array": [0.0, 1.0, 2.0]}
+    assert text.endswith("\n") and "\n  " in text  # small: indented
+    for bad in (float("inf"), -math.inf, float("nan")):
+        back = json.loads(json_text({"a": [1.0, {"b": [bad]}]}))["a"][1]["b"][0]
+        assert back is not None and (math.isnan(back) if math.isnan(bad) else back == bad)
+    big = {"x": [0.123456789] * 200_000}  # beyond the indenting limit: compact
+    assert "\n" not in json_text(big).rstrip("\n") and json.loads(json_text(big)) == big

@@ -475,6 +475,14 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys, mo
     assert set(contexts) == ({"fork"} if sys.platform.startswith("linux") else set())  # the second run forked (Linux)
     assert bool(contexts) == sys.platform.startswith("linux")
     assert runs[1] == runs[2]
+    # The points' entries made once (as pipeline run makes them for the report) are the schedule's.
+    from pipeline.schedule import point_to_dict
+
+    opts = cfg.schedule.for_insertor(ins)
+    reused = schedule_to_dict(out, options=opts, point_dicts=[point_to_dict(p) for p in out])
+    assert json.dumps(reused) == json.dumps(schedule_to_dict(out, options=opts))
+    with pytest.raises(ValueError, match="point_dicts"):
+        schedule_to_dict(out, options=opts, point_dicts=[point_to_dict(out[0])])
     n = sum(len(cp["combinations"]) for cp in runs[1]["critical_points"])
     for events in heard.values():
         assert events.count(("combination",)) == n > 0
