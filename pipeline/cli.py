@@ -506,6 +506,10 @@ def _print_schedule(config, scheduled, out) -> None:
             hopeless = set(m.get("uncoverable", [])) - set(m["covers"])
             if hopeless:
                 state += f" ({len(hopeless)} of the others held by no wrench within the bound)"
+            shares = m.get("share_summary")
+            if shares and m.get("uncovered"):
+                state += (f"; covers the states of {shares['covered']:.0%} of the perturbations, "
+                          f"{shares['uncovered']:.0%} end in states it does not cover")
         elif p.merge["region"].empty:
             state = f"EMPTY (conflict: combinations {m['conflict']})" if m["conflict"] else "EMPTY"
         else:

@@ -193,8 +193,17 @@ def _why(cp: dict) -> list[str]:
                ([f"{deg['unrealised']} could not be realised as poses that close their contacts"]
                 if deg.get("unrealised") else [])
         out.append(" and ".join(bits) + ": they are not distinct states and are not counted.")
+    shares = cp.get("shares")
+    if shares:
+        out.append(f"Weighed by how often the robot meets them (errors drawn uniformly in the perturbation box and "
+                   f"settled to the nearest configuration without overlap, {shares['samples']} samples): the "
+                   f"command covers the states of {shares['covered']:.1%} of the errors; {shares['uncovered']:.1%} "
+                   f"end in states it does not cover, {shares['free']:.1%} touch nothing here and "
+                   f"{shares['other']:.1%} end in sets that are not distinct states (below the resolution or "
+                   f"outside the box).")
     if verdict in ("predicted", "no anticipated state"):
         return out
+    share_of = {c["index"]: c.get("share") for c in cp["combinations"]}
     reasons = {}
     for g in cp["guarantee"].get("combinations", []):
         if g["verdict"] != "predicted" and g.get("reason"):
@@ -203,7 +212,9 @@ def _why(cp: dict) -> list[str]:
             reasons.setdefault(key, []).append(g)
     for key, items in sorted(reasons.items(), key=lambda kv: -len(kv[1])):
         advice = next((a for pattern, a in _ADVICE if re.search(pattern, key)), None)
-        text = f"{_states_words(len(items))} not covered: {esc(items[0]['reason'])}"
+        part = sum(share_of.get(g.get("index"), None) or 0.0 for g in items) if shares else None
+        text = (f"{_states_words(len(items))} not covered"
+                + (f" ({part:.1%} of the errors)" if part is not None else "") + f": {esc(items[0]['reason'])}")
         if len(items) > 1:
             text += " (the first of them)"
         out.append(text + (f". To change: {esc(advice)}." if advice else "."))

@@ -52,7 +52,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict"]
 
-SCHEMA_VERSION = "2.2"
+SCHEMA_VERSION = "2.3"
 
 
 @dataclass(frozen=True)
@@ -599,12 +599,29 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
     if options.merge == "command":
         merge = merge_command_regions(regions, options, tol)
         wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol)
+        shares = None
+        if wrench is not None and not all(o.ok for o in outcomes.values()) and getattr(states, "candidates", ()):
+            # No candidate covers every state: weigh them by how often the robot meets them
+            # (their shares of the perturbation box), merge the most frequent first, and choose
+            # the candidate covering the largest share.
+            from .contacts.shares import state_shares
+
+            shares = state_shares(states, length=options.torque_scale)
+            weights = {r.index: shares.shares.get(r.index, 0.0) for r in regions}
+            merge = merge_command_regions(regions, options, tol, weights=weights)
+            wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol, weights=weights)
         # "merged": the states whose command regions the merged region intersects; "covers": the
         # states the chosen command is predicted to move on (or hold), whichever candidate it was.
         merge["covers"] = [r.index for r in regions if wrench is not None and outcomes[r.index].ok]
         merge["uncovered"] = [r.index for r in regions if r.index not in set(merge["covers"])]
         if wrench is not None and regions:
             merge["outcomes"] = {r.index: outcomes[r.index].to_dict() for r in regions}
+        if shares is not None:
+            covered = set(merge["covers"])
+            merge["shares"] = {r.index: shares.shares.get(r.index, 0.0) for r in regions}
+            merge["share_summary"] = {**shares.to_dict(),
+                                      "covered": float(sum(v for i, v in merge["shares"].items() if i in covered)),
+                                      "uncovered": float(sum(v for i, v in merge["shares"].items() if i not in covered))}
         return ScheduledPoint(states.s, states.pose, event, states, tuple(regions), merge, wrench, radius,
                               qualify_guarantee(model_guarantee(wrench, regions, merge, tol), missing), None, note)
     merge = merge_regions(regions, options.merge, tol, scaling=wrench_scaling(options))
@@ -719,7 +736,7 @@ def explain_conflict(conflict, local: dict, bound: Polyhedron) -> list:
 
 
 def select_command(states, regions, merge: dict, options: ScheduleOptions = ScheduleOptions(),
-                   tol: Tolerances = DEFAULT):
+                   tol: Tolerances = DEFAULT, weights: dict | None = None):
     """The command wrench of a critical point under the ``"command"`` merge.
 
     Candidates: the smallest wrench with the schedule's margin inside the merged command
@@ -730,7 +747,9 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
     under which most states progress (seating ones: are held) within ``f_max`` is chosen; among
     equals, the one whose worst covered prediction is furthest from failing (up to the
     schedule's margin: :attr:`pipeline.motion.Outcome.margin`), then the smallest. The
-    robustness returned is that worst margin.
+    robustness returned is that worst margin. With ``weights`` (combination index -> its share
+    of the perturbation box, :mod:`pipeline.contacts.shares`), the largest covered share comes
+    first, then the count.
 
     Returns
     -------
@@ -760,8 +779,9 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
             candidates.append((w, rob, note, 0))
     s = wrench_scaling(options)
     bound = unscale_region(_bound(options), 1.0 / s)
+    w_of = weights or {}
     ranked = sorted((r for r in regions if r.command is not None and not r.command.empty),
-                    key=lambda r: (r.motion.mode != "seating", -len(r.points), r.index))
+                    key=lambda r: (-w_of.get(r.index, 0.0), r.motion.mode != "seating", -len(r.points), r.index))
     for r in ranked[:CANDIDATE_STATES]:
         region = unscale_region(intersect_regions([unscale_region(r.command, 1.0 / s), bound]), s)
         if region.empty:
@@ -772,6 +792,9 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
             candidates.append((w, 0.0, None, 1))
     v = nominal[:3] / np.linalg.norm(nominal[:3]) if np.linalg.norm(nominal[:3]) > 0 else np.zeros(3)
     forces = [options.nominal_force] if options.nominal_force else [1.0, 2.0, 5.0, 10.0, 20.0, 40.0]
+    # The bound is a limit on every candidate, pushes included (a push along a tilted axis has
+    # components of its size at most).
+    forces = [f for f in forces if f <= options.force_bound] or [options.force_bound]
     for force in forces:
         candidates.append((np.r_[force * v, np.zeros(3)], 0.0, None, 2))
     best = None
@@ -782,7 +805,8 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
         worst = min((o.margin for o in covered), default=0.0)
         # Most states covered; then a prediction at least the margin away from failing in each of
         # them (up to the margin asked); then the smallest wrench.
-        key = (-len(covered), -min(worst, want), float(np.linalg.norm(s * w)), pref)
+        share = sum(weights.get(i, 0.0) for i, o in outcomes.items() if o.ok) if weights else 0.0
+        key = (-share, -len(covered), -min(worst, want), float(np.linalg.norm(s * w)), pref)
         if best is None or key < best[0]:
             best = (key, w, min(worst, rob) if pref == 0 else worst, note, outcomes)
     _, w, rob, note, outcomes = best
@@ -1105,6 +1129,7 @@ def point_to_dict(p) -> dict:
         outcome = p.merge.get("outcomes", {}).get(r.index)
         if outcome is not None:
             entry["command_outcome"] = outcome
+        entry["share"] = p.merge["shares"].get(r.index) if "shares" in p.merge else None
         combos.append(entry)
     m = p.merge
     stats = p.states.stats
@@ -1122,6 +1147,7 @@ def point_to_dict(p) -> dict:
         "explanation": m.get("explanation"), "consistent": m["consistent"], "region": m["region"].to_dict(),
         "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),
         "command_note": p.note, "robustness": p.radius, "guarantee": p.guarantee,
+        "shares": m.get("share_summary"),
         "partial": _partial_dict(p.partial),
         "contact_stats": {k: v for k, v in stats.items() if k not in ("undecided_sets", "degenerate_sets",
                                                                       "unrealised")},

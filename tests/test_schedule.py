@@ -192,7 +192,7 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
-    assert data["schema"] == "pipeline.schedule" and data["version"] == "2.2"
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "2.3"
     assert set(data["parts"]) == {"insertor", "container", "clearance"}
     assert data["parts"]["insertor"]["sha256"] != data["parts"]["container"]["sha256"]
     assert data["options"]["merge"] == "command" and data["options"]["torque_scale"] > 0
@@ -333,7 +333,16 @@ def test_report_says_why_a_state_is_not_covered(tmp_path):
     cp["guarantee"]["verdict"] = "partly predicted"
     insertor, container = build_parts(load_config(SMALL_CONFIG))
     page = render_report(data, insertor, container, name="test")
-    assert "3 contact states not covered: contact 0 would press with 66.2 N, more than f_max (50 N)" in page
+    import re
+
+    assert re.search(r"3 contact states not covered( \([\d.]+% of the errors\))?: contact 0 would press with 66\.2 N, "
+                     r"more than f_max \(50 N\)", page)
+    # Where shares were estimated (this point has states no wrench within the bound holds), the
+    # report weighs the uncovered ones by them: their shares add up to what it prints.
+    if cp["shares"]:
+        part = sum(c["share"] for c in cp["combinations"] if c["index"] in gone)
+        assert f"3 contact states not covered ({part:.1%} of the errors)" in page
+        assert f"covers the states of {cp['shares']['covered']:.1%} of the errors" in page
     assert "command a smaller push, or raise forces.f_max" in page
     assert "partly predicted" in page and str(gone) not in page
 

@@ -1,0 +1,325 @@
+"""Each contact state's share of the perturbation box.
+
+Which states a command must cover depends on how often the robot meets them. At a critical
+point, a configuration error ``dq`` drawn uniformly from the perturbation box places the insertor
+where it may overlap the container; a compliant robot is pushed out by the contacts it presses
+into, to the nearest configuration that overlaps nothing, and that configuration's closed
+contacts are the state it meets. The *share* of a state is the fraction of the box's errors that
+settle into it.
+
+The model is the contact states' own linearised one (:class:`~pipeline.contacts.states.Contact`):
+candidate ``j`` overlaps at ``dq`` when its gap ``gap + gap_row @ dq`` is negative inside one of
+its patch pieces (and its applicability rows hold). Settling moves ``dq`` out of the most
+overlapping candidate by its nearest exit, across the contact plane or out of the patch across one
+of its rows, and repeats (sequential projections, at most ``SETTLE_ITERATIONS``). Distances are
+measured with rotations weighted by a length ``l`` (``|dp|^2 + l^2 |dw|^2``: a turn moves points at
+``l`` from the reference by ``l dw``), the schedule's torque scale. The settled configuration's
+state is the set of candidates whose gap is within the model's resolution there, inside a piece;
+it is one of the enumerated combinations, no contact at all (``free``: the error keeps the parts
+apart), or another set (``other``: below the resolution, beyond the enumeration's size, or not
+settled).
+
+Limits, stated: the obstacles are the candidates only (the search's guards, which keep features
+beyond the horizon from penetrating, are not in the settling); the projection is the nearest exit
+of one overlap at a time, not the exact projection onto the free space, which is not convex. The
+shares are Monte Carlo estimates: with ``n`` samples a share ``p`` has a standard error of
+``sqrt(p (1 - p) / n)``, reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["StateShares", "state_shares", "SHARE_SAMPLES", "SETTLE_ITERATIONS"]
+
+
+SHARE_SAMPLES = 2000
+"""Errors drawn from the box per critical point (a share's standard error is at most 1.1 %)."""
+SETTLE_ITERATIONS = 50
+"""Rounds of :func:`_settle` per sample before it is counted as not settled (``other``)."""
+MAX_EXITS = 60
+"""Overlaps met by one sample before it is counted as not settled."""
+
+
+@dataclass(frozen=True)
+class StateShares:
+    """Shares of one critical point's contact states.
+
+    Attributes
+    ----------
+    shares : dict
+        Combination position (in ``ContactStates.combinations``) -> fraction of the samples that
+        settle into it.
+    free : float
+        Fraction that settle touching nothing.
+    other : float
+        Fraction that settle into a set that is not an enumerated state, or do not settle.
+    unsettled : float
+        Part of ``other`` that did not settle within ``SETTLE_ITERATIONS`` exits.
+    samples : int
+    length : float
+        Metres: the weight of rotations in the distance.
+    resolution : float
+        Metres: a contact is closed when its gap is within this.
+    """
+
+    shares: dict
+    free: float
+    other: float
+    unsettled: float
+    samples: int
+    length: float
+    resolution: float
+
+    def standard_error(self, share: float) -> float:
+        """The Monte Carlo standard error of a share."""
+        return float(np.sqrt(max(share * (1.0 - share), 0.0) / max(self.samples, 1)))
+
+    def to_dict(self) -> dict:
+        return {"samples": self.samples, "free": self.free, "other": self.other, "unsettled": self.unsettled,
+                "length": self.length, "resolution": self.resolution,
+                "method": "uniform errors in the perturbation box, settled to the nearest non-overlapping "
+                          "configuration of the linearised candidates"}
+
+
+def _sample_box(perturbation, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` errors uniform in the box and its round bounds' cuts (by rejection), shape (n, 6)."""
+    lo, hi = np.asarray(perturbation.lower, dtype=float), np.asarray(perturbation.upper, dtype=float)
+    cuts, offs = perturbation.cuts, perturbation.cut_offsets
+    out, have = [], 0
+    for _ in range(100):
+        q = lo + (hi - lo) * rng.random((max(2 * (n - have), 16), 6))
+        if cuts.shape[0]:
+            q = q[np.all(q @ cuts.T <= offs + 1e-15, axis=1)]
+        out.append(q)
+        have += q.shape[0]
+        if have >= n:
+            break
+    q = np.vstack(out)
+    if q.shape[0] < n:
+        raise InputError("perturbation: its round bounds leave almost none of the box to sample")
+    return q[:n]
+
+
+class _Obstacles:
+    """The candidates' overlap regions, stacked: per (candidate, piece), the plane row and the
+    piece's and applicability's rows, all in the form ``value = offset + row @ dq``."""
+
+    def __init__(self, candidates, metric):
+        self.K = len(candidates)
+        self.G = np.array([c.gap_row for c in candidates], dtype=float).reshape(-1, 6)
+        self.g0 = np.array([c.gap for c in candidates], dtype=float)
+        rows, offs, piece_of_row = [], [], []
+        piece_candidate = []
+        for j, c in enumerate(candidates):
+            A, a0 = c.applicability
+            for V, v0 in c.pieces:
+                p = len(piece_candidate)
+                piece_candidate.append(j)
+                for M, m0 in ((V, v0), (A, a0)):
+                    M = np.asarray(M, dtype=float).reshape(-1, 6)
+                    rows.append(M)
+                    offs.append(np.asarray(m0, dtype=float).reshape(-1))
+                    piece_of_row.append(np.full(M.shape[0], p))
+        self.piece_candidate = np.array(piece_candidate, dtype=int)
+        self.P = len(piece_candidate)
+        self.R = np.vstack(rows) if rows else np.zeros((0, 6))
+        self.r0 = np.concatenate(offs) if offs else np.zeros(0)
+        self.row_piece = np.concatenate(piece_of_row) if piece_of_row else np.zeros(0, dtype=int)
+        # Metric lengths of the gradients: moving dq by W^-1 a t / (a' W^-1 a) changes a @ dq by t.
+        winv = 1.0 / metric
+        self.winv = winv
+        self.gnorm = np.sqrt(np.maximum((self.G * self.G) @ winv, 1e-300))
+        self.rnorm = np.sqrt(np.maximum((self.R * self.R) @ winv, 1e-300))
+        order = np.argsort(self.row_piece, kind="stable")
+        self.R, self.r0, self.row_piece, self.rnorm = self.R[order], self.r0[order], self.row_piece[order], self.rnorm[order]
+        self.starts = np.searchsorted(self.row_piece, np.arange(self.P))
+        self.has_rows = np.bincount(self.row_piece, minlength=self.P) > 0
+
+    def inside(self, X, slack: float = 0.0):
+        """Per sample and piece: the metric distance to leave the piece across its nearest row
+        (``inf`` for a piece without rows; negative when outside by more than ``slack``), and
+        that row, shapes (n, P)."""
+        n = X.shape[0]
+        dist = np.full((n, self.P), np.inf)
+        which = np.full((n, self.P), -1, dtype=int)
+        if self.R.shape[0]:
+            v = (self.r0 + X @ self.R.T) / self.rnorm  # (n, rows): metric distance inside each row
+            has = np.flatnonzero(self.has_rows)
+            starts = self.starts[has]
+            mins = np.minimum.reduceat(v, starts, axis=1)
+            dist[:, has] = mins
+            # The row attaining each piece's minimum (its first such row), without a loop over
+            # pieces: the largest of (rows - index) among the rows equal to the minimum.
+            m = self.R.shape[0]
+            at_min = v <= np.repeat(mins, np.diff(np.r_[starts, m]), axis=1)
+            score = np.where(at_min, m - np.arange(m), 0)
+            which[:, has] = m - np.maximum.reduceat(score, starts, axis=1)
+        return dist + slack, which
+
+
+def _least_distance(q, halfspaces, sqrt_winv):
+    """The point nearest ``q`` (metric ``W``) with ``a @ x >= b`` for every ``(a, b)``, by the
+    least-distance program's reduction to non-negative least squares (Lawson and Hanson, ch. 23),
+    and which halfspaces it is pressed onto (positive multipliers); (None, None) when the
+    halfspaces have no common point."""
+    from scipy.optimize import nnls
+
+    A = np.array([a for a, _ in halfspaces]) * sqrt_winv  # rows in y = W^(1/2) x coordinates
+    c = np.array([b for _, b in halfspaces]) - np.array([a @ q for a, _ in halfspaces])
+    E = np.vstack([A.T, c[None]])
+    f = np.zeros(7)
+    f[6] = 1.0
+    u, _ = nnls(E, f, maxiter=200)
+    r = E @ u - f
+    if abs(r[6]) < 1e-12:
+        return None, None
+    # u is proportional to the multipliers: positive on the halfspaces the point is pressed onto.
+    return q + sqrt_winv * (-r[:6] / r[6]), u > 1e-9 * max(float(u.max()), 1e-300)
+
+
+def _settle(ob, Q, metric, resolution):
+    """Each error moved to the nearest configuration outside every overlap: the exits of the
+    overlaps met are collected as halfspaces and ``q`` projected onto their intersection, until
+    nothing overlaps (at most ``SETTLE_ITERATIONS`` rounds). Returns the settled configurations,
+    which samples did not settle, and per sample the set of candidates it is pressed onto."""
+    n = Q.shape[0]
+    X = Q.copy()
+    sqrt_winv = np.sqrt(1.0 / metric)
+    # A hair beyond each exit, so that round-off does not find the same overlap again.
+    push = max(resolution * 1e-3, 1e-12)
+    cuts = [[] for _ in range(n)]  # per sample: (nearest exit, plane exit) of each overlap met
+    planes = np.zeros(n, dtype=bool)  # samples whose overlaps are all left across their planes
+    pressed = [set() for _ in range(n)]
+    active = np.ones(n, dtype=bool)
+    unsettled = np.zeros(n, dtype=bool)
+    for _ in range(SETTLE_ITERATIONS):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        x = X[idx]
+        depth = -(ob.g0 + x @ ob.G.T) / ob.gnorm  # (m, K): metric depth under each plane
+        inside, which = ob.inside(x)
+        pd = depth[:, ob.piece_candidate]  # (m, P)
+        over = np.minimum(pd, inside)  # each overlap's nearest exit (<= 0: no overlap)
+        over = np.where(over > push, over, -np.inf)
+        hit = np.isfinite(over)
+        done = ~hit.any(axis=1)
+        active[idx[done]] = False
+        for k in np.flatnonzero(~done):
+            i = idx[k]
+            for p in np.flatnonzero(hit[k]):
+                j = ob.piece_candidate[p]
+                plane = (ob.G[j], -ob.g0[j] + push * ob.gnorm[j])  # across the contact plane: the gap opens
+                if pd[k, p] <= inside[k, p]:
+                    cuts[i].append((plane, plane, int(j)))
+                else:  # nearer: out of the patch across its nearest row
+                    r = which[k, p]
+                    cuts[i].append(((-ob.R[r], ob.r0[r] + push * ob.rnorm[r]), plane, int(j)))
+            x_new = None
+            if len(cuts[i]) <= MAX_EXITS:
+                # The nearest exits; when they exclude each other (an exit off one patch runs
+                # into the next), every overlap is left across its contact plane instead,
+                # which the nominal configuration satisfies (its gaps are not negative).
+                if not planes[i]:
+                    x_new, bound = _least_distance(Q[i], [c for c, _, _ in cuts[i]], sqrt_winv)
+                if x_new is None:
+                    planes[i] = True
+                    x_new, bound = _least_distance(Q[i], [c for _, c, _ in cuts[i]], sqrt_winv)
+            if x_new is None:
+                unsettled[i] = True
+                active[i] = False
+            else:
+                X[i] = x_new
+                # Pressed: the candidates whose contact planes the point is pushed onto.
+                pressed[i] = {j for (c, plane, j), b in zip(cuts[i], bound) if b and (planes[i] or c is plane)}
+    unsettled |= active
+    return X, unsettled, pressed
+
+
+def _advance(ob, X, which, d, perturbation, resolution) -> dict:
+    """The samples ``which`` (settled, pressed onto nothing) carried along the insertion
+    direction ``d`` (unit, dq coordinates) until a candidate closes inside one of its pieces, at
+    most to the box's bound. Returns sample -> the candidate it closes."""
+    lo, hi = np.asarray(perturbation.lower, dtype=float), np.asarray(perturbation.upper, dtype=float)
+    rate = ob.G @ d  # each gap's change per unit advance
+    closing = np.flatnonzero(rate < 0)
+    out = {}
+    if closing.size == 0:
+        return out
+    for i in np.flatnonzero(which):
+        x = X[i]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(d > 0, (hi - x) / d, np.where(d < 0, (lo - x) / d, np.inf))
+        limit = float(max(room.min(), 0.0))
+        tau = (ob.g0[closing] + ob.G[closing] @ x) / -rate[closing]
+        for k in np.argsort(tau):
+            t = float(tau[k])
+            if t > limit:
+                break
+            if t < -resolution:
+                continue
+            ins, _ = ob.inside((x + max(t, 0.0) * d)[None], slack=resolution)
+            if np.any(ins[0, ob.piece_candidate == closing[k]] >= 0):
+                out[int(i)] = int(closing[k])
+                break
+    return out
+
+
+def state_shares(states, *, length: float, samples: int = SHARE_SAMPLES, seed: int = 0) -> StateShares:
+    """Estimate each contact state's share of the perturbation box (module docstring).
+
+    Parameters
+    ----------
+    states : ContactStates
+        One critical point's states (its ``candidates``, ``combinations``, ``perturbation`` and
+        ``stats["resolution"]``).
+    length : float
+        Metres, positive: the weight of rotations in the distance (the schedule's torque scale).
+    samples : int
+        Errors drawn, at least 1.
+    seed : int
+        Of the random generator: the same input gives the same shares.
+
+    Returns
+    -------
+    StateShares
+    """
+    if not (isinstance(samples, (int, np.integer)) and not isinstance(samples, bool) and samples >= 1):
+        raise InputError(f"samples must be a positive integer; got {samples!r}")
+    if not (np.isfinite(length) and length > 0):
+        raise InputError(f"length must be a positive number of metres; got {length!r}")
+    resolution = float(states.stats.get("resolution") or 0.0)
+    n = int(samples)
+    if not states.candidates:
+        return StateShares({}, 1.0, 0.0, 0.0, n, float(length), resolution)
+    rng = np.random.default_rng(seed)
+    Q = _sample_box(states.perturbation, n, rng)
+    metric = np.array([1.0, 1.0, 1.0, length ** 2, length ** 2, length ** 2])
+    ob = _Obstacles(states.candidates, metric)
+    X, unsettled, pressed = _settle(ob, Q, metric, resolution)
+    direction = None if states.twist is None else np.asarray(states.twist, dtype=float)
+    if direction is not None and np.linalg.norm(direction) > 0:
+        free_now = np.array([not unsettled[i] and not pressed[i] for i in range(n)], dtype=bool)
+        for i, j in _advance(ob, X, free_now, direction / np.linalg.norm(direction), states.perturbation,
+                             resolution).items():
+            pressed[i] = {j}
+    index = {tuple(c.contacts): k for k, c in enumerate(states.combinations)}
+    counts = np.zeros(len(states.combinations))
+    free = other = 0
+    for i in range(n):
+        key = tuple(sorted(pressed[i]))
+        if unsettled[i]:
+            other += 1
+        elif not key:
+            free += 1
+        elif key in index:
+            counts[index[key]] += 1
+        else:
+            other += 1
+    shares = {k: float(counts[k] / n) for k in range(len(states.combinations))}
+    return StateShares(shares, free / n, other / n, float(unsettled.sum()) / n, n, float(length), resolution)
