@@ -175,3 +175,19 @@ def test_shares_in_the_schedule_and_pushes_within_the_bound(seated):
     covered = sum(c["share"] for c in point["combinations"] if c["index"] in set(point["covers"]))
     assert summary["covered"] == pytest.approx(covered) and summary["covered"] > 0
     assert summary["covered"] + summary["uncovered"] + summary["free"] + summary["other"] == pytest.approx(1.0)
+
+
+def test_round_bounds_are_sampled_inside_their_polygons():
+    """With round bounds (circumscribed polygons on the lateral offset and the tilt), every error
+    drawn lies inside the cuts, and the disc's share of the box is what it covers of the square."""
+    from pipeline.contacts.shares import _sample_box
+
+    box = Perturbation(np.array([-1e-4] * 3 + [-1e-2] * 3), np.array([1e-4] * 3 + [1e-2] * 3))
+    rounded = box.rounded(np.array([0.0, 0.0, 1.0]))
+    q = _sample_box(rounded, 3000, np.random.default_rng(1))
+    assert q.shape == (3000, 6)
+    assert np.all(q @ rounded.cuts.T <= rounded.cut_offsets + 1e-15)
+    assert np.all(q >= box.lower) and np.all(q <= box.upper)
+    # The lateral offsets fill the 32-gon about the disc of radius 1e-4, not the square's corners.
+    r = np.linalg.norm(q[:, :2], axis=1)
+    assert r.max() <= 1e-4 / np.cos(np.pi / 32) + 1e-15 and r.max() > 0.97e-4
