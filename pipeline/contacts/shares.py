@@ -3,27 +3,32 @@
 Which states a command must cover depends on how often the robot meets them. At a critical
 point, a configuration error ``dq`` drawn uniformly from the perturbation box places the insertor
 where it may overlap the container; a compliant robot is pushed out by the contacts it presses
-into, to the nearest configuration that overlaps nothing, and that configuration's closed
-contacts are the state it meets. The *share* of a state is the fraction of the box's errors that
+into, to the nearest configuration that overlaps nothing, and the contacts it is pressed onto
+there are the state it meets. The *share* of a state is the fraction of the box's errors that
 settle into it.
 
 The model is the contact states' own linearised one (:class:`~pipeline.contacts.states.Contact`):
 candidate ``j`` overlaps at ``dq`` when its gap ``gap + gap_row @ dq`` is negative inside one of
-its patch pieces (and its applicability rows hold). Settling moves ``dq`` out of the most
-overlapping candidate by its nearest exit, across the contact plane or out of the patch across one
-of its rows, and repeats (sequential projections, at most ``SETTLE_ITERATIONS``). Distances are
-measured with rotations weighted by a length ``l`` (``|dp|^2 + l^2 |dw|^2``: a turn moves points at
-``l`` from the reference by ``l dw``), the schedule's torque scale. The settled configuration's
-state is the set of candidates whose gap is within the model's resolution there, inside a piece;
-it is one of the enumerated combinations, no contact at all (``free``: the error keeps the parts
-apart), or another set (``other``: below the resolution, beyond the enumeration's size, or not
-settled).
+its patch pieces (and its applicability rows hold). Settling (:func:`_settle`) collects, for each
+overlap met, its nearest exit as a halfspace (across the contact plane, the gap opening, or out of
+the patch across its nearest row) and moves the error to the nearest point of their intersection
+(a least-distance program), until nothing overlaps; when the nearest exits exclude each other,
+every overlap is left across its contact plane instead. Distances are measured with rotations
+weighted by a length ``l`` (``|dp|^2 + l^2 |dw|^2``: a turn moves points at ``l`` from the
+reference by ``l dw``), the schedule's torque scale. An error that settles touching nothing is
+then carried along the insertion direction (the nominal twist) until a candidate closes, at
+most to the box's bound (:func:`_advance`): the robot pushes on. The state an error meets is the
+set of candidates it is pressed onto (the positive multipliers of its last projection), or the
+one it closes on the way; it is one of the enumerated combinations, no contact at all (``free``:
+the error passes this point without touching), or another set (``other``: below the resolution,
+outside the box, beyond the enumeration's size, or not settled).
 
 Limits, stated: the obstacles are the candidates only (the search's guards, which keep features
-beyond the horizon from penetrating, are not in the settling); the projection is the nearest exit
-of one overlap at a time, not the exact projection onto the free space, which is not convex. The
-shares are Monte Carlo estimates: with ``n`` samples a share ``p`` has a standard error of
-``sqrt(p (1 - p) / n)``, reported.
+beyond the horizon from penetrating, are not in the settling); the projection onto the nearest
+exits of the overlaps met is not the exact projection onto the free space, which is not convex;
+the model is linear, so with a box large against the clearance many errors end in sets that are
+not distinct states (``other``). The shares are Monte Carlo estimates: with ``n`` samples a share
+``p`` has a standard error of ``sqrt(p (1 - p) / n)`` (:meth:`StateShares.standard_error`).
 """
 
 from __future__ import annotations
