@@ -378,17 +378,28 @@ def _cmd_contacts(args) -> int:
     spec = config.contacts
     states = contact_states_along(insertor, container, traj, points, pert, insertor_features=fi,
                                   container_features=fc, **_contact_options(args, spec, horizon))
+    shares = [None] * len(states)
+    if args.shares:
+        from .contacts.shares import state_shares
+
+        length = config.schedule.for_insertor(insertor).torque_scale
+        shares = [state_shares(st, length=length) for st in states]
     if args.json:
+        entries = []
+        for p, st, sh in zip(points, states, shares):
+            entry = {"event": p.event, **st.to_dict()}
+            if sh is not None:
+                entry["shares"] = {**sh.to_dict(), "combinations": [sh.shares[k] for k in range(len(st.combinations))]}
+            entries.append(entry)
         print(json.dumps({"config": str(config.source), "frames": {
             "pose": "insertor2container", "dq": "container frame, about the insertor frame origin: [dp (m), dw (rad)]",
             "contacts": "insertor frame (point m, normal container into insertor)"},
-            "clearance": spec.clearance, "horizon": horizon,
-            "critical_points": [{"event": p.event, **st.to_dict()} for p, st in zip(points, states)]}, indent=2))
+            "clearance": spec.clearance, "horizon": horizon, "critical_points": entries}, indent=2))
         return 0
     b = pert.upper
     print(f"{config.name}: {len(points)} critical points; clearance {spec.clearance * 1e3:.4g} mm, "
           f"|dp| <= {np.round(b[:3] * 1e3, 6).tolist()} mm, |dw| <= {np.round(b[3:], 6).tolist()} rad")
-    for p, st in zip(points, states):
+    for p, st, sh in zip(points, states, shares):
         s = st.stats
         print(f"  s = {p.s:.6f} ({p.event})")
         orbits = (f" ({s['searched']} searched, one per orbit of {s['symmetries']} symmetries)"
@@ -403,6 +414,12 @@ def _cmd_contacts(args) -> int:
             print(f"    INCOMPLETE: {missing}")
         for kind, n in s.get("by_type", {}).items():
             print(f"    {n:5d} x {kind}")
+        if sh is not None:
+            top = sorted(sh.shares.items(), key=lambda kv: -kv[1])[:5]
+            listed = ", ".join(f"{st.signature(st.combinations[k])} {list(st.combinations[k].contacts)} {v:.1%}"
+                               for k, v in top if v > 0)
+            print(f"    shares of the box ({sh.samples} errors): states {sum(sh.shares.values()):.1%}, "
+                  f"free {sh.free:.1%}, other {sh.other:.1%}" + (f"; largest: {listed}" if listed else ""))
         rev = s.get("revolution")
         if rev:
             print(f"    {len(rev['states'])} states of smooth elements (rims against surfaces of revolution, "
@@ -689,6 +706,8 @@ def _parser() -> argparse.ArgumentParser:
     ps.add_argument("config", help="configuration file, e.g. configs/square_peg.yaml")
     _add_contact_arguments(ps)
     ps.add_argument("--json", action="store_true", help="print JSON (combinations with contacts, witness, margin)")
+    ps.add_argument("--shares", action="store_true",
+                    help="estimate each state's share of the perturbation box (docs/schedule.md)")
     ps.set_defaults(func=_cmd_contacts)
     pr = sub.add_parser("run", help="the wrench schedule (default: the paper's square peg-in-hole)")
     pr.add_argument("config", nargs="?", help="configuration file (default: the embedded square peg)")

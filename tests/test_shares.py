@@ -2,6 +2,7 @@
 planar toy problems, the square peg's symmetry, and their use in choosing the command."""
 
 import dataclasses
+import json
 import math
 import warnings
 from pathlib import Path
@@ -45,6 +46,7 @@ def test_two_walls_shares_are_the_overlapping_fractions_of_the_box():
     assert _within(out.shares[0], exact, n) and _within(out.shares[1], exact, n)
     assert _within(out.free, c / a, n) and out.other == 0.0 and out.unsettled == 0.0
     assert out.shares[0] + out.shares[1] + out.free + out.other == pytest.approx(1.0)
+    assert out.standard_error(0.25) == pytest.approx(math.sqrt(0.25 * 0.75 / n))
     # Seeded: the same input gives the same shares; another seed other samples.
     again = state_shares(_states(walls, [(0,), (1,)], [-a, 0, 0, 0, 0, 0], [a, 0, 0, 0, 0, 0]), length=0.01, samples=n)
     assert again == out
@@ -191,3 +193,21 @@ def test_round_bounds_are_sampled_inside_their_polygons():
     # The lateral offsets fill the 32-gon about the disc of radius 1e-4, not the square's corners.
     r = np.linalg.norm(q[:, :2], axis=1)
     assert r.max() <= 1e-4 / np.cos(np.pi / 32) + 1e-15 and r.max() > 0.97e-4
+
+
+def test_contacts_cli_prints_the_shares(capsys):
+    """``pipeline contacts --shares``: per critical point the states' shares, which with the free
+    and other errors account for every sample, in the text and in the JSON."""
+    from pipeline.cli import main
+
+    small = Path(__file__).resolve().parent / "golden" / "square_peg_small.yaml"
+    assert main(["contacts", str(small), "--max-size", "2", "--shares", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for cp in data["critical_points"]:
+        sh = cp["shares"]
+        assert len(sh["combinations"]) == len(cp["combinations"])
+        assert sum(sh["combinations"]) + sh["free"] + sh["other"] == pytest.approx(1.0)
+        n = sh["samples"]
+        assert all(abs(v * n - round(v * n)) < 1e-6 for v in sh["combinations"])  # whole samples
+    assert main(["contacts", str(small), "--max-size", "2", "--shares"]) == 0
+    assert "shares of the box (2000 errors)" in capsys.readouterr().out
