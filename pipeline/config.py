@@ -59,6 +59,7 @@ container's size, i.e. contact, for zero-clearance nominal parts.
       reference: [0, 0, 0]        # torques about this point, insertor frame, metres
       merge: command              # or: full-dimensional, all (the paper's merge of necessary regions)
       nominal_force: null         # N: the push along the insertion the command should be closest to
+                                  #   (at most force_bound and six contacts at f_max)
       margin: null                # N: how far inside the command regions (default max(1, 5 % f_max))
       slip_angle: 0.1745          # radians: a sliding contact may slip this far off its direction
       torque_scale: null          # metres, the length of the wrench metric and of the robot's

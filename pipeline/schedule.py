@@ -137,6 +137,9 @@ class ScheduleOptions:
                 continue
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be a positive number; got {v!r}")
+        if self.nominal_force is not None and self.nominal_force > self.force_bound:
+            raise InputError(f"nominal_force ({self.nominal_force} N) exceeds force_bound ({self.force_bound} N), "
+                             f"the largest force the command may have")
         object.__setattr__(self, "reference", tuple(check_vector(self.reference, "reference", size=3).tolist()))
 
     def for_insertor(self, insertor) -> "ScheduleOptions":

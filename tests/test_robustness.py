@@ -297,6 +297,7 @@ def test_full_disk_is_one_line_and_leaves_the_old_files(tmp_path, monkeypatch):
 @pytest.mark.parametrize("extra, message", [
     ("schedule: {nominal_force: 400}\n", r"schedule: nominal_force \(400.0 N\) is more than six contacts at f_max"),
     ("forces: {f_min: 60, f_max: 50}\n", r"f_min \(60.0\) must not exceed f_max \(50.0\)"),
+    ("schedule: {nominal_force: 30, force_bound: 20}\n", r"schedule: nominal_force \(30.0 N\) exceeds force_bound"),
     ("contacts: {clearance: 1.0e-6, geometric_tolerance: 1.0e-5}\n", "exceeds contacts.clearance"),
 ])
 def test_values_that_make_the_model_meaningless(tmp_path, extra, message):
