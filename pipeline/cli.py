@@ -292,12 +292,31 @@ def _critical_points(config, insertor, container, traj):
         from .contacts.revolution import smooth_critical_points
 
         points = smooth_critical_points(insertor, container, traj, horizon, points, fi=fi, fc=fc)
+    if not points:
+        _say_no_contact(config, insertor, container, traj, horizon)
     tol = path_tolerance(config, container)
     for p, depth in zip(points, penetration_depths(insertor, container, [p.pose for p in points])):
         if depth > tol:  # never compute contact states at a penetrating pose
             raise InputError(f"{config.source}: at the critical point s = {p.s:.6g} the insertor is {depth * 1e3:.4g} mm "
                              "inside the container; check the trajectory and the parts")
     return horizon, ("sampled" if rotates else "exact"), points, fi, fc
+
+
+def _say_no_contact(config, insertor, container, traj, horizon) -> None:
+    """One line on stderr when the trajectory has no critical point: how close the parts come
+    (python-fcl's distance at 129 poses along it) against the contact horizon, and what to set."""
+    import numpy as np
+
+    from .criticalpoints import fcl_distance
+
+    s = np.linspace(0.0, 1.0, 129)
+    d = np.array([fcl_distance(insertor, container, traj.pose(x)) for x in s])
+    k = int(np.argmin(d))
+    default = ", the default: 1e-6 of the container's size" if config.contact_horizon is None else ""
+    print(f"pipeline: {config.source}: no critical point: no feature pair comes within the contact horizon "
+          f"({horizon:.3g} m{default}) along the trajectory, and the parts come no closer than {d[k]:.3g} m "
+          f"(at s = {s[k]:.3g}); set contact_horizon above that (the clearance plus the errors to plan for) "
+          f"to get contact states", file=sys.stderr)
 
 
 def _cmd_critical_points(args) -> int:

@@ -2,11 +2,13 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -323,3 +325,28 @@ def test_json_text_is_the_data_and_keeps_non_finite_numbers():
         assert back is not None and (math.isnan(back) if math.isnan(bad) else back == bad)
     big = {"x": [0.123456789] * 200_000}  # beyond the indenting limit: compact
     assert "\n" not in json_text(big).rstrip("\n") and json.loads(json_text(big)) == big
+
+
+def test_no_critical_point_says_how_close_the_parts_come(tmp_path, capsys):
+    """A clearance fit with the default contact horizon (1e-6 of the container's size) has no
+    critical point: the run says so on stderr, with the parts' nearest approach along the path,
+    which for the Factory round pair is the radial clearance between the fitted cylinders."""
+    from pipeline.cli import main
+    from pipeline.parts import load_part
+    from pipeline.surfaces import smooth_patches
+
+    factory = ROOT / "meshes" / "third_party" / "isaacgymenvs_factory"
+    peg, hole = factory / "factory_round_peg_8mm_loose.obj", factory / "factory_round_hole_8mm_subdiv_3x.obj"
+    config = tmp_path / "round.yaml"
+    config.write_text(f"insertor: {{mesh: {peg}, unit: m}}\ncontainer: {{mesh: {hole}, unit: m}}\n"
+                      "trajectory: {mode: poses, start: {translation: [0, 0, 0.014]}, goal: {translation: [0, 0, 0]}}\n")
+    assert main(["critical-points", str(config)]) == 0
+    err = capsys.readouterr().err
+    line = next(x for x in err.splitlines() if "no critical point" in x)
+    assert "the default: 1e-6 of the container's size" in line and "set contact_horizon above that" in line
+    nearest = float(re.search(r"come no closer than ([0-9.e+-]+) m", line).group(1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        radius = [next(p.radius for p in smooth_patches(load_part(f, unit="m")) if p.kind == "cylinder")
+                  for f in (peg, hole)]
+    assert nearest == pytest.approx(radius[1] - radius[0], rel=0.1)
