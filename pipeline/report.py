@@ -568,14 +568,21 @@ class Report:
         groups = {}
         for c in cp["combinations"]:
             groups.setdefault(c["type"], []).append(c)
+        shared = cp.get("shares") is not None  # each state's share of the perturbation box, where estimated
         out = [f"<h3>Contact states ({len(cp['combinations'])})</h3><table class='groups'><tr><th>contacts</th>"
-               "<th>states</th><th>sliding</th><th>seating</th><th>predicted under the command</th></tr>"]
+               "<th>states</th><th>sliding</th><th>seating</th><th>predicted under the command</th>"
+               + ("<th>share of the errors (covered / all)</th>" if shared else "") + "</tr>"]
         for kind in sorted(groups, key=_contact_count):
             cs = groups[kind]
             ok = sum(outcome.get(c["index"], {}).get("verdict") == "predicted" for c in cs)
             seat = sum(c.get("mode") == "seating" for c in cs)
+            share = ""
+            if shared:
+                every = sum(c.get("share") or 0.0 for c in cs)
+                held = sum(c.get("share") or 0.0 for c in cs if outcome.get(c["index"], {}).get("verdict") == "predicted")
+                share = f"<td>{held:.1%} / {every:.1%}</td>"
             out.append(f"<tr><td>{esc(kind)}</td><td>{len(cs)}</td><td>{len(cs) - seat}</td><td>{seat}</td>"
-                       f"<td>{ok} of {len(cs)}</td></tr>")
+                       f"<td>{ok} of {len(cs)}</td>{share}</tr>")
         out.append("</table>")
         for kind in sorted(groups, key=_contact_count):
             cs = groups[kind]

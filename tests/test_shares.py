@@ -177,6 +177,16 @@ def test_shares_in_the_schedule_and_pushes_within_the_bound(seated):
     covered = sum(c["share"] for c in point["combinations"] if c["index"] in set(point["covers"]))
     assert summary["covered"] == pytest.approx(covered) and summary["covered"] > 0
     assert summary["covered"] + summary["uncovered"] + summary["free"] + summary["other"] == pytest.approx(1.0)
+    # The report's table of states gives each type's covered and total share.
+    from pipeline.report import render_report
+    from pipeline.schedule import schedule_to_dict
+
+    page = render_report(schedule_to_dict([], options=weak) | {"critical_points": [point]}, p.ins, p.wide, name="t")
+    assert "share of the errors (covered / all)" in page
+    kind = point["combinations"][0]["type"]
+    same = [c for c in point["combinations"] if c["type"] == kind]
+    held = sum(c["share"] for c in same if c["index"] in set(point["covers"]))
+    assert f"<td>{held:.1%} / {sum(c['share'] for c in same):.1%}</td>" in page
 
 
 def test_round_bounds_are_sampled_inside_their_polygons():
