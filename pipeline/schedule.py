@@ -744,8 +744,8 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
 
     Candidates: the smallest wrench with the schedule's margin inside the merged command
     region (every state it covers held as it is), the same inside each seating state's command
-    region and the largest states', and plain pushes along the insertion direction (2, 5, 10
-    and 20 N, or ``nominal_force``). Each is judged on every anticipated state by the admittance
+    region and the largest states', and plain pushes along the insertion direction (1, 2, 5, 10,
+    20 and 40 N, those within ``force_bound``; or ``nominal_force``). Each is judged on every anticipated state by the admittance
     model, contacts allowed to release (:class:`pipeline.motion.StatePredictor`); the candidate
     under which most states progress (seating ones: are held) within ``f_max`` is chosen; among
     equals, the one whose worst covered prediction is furthest from failing (up to the
