@@ -602,7 +602,7 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
     if options.merge == "command":
         merge = merge_command_regions(regions, options, tol)
         wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol)
-        shares = None
+        shares = weights = None
         if wrench is not None and not all(o.ok for o in outcomes.values()) and getattr(states, "candidates", ()):
             # No candidate covers every state: weigh them by how often the robot meets them
             # (their shares of the perturbation box), merge the most frequent first, and choose
@@ -621,7 +621,7 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
             merge["outcomes"] = {r.index: outcomes[r.index].to_dict() for r in regions}
         if shares is not None:
             covered = set(merge["covers"])
-            merge["shares"] = {r.index: shares.shares.get(r.index, 0.0) for r in regions}
+            merge["shares"] = weights
             merge["share_summary"] = {**shares.to_dict(),
                                       "covered": float(sum(v for i, v in merge["shares"].items() if i in covered)),
                                       "uncovered": float(sum(v for i, v in merge["shares"].items() if i not in covered))}

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["StateShares", "state_shares", "SHARE_SAMPLES", "SETTLE_ITERATIONS"]
+__all__ = ["StateShares", "state_shares", "SHARE_SAMPLES", "SETTLE_ITERATIONS", "MAX_EXITS"]
 
 
 SHARE_SAMPLES = 2000
@@ -64,12 +64,14 @@ class StateShares:
     other : float
         Fraction that settle into a set that is not an enumerated state, or do not settle.
     unsettled : float
-        Part of ``other`` that did not settle within ``SETTLE_ITERATIONS`` exits.
+        Part of ``other`` that did not settle (within ``SETTLE_ITERATIONS`` rounds and
+        ``MAX_EXITS`` overlaps, or whose exits had no common point).
     samples : int
     length : float
         Metres: the weight of rotations in the distance.
     resolution : float
-        Metres: a contact is closed when its gap is within this.
+        Metres: the model's resolution (each exit overshoots by a thousandth of it; the
+        insertion push closes a contact within it of its patch).
     """
 
     shares: dict
