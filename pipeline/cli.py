@@ -278,11 +278,15 @@ def _cmd_trajectory(args) -> int:
 def _critical_points(config, insertor, container, traj):
     import numpy as np
 
-    from .config import contact_horizon, path_tolerance
+    from .config import horizon_choice, path_tolerance
     from .criticalpoints import critical_points, critical_points_sampled, penetration_depths
     from .parts import extract_features
 
-    horizon = contact_horizon(config, container)
+    horizon, how = horizon_choice(config, container, insertor, traj)
+    if how.startswith("the default for parts with a clearance"):
+        print(f"pipeline: {config.source}: contact_horizon {horizon:.3g} m ({how}); the perturbation bounds "
+              f"default to it; set contact_horizon and contacts.translation for the errors to plan for",
+              file=sys.stderr)
     rotates = not np.allclose(traj.start.rotation, traj.goal.rotation, atol=1e-12)
     with _mesh_warnings_to_stderr():  # feature extraction warns about folds
         fi, fc = extract_features(insertor), extract_features(container)
@@ -293,7 +297,7 @@ def _critical_points(config, insertor, container, traj):
 
         points = smooth_critical_points(insertor, container, traj, horizon, points, fi=fi, fc=fc)
     if not points:
-        _say_no_contact(config, insertor, container, traj, horizon)
+        _say_no_contact(config, insertor, container, traj, horizon, how)
     tol = path_tolerance(config, container)
     for p, depth in zip(points, penetration_depths(insertor, container, [p.pose for p in points])):
         if depth > tol:  # never compute contact states at a penetrating pose
@@ -302,7 +306,7 @@ def _critical_points(config, insertor, container, traj):
     return horizon, ("sampled" if rotates else "exact"), points, fi, fc
 
 
-def _say_no_contact(config, insertor, container, traj, horizon) -> None:
+def _say_no_contact(config, insertor, container, traj, horizon, how: str = "configured") -> None:
     """One line on stderr when the trajectory has no critical point: how close the parts come
     (python-fcl's distance at 129 poses along it) against the contact horizon, and what to set."""
     import numpy as np
@@ -312,7 +316,7 @@ def _say_no_contact(config, insertor, container, traj, horizon) -> None:
     s = np.linspace(0.0, 1.0, 129)
     d = np.array([fcl_distance(insertor, container, traj.pose(x)) for x in s])
     k = int(np.argmin(d))
-    default = ", the default: 1e-6 of the container's size" if config.contact_horizon is None else ""
+    default = "" if how == "configured" else f", {how}"
     print(f"pipeline: {config.source}: no critical point: no feature pair comes within the contact horizon "
           f"({horizon:.3g} m{default}) along the trajectory, and the parts come no closer than {d[k]:.3g} m "
           f"(at s = {s[k]:.3g}); set contact_horizon above that (the clearance plus the errors to plan for) "

@@ -21,8 +21,9 @@ Format (paths are relative to the configuration file)::
       goal:  {translation: [0, 0, 0.02]}           # rotation defaults to the identity
 
 ``contact_horizon`` (metres, optional): the distance within which feature pairs count as candidate
-contacts for critical points (the clearance plus the perturbation bounds); default 1e-6 of the
-container's size, i.e. contact, for zero-clearance nominal parts.
+contacts for critical points (the clearance plus the perturbation bounds); default, for parts with
+a clearance, twice their nearest lateral approach along the insertion (python-fcl), else 1e-6 of
+the container's size, i.e. contact, for zero-clearance nominal parts (:func:`horizon_choice`).
 
 ``contacts`` (optional): the contact-state stage (:mod:`pipeline.contacts`)::
 
@@ -88,7 +89,7 @@ from .parts import UNITS, Part, load_part
 from .trajectory import Pose, Trajectory, find_cavity, nominal_trajectory
 
 __all__ = ["PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
-           "contact_horizon", "build_perturbation", "build_schedule_options", "part_fingerprints"]
+           "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation", "build_schedule_options", "part_fingerprints"]
 
 
 @dataclass(frozen=True)
@@ -596,21 +597,63 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                       f"({tried[0]} along the first); give trajectory.axis or the trajectory as poses")
 
 
-def contact_horizon(config: Config, container: Part) -> float:
-    """The configured contact horizon, or its default (1e-6 of the container's size), metres.
+HORIZON_CLEARANCES = 2.0
+"""Without a configured ``contact_horizon``, parts with a nominal clearance get this many times
+it (:func:`horizon_choice`): errors up to the clearance itself beyond it are planned for."""
+
+_CLEARANCES: dict = {}  # (id(insertor), id(container), id(trajectory)) -> (the three, Clearance)
+
+
+def _clearance(insertor: Part, container: Part, trajectory):
+    from .criticalpoints import nominal_clearance
+
+    key = (id(insertor), id(container), id(trajectory))
+    hit = _CLEARANCES.get(key)
+    if hit is None or hit[0] is not insertor or hit[1] is not container or hit[2] is not trajectory:
+        if len(_CLEARANCES) > 8:
+            _CLEARANCES.clear()
+        hit = _CLEARANCES[key] = (insertor, container, trajectory,
+                                  nominal_clearance(insertor, container, trajectory, contact=1e-6 * _size(container)))
+    return hit[3]
+
+
+def horizon_choice(config: Config, container: Part, insertor: Part | None = None, trajectory=None) -> tuple:
+    """The contact horizon (metres) and how it was chosen, one phrase.
+
+    The configured ``contact_horizon``; else, with the insertor and the trajectory, for parts
+    with a clearance (their nearest lateral approach along the insertion,
+    :func:`pipeline.criticalpoints.nominal_clearance`, is positive and no part touches the other
+    before the goal) :data:`HORIZON_CLEARANCES` times that clearance, when it is under a
+    twentieth of the container's size (the perturbation bounds default to the horizon, so the
+    errors planned for are about the clearance itself); else 1e-6 of the container's size:
+    contact, for zero-clearance nominal parts like the paper's.
 
     Raises
     ------
     ConfigError
         When the configured horizon is a tenth of the container's size or more (units).
     """
+    size = _size(container)
     if config.contact_horizon is not None:
-        if config.contact_horizon >= 0.1 * _size(container):
+        if config.contact_horizon >= 0.1 * size:
             raise ConfigError(f"{config.source}: contact_horizon {config.contact_horizon:g} m is "
-                              f"{config.contact_horizon / _size(container):.3g} times the container's size "
-                              f"({_size(container):.4g} m): the horizon is metres (millimetres given?)")
-        return config.contact_horizon
-    return 1e-6 * float(np.ptp(container.vertices, axis=0).max())
+                              f"{config.contact_horizon / size:.3g} times the container's size "
+                              f"({size:.4g} m): the horizon is metres (millimetres given?)")
+        return float(config.contact_horizon), "configured"
+    tiny = 1e-6 * size
+    if insertor is not None and trajectory is not None:
+        c = _clearance(insertor, container, trajectory)
+        if not c.touching and np.isfinite(c.distance) and tiny < HORIZON_CLEARANCES * c.distance < 0.05 * size:
+            return (HORIZON_CLEARANCES * c.distance,
+                    f"the default for parts with a clearance: {HORIZON_CLEARANCES:g} times their nearest lateral "
+                    f"approach along the insertion, {c.distance:.3g} m at s = {c.s:.3g}")
+    return tiny, "the default: 1e-6 of the container's size"
+
+
+def contact_horizon(config: Config, container: Part, insertor: Part | None = None, trajectory=None) -> float:
+    """The contact horizon, metres (:func:`horizon_choice`; without the insertor and the trajectory
+    the default is 1e-6 of the container's size)."""
+    return horizon_choice(config, container, insertor, trajectory)[0]
 
 
 def build_perturbation(config: Config, insertor: Part, container: Part, trajectory=None):
@@ -620,7 +663,7 @@ def build_perturbation(config: Config, insertor: Part, container: Part, trajecto
     rounded about the insertion direction of ``trajectory`` (needed then)."""
     from .contacts import Perturbation
 
-    h = contact_horizon(config, container)
+    h = contact_horizon(config, container, insertor, trajectory)
     spec = config.contacts
     translation = spec.translation if spec.translation is not None else (h,) * 3
     radius = float(np.linalg.norm(insertor.vertices, axis=1).max())

@@ -33,7 +33,8 @@ from .errors import InputError
 from .parts import Features, Part, extract_features
 from .trajectory import Pose, Trajectory
 
-__all__ = ["FeaturePair", "CriticalPoint", "critical_points", "critical_points_sampled", "pairs_within", "fcl_distance"]
+__all__ = ["FeaturePair", "CriticalPoint", "critical_points", "critical_points_sampled", "pairs_within", "fcl_distance",
+           "Clearance", "nominal_clearance"]
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,67 @@ def fcl_distance(insertor: Part, container: Part, pose: Pose) -> float:
     a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform(pose.rotation, pose.translation))
     b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
     return max(0.0, float(fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())))
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """The parts' nominal clearance along a trajectory (:func:`nominal_clearance`).
+
+    Attributes
+    ----------
+    distance : float
+        Metres: the smallest *lateral* nearest approach of the insertor to the container over
+        the sampled poses before the goal (0 when they touch there: zero-clearance nominal parts;
+        ``inf`` when no nearest approach is lateral).
+    s : float
+        Where it is reached, or where they touch (nan with ``inf``).
+    touching : bool
+        The parts touch (within ``contact``, confirmed by FCL's collision test) at a sampled pose
+        before the goal; the search stops there.
+    """
+
+    distance: float
+    s: float
+    touching: bool
+
+
+def nominal_clearance(insertor: Part, container: Part, trajectory: Trajectory, *, samples: int = 129,
+                      contact: float = 0.0) -> Clearance:
+    """How far the insertor stays from the container across the insertion (python-fcl).
+
+    At ``samples`` poses evenly spaced in ``[0, 1)`` (the goal, where a blind hole's floor is
+    reached, left out), the meshes' nearest points; an approach is *lateral* when the segment
+    between them makes more than 60 degrees with the insertion direction (a wall beside the
+    insertor, not a face ahead of it such as the floor or the top face around the hole). A
+    distance at most ``contact`` (metres) counts as touching.
+
+    Returns
+    -------
+    Clearance
+    """
+    import fcl
+
+    axis = np.asarray(trajectory.twist()[:3], dtype=float)
+    length = float(np.linalg.norm(axis))
+    axis = axis / length if length > 0 else np.array([0.0, 0.0, 1.0])
+    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
+    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
+    best, where = np.inf, float("nan")
+    for s in np.arange(samples) / samples:
+        pose = trajectory.pose(float(s))
+        a.setTransform(fcl.Transform(pose.rotation, pose.translation))
+        result = fcl.DistanceResult()
+        d = max(0.0, float(fcl.distance(a, b, fcl.DistanceRequest(enable_nearest_points=True), result)))
+        v = np.asarray(result.nearest_points[1], dtype=float) - np.asarray(result.nearest_points[0], dtype=float)
+        if d <= contact:
+            # python-fcl's distance is sometimes 0 for meshes apart (nearest points tens of
+            # micrometres apart): touching only when the collision test agrees.
+            if fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
+                return Clearance(0.0, float(s), True)
+            continue
+        if abs(v @ axis) <= 0.5 * max(float(np.linalg.norm(v)), 1e-300) and d < best:
+            best, where = d, float(s)
+    return Clearance(float(best), where, False)
 
 
 _DEPTH_SAMPLE = 4000  # vertices per part at most in a penetration depth estimate

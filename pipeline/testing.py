@@ -249,11 +249,11 @@ def configured_pair(path, clearance: float | None = None):
         ins, con = build_parts(cfg)
         fi, fc = extract_features(ins), extract_features(con)
         traj = build_trajectory(cfg, ins, con)
-    cps = critical_points(ins, con, traj, contact_horizon(cfg, con), insertor_features=fi, container_features=fc)
+    cps = critical_points(ins, con, traj, contact_horizon(cfg, con, ins, traj), insertor_features=fi, container_features=fc)
     if cfg.contacts.revolution:
         from .contacts.revolution import smooth_critical_points
 
-        cps = smooth_critical_points(ins, con, traj, contact_horizon(cfg, con), cps, fi=fi, fc=fc)
+        cps = smooth_critical_points(ins, con, traj, contact_horizon(cfg, con, ins, traj), cps, fi=fi, fc=fc)
     c = cfg.contacts.clearance if clearance is None else clearance
     wide, fw = enlarge_cavity(con, fc, traj.twist()[:3], c)
     return SimpleNamespace(cfg=cfg, ins=ins, con=con, fi=fi, fc=fc, traj=traj, cps=cps, wide=wide, fw=fw,

@@ -136,3 +136,54 @@ def test_round_bounds_follow_the_insertion_axis(tmp_path):
     assert pert.to_dict()["shape"] == "round" and pert.to_dict()["sides"] == 32
     with pytest.raises(InputError, match="round_bounds needs the trajectory"):
         build_perturbation(config, ins, con)
+
+
+ROUND = CONFIGS.parent / "meshes" / "round_peg"
+
+
+def _round_config(tmp_path, extra=""):
+    return load_config(write(tmp_path, f"insertor: {{mesh: {(ROUND / 'round_peg_36.stl').as_posix()}, unit: mm}}\n"
+                                       f"container: {{mesh: {(ROUND / 'round_hole_block_36.stl').as_posix()}, unit: mm}}\n"
+                                       + extra))
+
+
+def test_default_horizon_is_twice_the_parts_clearance(tmp_path):
+    """Without contact_horizon, parts with a clearance get twice their nearest lateral approach
+    (python-fcl) as the horizon: on the 36-gon peg (r 4 mm) in its 36-gon hole (4.05 mm) with
+    vertices on the circles, the parallel sides are 50 um cos(pi / 36) apart (closed form; the STL
+    files' single precision: 1e-4 of it); a
+    configured horizon is kept; the zero-clearance square peg keeps the tiny default."""
+    from pipeline.config import build_perturbation, contact_horizon, horizon_choice
+    from pipeline.criticalpoints import nominal_clearance
+
+    config = _round_config(tmp_path)
+    ins, con = build_parts(config)
+    traj = build_trajectory(config, ins, con)
+    c = nominal_clearance(ins, con, traj)
+    assert not c.touching and c.distance == pytest.approx(50e-6 * np.cos(np.pi / 36), rel=1e-4)
+    h, how = horizon_choice(config, con, ins, traj)
+    assert h == pytest.approx(2 * c.distance) and "clearance" in how
+    assert build_perturbation(config, ins, con, traj).upper[0] == pytest.approx(h)
+    assert contact_horizon(config, con) == pytest.approx(1e-6 * np.ptp(con.vertices, axis=0).max())  # no parts: tiny
+    given = _round_config(tmp_path, "contact_horizon: 0.0003\n")
+    assert horizon_choice(given, con, ins, traj) == (0.0003, "configured")
+    square = load_config(CONFIGS / "square_peg.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        si, sc = build_parts(square)
+    st = build_trajectory(square, si, sc)
+    assert nominal_clearance(si, sc, st, contact=1e-9).touching
+    assert horizon_choice(square, sc, si, st)[0] == pytest.approx(1e-6 * np.ptp(sc.vertices, axis=0).max())
+
+
+def test_cli_says_the_default_horizon(tmp_path):
+    import json
+
+    _round_config(tmp_path)
+    out = subprocess.run([sys.executable, "-m", "pipeline.cli", "critical-points", str(tmp_path / "c.yaml"), "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "contact_horizon" in out.stderr and "default for parts with a clearance" in out.stderr
+    data = json.loads(out.stdout)
+    assert data["horizon"] == pytest.approx(2 * 50e-6 * np.cos(np.pi / 36), rel=1e-4)
+    assert len(data["critical_points"]) >= 2  # the chamfers' entry and the seat, not the floor alone

@@ -328,25 +328,35 @@ def test_json_text_is_the_data_and_keeps_non_finite_numbers():
 
 
 def test_no_critical_point_says_how_close_the_parts_come(tmp_path, capsys):
-    """A clearance fit with the default contact horizon (1e-6 of the container's size) has no
-    critical point: the run says so on stderr, with the parts' nearest approach along the path,
-    which for the Factory round pair is the radial clearance between the fitted cylinders."""
+    """A clearance fit: without contact_horizon the horizon defaults to twice the parts' nearest
+    lateral approach, said on stderr, which for the Factory round pair is the radial clearance
+    between the fitted cylinders, and the insertion has critical points; with a horizon set below
+    the clearance there is none, and the run says so with the parts' nearest approach."""
     from pipeline.cli import main
     from pipeline.parts import load_part
     from pipeline.surfaces import smooth_patches
 
     factory = ROOT / "meshes" / "third_party" / "isaacgymenvs_factory"
     peg, hole = factory / "factory_round_peg_8mm_loose.obj", factory / "factory_round_hole_8mm_subdiv_3x.obj"
-    config = tmp_path / "round.yaml"
-    config.write_text(f"insertor: {{mesh: {peg}, unit: m}}\ncontainer: {{mesh: {hole}, unit: m}}\n"
-                      "trajectory: {mode: poses, start: {translation: [0, 0, 0.014]}, goal: {translation: [0, 0, 0]}}\n")
-    assert main(["critical-points", str(config)]) == 0
-    err = capsys.readouterr().err
-    line = next(x for x in err.splitlines() if "no critical point" in x)
-    assert "the default: 1e-6 of the container's size" in line and "set contact_horizon above that" in line
-    nearest = float(re.search(r"come no closer than ([0-9.e+-]+) m", line).group(1))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         radius = [next(p.radius for p in smooth_patches(load_part(f, unit="m")) if p.kind == "cylinder")
                   for f in (peg, hole)]
+    parts = (f"insertor: {{mesh: {peg}, unit: m}}\ncontainer: {{mesh: {hole}, unit: m}}\n"
+             "trajectory: {mode: poses, start: {translation: [0, 0, 0.014]}, goal: {translation: [0, 0, 0]}}\n")
+    config = tmp_path / "round.yaml"
+    config.write_text(parts)
+    assert main(["critical-points", str(config)]) == 0
+    captured = capsys.readouterr()
+    line = next(x for x in captured.err.splitlines() if "contact_horizon" in x)
+    assert "the default for parts with a clearance" in line
+    clearance = float(re.search(r"nearest lateral approach along the insertion, ([0-9.e+-]+) m", line).group(1))
+    assert clearance == pytest.approx(radius[1] - radius[0], rel=0.1)
+    horizon = float(re.search(r"contact horizon ([0-9.e+-]+) mm", captured.out).group(1)) * 1e-3
+    assert horizon == pytest.approx(2 * clearance, rel=1e-2) and " 0 critical points" not in captured.out
+    config.write_text(parts + "contact_horizon: 1.0e-8\n")
+    assert main(["critical-points", str(config)]) == 0
+    line = next(x for x in capsys.readouterr().err.splitlines() if "no critical point" in x)
+    assert "(1e-08 m)" in line and "set contact_horizon above that" in line
+    nearest = float(re.search(r"come no closer than ([0-9.e+-]+) m", line).group(1))
     assert nearest == pytest.approx(radius[1] - radius[0], rel=0.1)
