@@ -1,7 +1,8 @@
 """Round pegs with contacts of smooth elements (pipeline.contacts.revolution), side by side.
 
 For the generated chamfered round peg and blind hole (meshes/make_round_peg.py) at 36, 72, 144 and
-288 sides, its STEP solids, the STEP peg with a filleted tip (and its STL), and the Factory round pair: critical points, states of smooth
+288 sides, its STEP solids, the STEP peg with a filleted tip (and its STL), the Factory round pair and the
+generated pair without chamfers (sharp rims, 72 sides): critical points, states of smooth
 elements, combinations (sampled directions), the contact states' time (serial, all critical
 points), ``pipeline run``'s wall time, and the command at each point; then the facet model
 (``contacts.revolution: false``) for comparison: its enumeration alone, with a time limit per point.
@@ -96,7 +97,8 @@ def main(argv=None) -> None:
         cases += [("generated, STEP", ROOT / "configs" / "round_peg.yaml"),
                   ("generated with a filleted tip, STEP", ROOT / "configs" / "round_peg_fillet.yaml"),
                   ("the same, tessellated to STL (5 um)", filleted_stl(folder)),
-                  ("Factory round 8 mm", ROOT / "configs" / "factory_round.yaml")]
+                  ("Factory round 8 mm", ROOT / "configs" / "factory_round.yaml"),
+                  ("generated, sharp rims, 72 sides", ROOT / "configs" / "round_peg_sharp.yaml")]
         for name, path in cases:
             rows.append((name, "smooth") + measure(path, 1e-4))
         for n in args.sides[:1] + args.sides[-1:]:

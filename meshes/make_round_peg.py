@@ -10,7 +10,9 @@ z = -DEPTH; the peg stands on its tip at z = 0 in its own frame, its axis z.
 - ``round_peg_<N>.stl``, ``round_hole_block_<N>.stl``: the same solids tessellated with N sides
   around (vertices on the exact circles), for the tessellation-independence checks;
 - ``round_peg_fillet.step``: the peg with a 0.5 mm fillet (a torus, tangent to the cylinder and
-  to the tip's face) in place of the chamfer, for the same hole.
+  to the tip's face) in place of the chamfer, for the same hole;
+- ``round_peg_sharp_72.stl``, ``round_hole_block_sharp_72.stl``: both without chamfers (sharp
+  rims), 72 sides.
 """
 
 from __future__ import annotations
@@ -70,6 +72,20 @@ def mesh_parts(folder: Path, sides: int) -> None:
     block.export(folder / f"round_hole_block_{sides}.stl")
 
 
+def sharp_parts(folder: Path, sides: int = 72) -> None:
+    """The same peg and hole without chamfers (sharp rims, 50 um radial clearance), ``sides``
+    facets around: ``round_peg_sharp_<N>.stl``, ``round_hole_block_sharp_<N>.stl``."""
+    import trimesh
+
+    peg = _revolve([[0, 0], [PEG_RADIUS, 0], [PEG_RADIUS, PEG_LENGTH], [0, PEG_LENGTH]], sides)
+    cavity = _revolve([[0, -DEPTH], [HOLE_RADIUS, -DEPTH], [HOLE_RADIUS, 1.0], [0, 1.0]], sides)
+    box = trimesh.creation.box(extents=BLOCK)
+    box.apply_translation([0, 0, -BLOCK[2] / 2])
+    block = box.difference(cavity, engine="manifold")
+    peg.export(folder / f"round_peg_sharp_{sides}.stl")
+    block.export(folder / f"round_hole_block_sharp_{sides}.stl")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sides", type=int, nargs="*", default=[36, 72, 144, 288])
@@ -80,7 +96,9 @@ def main(argv=None) -> None:
     step_parts(folder)
     for n in args.sides:
         mesh_parts(folder, n)
-    print(f"wrote {folder}: round_peg.step, round_hole_block.step and meshes with {args.sides} sides")
+    sharp_parts(folder)
+    print(f"wrote {folder}: round_peg.step, round_hole_block.step, meshes with {args.sides} sides and the sharp "
+          f"pair with 72")
 
 
 if __name__ == "__main__":

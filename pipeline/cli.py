@@ -546,6 +546,9 @@ def _print_schedule(config, scheduled, out) -> None:
             hopeless = set(m.get("uncoverable", [])) - set(m["covers"])
             if hopeless:
                 state += f" ({len(hopeless)} of the others held by no wrench within the bound)"
+            if m.get("blocked"):
+                state += (f"; {len(m['blocked'])} BLOCKED short of the goal (the insertor rests on a face ahead of it, "
+                          f"beside the opening: held there, not brought in)")
             shares = m.get("share_summary")
             if shares and m.get("uncovered"):
                 state += (f"; covers the states of {shares['covered']:.0%} of the perturbations, "

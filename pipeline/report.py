@@ -146,7 +146,12 @@ def _event_words(cp: dict, k: int, n: int) -> str:
     modes = [c.get("mode") for c in cp["combinations"]]
     if k == 0:
         words.insert(0, "first contact")
-    if modes and all(m_ == "seating" for m_ in modes):
+    blocked = set(cp.get("blocked") or [])
+    if blocked and len(blocked) == len(modes):
+        words.append("every state is BLOCKED short of the goal (resting on a face ahead of the insertor)")
+    elif blocked:
+        words.append(f"{len(blocked)} states BLOCKED short of the goal")
+    elif modes and all(m_ == "seating" for m_ in modes):
         words.append("every state is seated: the insertion ends here")
     elif k == n - 1 and modes and any(m_ == "seating" for m_ in modes):
         words.append("seated (some states still sliding)")
@@ -177,6 +182,13 @@ _ADVICE = [
 ]
 
 
+def _is_face(combo: dict) -> bool:
+    """A face state of :mod:`pipeline.contacts.faces`: three samples of one circle on one surface."""
+    surfaces = [c.get("surface") for c in combo.get("contacts", [])]
+    keys = {(c.get("type"), tuple(s_.get("elements", ()))) for c, s_ in zip(combo.get("contacts", []), surfaces) if s_}
+    return len(surfaces) >= 3 and all(surfaces) and len(keys) == 1
+
+
 def _why(cp: dict) -> list[str]:
     """Why the command is not predicted to cover every state, in words, with what to change."""
     out = []
@@ -193,6 +205,14 @@ def _why(cp: dict) -> list[str]:
                ([f"{deg['unrealised']} could not be realised as poses that close their contacts"]
                 if deg.get("unrealised") else [])
         out.append(" and ".join(bits) + ": they are not distinct states and are not counted.")
+    blocked = cp.get("blocked") or []
+    if blocked:
+        face = sum(1 for c in cp["combinations"] if c["index"] in set(blocked) and _is_face(c))
+        out.append(f"BLOCKED: {_states_words(len(blocked))} rest on a face ahead of the insertor short of the goal"
+                   + (f" ({face} of them its end face on the face beside the opening, after a lateral error above "
+                      f"the clearance)" if face else "")
+                   + ": the command holds them within f_max; no force command brings the part in from there. To "
+                     "change: a chamfer on the insertor or the opening, or errors within the clearance.")
     shares = cp.get("shares")
     if shares:
         out.append(f"Weighed by how often the robot meets them (errors drawn uniformly in the perturbation box and "

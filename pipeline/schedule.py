@@ -50,9 +50,9 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "choose_command", "select_command",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
-           "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict"]
+           "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states"]
 
-SCHEMA_VERSION = "2.3"
+SCHEMA_VERSION = "2.4"
 
 
 @dataclass(frozen=True)
@@ -587,6 +587,28 @@ def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), pr
     return regions
 
 
+def blocked_states(states, regions) -> list:
+    """The seating states of a critical point short of the goal: indices of the regions whose
+    state permits no further insertion (:mod:`pipeline.motion`) where the trajectory still goes on
+    by more than twice the perturbation box's reach along it (so that no error in the box puts
+    the goal there). Such a state rests on a face ahead of the insertor before the goal (the face
+    beside the opening, :mod:`pipeline.contacts.faces`): a command can hold it within ``f_max``,
+    not bring the part in."""
+    twist = getattr(states, "twist", None)
+    if twist is None or not regions:
+        return []
+    v = np.asarray(twist[:3], dtype=float)
+    speed = float(np.linalg.norm(v))
+    if speed == 0:
+        return []
+    axis = np.abs(v / speed)
+    pert = states.perturbation
+    box = float(axis @ np.maximum(np.abs(pert.lower[:3]), np.abs(pert.upper[:3])))
+    if (1.0 - states.s) * speed <= 2.0 * box:
+        return []
+    return [r.index for r in regions if r.motion is not None and r.motion.mode == "seating"]
+
+
 def schedule_regions(states, regions, event: str = "", options: ScheduleOptions = ScheduleOptions(),
                      tol: Tolerances = DEFAULT) -> ScheduledPoint:
     """Merge, command wrench and guarantee from a critical point's combination regions.
@@ -617,6 +639,7 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
         # states the chosen command is predicted to move on (or hold), whichever candidate it was.
         merge["covers"] = [r.index for r in regions if wrench is not None and outcomes[r.index].ok]
         merge["uncovered"] = [r.index for r in regions if r.index not in set(merge["covers"])]
+        merge["blocked"] = blocked_states(states, regions)
         if wrench is not None and regions:
             merge["outcomes"] = {r.index: outcomes[r.index].to_dict() for r in regions}
         if shares is not None:
@@ -896,19 +919,23 @@ def model_guarantee(wrench, regions, merge: dict, tol: Tolerances = DEFAULT) -> 
     if wrench is None:
         return {"verdict": "none", "model": "admittance", "combinations": []}
     outcomes = merge.get("outcomes", {})
+    blocked = set(merge.get("blocked", []))
     per = []
     for r in regions:
         o = outcomes.get(r.index)
         ok = o is not None and o["ok"]
         inside = bool(r.region.holds_at(np.asarray(wrench, dtype=float), tol)) if not r.region.empty else False
         per.append({"index": r.index, "verdict": "predicted" if ok else "not covered",
-                    "reason": None if o is None else o["reason"], "necessary": inside})
+                    "reason": None if o is None else o["reason"], "necessary": inside,
+                    "blocked": r.index in blocked})
     n_ok = sum(p["verdict"] == "predicted" for p in per)
     if not per:
         verdict = "no anticipated state"
     else:
         verdict = "predicted" if n_ok == len(per) else ("partly predicted" if n_ok else "none")
-    return {"verdict": verdict, "model": "admittance", "combinations": per}
+    # A blocked state is held where it rests, short of the goal (blocked_states): predicted as
+    # far as a command can act on it, and counted apart so that nobody reads it as inserted.
+    return {"verdict": verdict, "model": "admittance", "combinations": per, "blocked": len(blocked)}
 
 
 def incompleteness(stats: dict) -> str | None:
@@ -1146,7 +1173,8 @@ def point_to_dict(p) -> dict:
                        "sets": stats.get("degenerate_sets", [])[:50], "unrealised_sets": stats.get("unrealised", [])[:50]},
         "combinations": combos,
         "merged": m["merged"], "covers": m.get("covers", m["merged"]), "uncovered": m.get("uncovered", []),
-        "uncoverable": m.get("uncoverable", []), "transient": m["transient"], "conflict": m["conflict"],
+        "uncoverable": m.get("uncoverable", []), "blocked": m.get("blocked", []), "transient": m["transient"],
+        "conflict": m["conflict"],
         "explanation": m.get("explanation"), "consistent": m["consistent"], "region": m["region"].to_dict(),
         "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),
         "command_note": p.note, "robustness": p.radius, "guarantee": p.guarantee,

@@ -208,6 +208,22 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                                            symmetry=symmetry, resolution=geometric,
                                            reach_bound=reach)
     stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
+    if rev is not None:
+        # Face-on-face states of coaxial planes beside the opening (:mod:`.faces`).
+        from .faces import face_combinations
+        from .revolution import _place
+
+        pl = _place(rev[0], rev[1], critical_point.pose, max(1e-9, 10 * geometric,
+                                                                 1e-6 * float(np.abs(rev[1].segments).max())))
+        h = horizon if horizon is not None else max((q.gap for q in critical_point.pairs), default=0.0)
+        faces, face_pairs = face_combinations(contacts, guards, perturbation, rev[0], rev[1], pl, rev[2], horizon=h,
+                                              tol=tol, backend=backend, resolution=geometric, reach=reach)
+        from .faces import face_roles
+
+        stats["faces"] = {"pairs": len(face_pairs), "combinations": len(faces),
+                          "roles": face_roles(contacts, face_pairs, rev[0], rev[1])}
+        if faces:
+            combos = tuple(sorted(tuple(combos) + faces, key=lambda c: (c.size, c.contacts)))
     smooth_done = ()
     if verify and combos and rev is not None:
         combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc)

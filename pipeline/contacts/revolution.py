@@ -732,7 +732,8 @@ def revolution_contacts(pi: Profile, pc: Profile, critical_point, trajectory, pe
                    "axis": prof.axis.tolist(), "line": prof.segments[seg_id].tolist(),
                    "normal2": prof.normals[seg_id].tolist()}
             c = Contact(pair, x, n, R.T @ (x - p), R.T @ n, sliding(x, n), g0, G, (piece,), app, geo)
-            (candidates if dist <= horizon else guards).append(c)
+            # A pair entering at this critical point is at the horizon to round-off.
+            (candidates if dist <= horizon * (1 + 1e-9) else guards).append(c)
 
     for i, circle in enumerate(pl.ins_circles):
         for j, seg in enumerate(pc.segments):
@@ -884,11 +885,16 @@ def exact_revolution_gaps(contacts, pose, dq) -> np.ndarray:
     return out
 
 
-def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(), window: float = np.inf):
+def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(), window: float = np.inf,
+                   band: float = 0.0):
     """The smallest 2-D distance of every circle-segment pair (both ways) at the finite pose
     ``(R, p)`` over ``samples`` azimuths offset from the K samples, with the signed gap where the
-    point is over its segment and within ``window`` metres of it: ``(smallest distance of the
-    unskipped pairs, smallest signed gap of all pairs over their segments)``."""
+    point is over its segment, more than ``band`` metres from its ends, and within ``window``
+    metres of it: ``(smallest distance of the unskipped pairs, smallest signed gap of all pairs
+    over their segments)``. (A point on a face next to a corner is level with the corner's other
+    face: over it at its very end, and "under" it by its distance from the corner; a point
+    inside the material by more than ``band`` is over one of the corner's faces farther than
+    ``band`` from its end.)"""
     theta = 2 * np.pi * (np.arange(samples) + 0.5) / samples
     best, deepest = np.inf, np.inf
     for which, (circ_prof, surf_prof) in enumerate(((pi, pc), (pc, pi))):
@@ -901,7 +907,8 @@ def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(
             P = np.column_stack([rho, z])
             for j, (A, B) in enumerate(surf_prof.segments):
                 d, lam = _segment_distance(P, A, B)
-                over = (lam >= 0) & (lam <= 1)
+                L = float(np.linalg.norm(B - A))
+                over = (lam * L >= band) & ((1 - lam) * L >= band)
                 near = over & (d <= window)
                 if near.any():
                     deepest = min(deepest, float(((P[near] - A) @ surf_prof.normals[j]).min()))
@@ -925,6 +932,7 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
     from ..criticalpoints import _bvh
     from ..realisation import ContactSpec, realise_witness
     from .linearisation import offset_faces
+    from .faces import face_skips, is_face_combination
     from .states import perturbed_pose
 
     geo = float(geometric_tolerance)
@@ -956,7 +964,10 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
         for c in members:
             fam = tuple(c.geometry.get("family", c.geometry["elements"]))
             skip.add((0 if c.kind == "circle-surface" else 1,) + fam)
-        margin, deepest = _all_pair_gaps(pi, pc, P.rotation, P.translation, 4 * K, frozenset(skip), window)
+        if is_face_combination(members):  # the face contact's own boundary too (:mod:`.faces`)
+            skip |= face_skips(members, pi, pc)
+        margin, deepest = _all_pair_gaps(pi, pc, P.rotation, P.translation, 4 * K, frozenset(skip), window,
+                                         band=geo + chord)
         if deepest < -(geo + chord):
             out[combo.contacts] = (None, None, f"as a finite pose a rim is {-deepest:.3g} m inside a surface "
                                                f"between the sampled directions")

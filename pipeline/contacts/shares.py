@@ -277,6 +277,29 @@ def _advance(ob, X, which, d, perturbation, resolution) -> dict:
     return out
 
 
+def _face_states(states) -> list:
+    """Per face contact of :mod:`.faces`: (its candidates, its boundary's, its combinations'
+    indices with their members)."""
+    out = []
+    for roles in (states.stats.get("faces") or {}).get("roles", []):
+        plane = set(roles["plane"])
+        combos = [(k, set(c.contacts)) for k, c in enumerate(states.combinations) if c.contacts and set(c.contacts) <= plane]
+        if combos:
+            out.append((plane, set(roles["boundary"]), combos))
+    return out
+
+
+def _face_of(key, faces):
+    """The face state an error pressed onto the samples ``key`` lies in: pressed onto a face
+    contact's samples (and its boundary's) only, the face combination sharing most samples with
+    it (the face's contact points differ by where the crescent lies); None otherwise."""
+    pressed = set(key)
+    for plane, boundary, combos in faces:
+        if pressed & plane and pressed <= plane | boundary:
+            return max(combos, key=lambda kc: (len(kc[1] & pressed), -kc[0]))[0]
+    return None
+
+
 def state_shares(states, *, length: float, samples: int = SHARE_SAMPLES, seed: int = 0) -> StateShares:
     """Estimate each contact state's share of the perturbation box (module docstring).
 
@@ -318,6 +341,7 @@ def state_shares(states, *, length: float, samples: int = SHARE_SAMPLES, seed: i
     index = {tuple(c.contacts): k for k, c in enumerate(states.combinations)}
     counts = np.zeros(len(states.combinations))
     free = other = 0
+    faces = _face_states(states)
     for i in range(n):
         key = tuple(sorted(pressed[i]))
         if unsettled[i]:
@@ -326,6 +350,8 @@ def state_shares(states, *, length: float, samples: int = SHARE_SAMPLES, seed: i
             free += 1
         elif key in index:
             counts[index[key]] += 1
+        elif (k := _face_of(key, faces)) is not None:
+            counts[k] += 1
         else:
             other += 1
     shares = {k: float(counts[k] / n) for k in range(len(states.combinations))}

@@ -1,0 +1,117 @@
+"""Face-on-face states of coaxial planes (pipeline.contacts.faces): a sharp-rimmed round peg landing
+on the face beside a sharp-rimmed hole."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.contacts import Perturbation, contact_states, perturbed_pose
+from pipeline.contacts.faces import is_face_combination
+from pipeline.contacts.revolution import coaxial_profiles
+from pipeline.testing import configured_pair
+
+ROOT = Path(__file__).resolve().parents[1]
+R_PEG, R_HOLE = 3.0, 3.03  # mm: a 30 um radial clearance, no chamfer on either part
+SIDES = 72
+
+
+def _sharp_pair(folder: Path) -> Path:
+    """A sharp round peg (r 3 mm, 15 mm long) and its sharp blind hole (r 3.03 mm, 8 mm deep, in a
+    16 x 16 x 10 mm block, top face z = 0): the profiles revolved with 72 sides (vertices on the
+    circles), the hole by manifold3d's boolean."""
+    import trimesh
+
+    def revolve(profile):
+        return trimesh.creation.revolve(np.asarray(profile, dtype=float), sections=SIDES)
+
+    peg = revolve([[0, 0], [R_PEG, 0], [R_PEG, 15], [0, 15]])
+    cavity = revolve([[0, -8], [R_HOLE, -8], [R_HOLE, 1], [0, 1]])
+    box = trimesh.creation.box(extents=(16, 16, 10))
+    box.apply_translation([0, 0, -5])
+    block = box.difference(cavity, engine="manifold")
+    peg.export(folder / "peg.stl")
+    block.export(folder / "block.stl")
+    path = folder / "sharp.yaml"
+    path.write_text(f"insertor: {{mesh: {(folder / 'peg.stl').as_posix()}, unit: mm}}\n"
+                    f"container: {{mesh: {(folder / 'block.stl').as_posix()}, unit: mm}}\n"
+                    "trajectory: {mode: auto}\ncontact_horizon: 0.0001\n")
+    return path
+
+
+@lru_cache(maxsize=None)
+def _entry(path: str, translation: float = 1e-4):
+    s = configured_pair(path)
+    prof = coaxial_profiles(s.ins, s.wide, s.traj)
+    pert = s.pert if translation == 1e-4 else Perturbation.box(translation, s.pert.upper[3:])
+    cp = s.cps[0]  # the rims come within the horizon of the faces beside them
+    return s, contact_states(s.ins, s.wide, cp, s.traj, pert, insertor_features=s.fi, container_features=s.fw,
+                             profiles=prof, horizon=1e-4)
+
+
+@pytest.fixture(scope="module")
+def sharp(tmp_path_factory):
+    return str(_sharp_pair(tmp_path_factory.mktemp("sharp")))
+
+
+def test_a_sharp_peg_lands_flat_beside_the_hole(sharp):
+    """At the entry, the face states: the peg's end face level with the block's top face (its
+    bottom vertices at z = 0 within a nanometre, so the face is flat on it) after a lateral error
+    above the 30 um clearance, and the peg nowhere inside the block (its vertices outside the
+    hole's radius are not below the top face), checked on the meshes at the realised witness
+    poses; one state of smooth elements, in every sampled direction."""
+    s, st = _entry(sharp)
+    faces = [c for c in st.combinations if is_face_combination(st.contacts_of(c))]
+    assert st.stats["faces"]["pairs"] == 1 and len(faces) == st.stats["revolution"]["sectors"]
+    assert all(c.margin > st.stats["resolution"] for c in faces)
+    bottom = np.abs(s.ins.vertices[:, 2]) < 1e-12
+    for c in faces:
+        pose = perturbed_pose(st.pose, c.witness)
+        V = pose.apply(s.ins.vertices)
+        assert np.abs(V[bottom, 2]).max() < 1e-9  # flat on z = 0
+        centre = V[bottom].mean(axis=0)
+        assert np.hypot(*centre[:2]) > (R_HOLE - R_PEG) * 1e-3  # off the axis by more than the clearance
+        outside = np.hypot(V[:, 0], V[:, 1]) > R_HOLE * 1e-3
+        assert V[outside, 2].min() > -1e-9  # resting on the top face, not in the block
+        assert all(st.candidates[i].normal @ np.array([0, 0, 1.0]) > 1 - 1e-12 for i in c.contacts)
+    states = [g for g in st.stats["revolution"]["states"] if len(g["pairs"]) == 3 and len({tuple(p) for p in g["pairs"]}) == 1]
+    assert len(states) == 1 and len(states[0]["combinations"]) == len(faces)
+
+
+def test_face_states_are_blocked_and_held(sharp):
+    """The face states permit no further insertion short of the goal: the schedule marks them
+    blocked, and the command holds them (a plain push within f_max)."""
+    from pipeline.schedule import ScheduleOptions, schedule_point
+
+    s, st = _entry(sharp)
+    point = schedule_point(st, options=ScheduleOptions().for_insertor(s.ins))
+    faces = {k for k, c in enumerate(st.combinations) if is_face_combination(st.contacts_of(c))}
+    assert faces and set(point.merge["blocked"]) == faces
+    assert all(r.motion.mode == "seating" for r in point.regions if r.index in faces)
+    assert faces <= set(point.merge["covers"]) and point.guarantee["blocked"] == len(faces)
+    W = np.asarray(point.command_wrench)
+    assert np.allclose(W[[0, 1, 3, 4, 5]], 0) and W[2] < 0  # a push along the insertion (-z of the peg)
+
+
+def test_no_face_state_within_the_clearance(sharp):
+    """With lateral errors bounded below the clearance the end face cannot reach the top face:
+    no face state."""
+    _, st = _entry(sharp, 2e-5)
+    assert st.stats["faces"]["pairs"] == 1
+    assert not any(is_face_combination(st.contacts_of(c)) for c in st.combinations)
+
+
+def test_a_chamfered_pair_has_no_face_pairs(tmp_path):
+    """The generated chamfered pair: the end face and the top face are 1.05 mm apart across the
+    chamfers, beyond the horizon; the states are the chamfers' as before."""
+    mesh = ROOT / "meshes" / "round_peg"
+    path = tmp_path / "chamfered36.yaml"
+    path.write_text(f"insertor: {{mesh: {(mesh / 'round_peg_36.stl').as_posix()}, unit: mm}}\n"
+                    f"container: {{mesh: {(mesh / 'round_hole_block_36.stl').as_posix()}, unit: mm}}\n"
+                    "trajectory: {mode: auto}\ncontact_horizon: 0.0001\n")
+    _, st = _entry(str(path))
+    assert st.stats["faces"]["pairs"] == 0
+    assert st.combinations and not any(is_face_combination(st.contacts_of(c)) for c in st.combinations)
