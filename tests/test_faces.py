@@ -62,7 +62,10 @@ def test_a_sharp_peg_lands_flat_beside_the_hole(sharp):
     bottom vertices at z = 0 within a nanometre, so the face is flat on it) after a lateral error
     above the 30 um clearance, and the peg nowhere inside the block (its vertices outside the
     hole's radius are not below the top face), checked on the meshes at the realised witness
-    poses; one state of smooth elements, in every sampled direction."""
+    poses, and the meshes overlapping nowhere beyond the model's tolerances (FCL of the whole
+    meshes); one state of smooth elements, in every sampled direction."""
+    from pipeline.realisation import penetration
+
     s, st = _entry(sharp)
     faces = [c for c in st.combinations if is_face_combination(st.contacts_of(c))]
     assert st.stats["faces"]["pairs"] == 1 and len(faces) == st.stats["revolution"]["sectors"]
@@ -77,6 +80,8 @@ def test_a_sharp_peg_lands_flat_beside_the_hole(sharp):
         outside = np.hypot(V[:, 0], V[:, 1]) > R_HOLE * 1e-3
         assert V[outside, 2].min() > -1e-9  # resting on the top face, not in the block
         assert all(st.candidates[i].normal @ np.array([0, 0, 1.0]) > 1 - 1e-12 for i in c.contacts)
+        depth = st.stats["geometric_tolerance"] + st.stats["revolution"]["deviation"] + st.stats["revolution"]["chord_error"]
+        assert not penetration(s.ins, s.wide, pose, depth)  # the whole meshes, by FCL
     states = [g for g in st.stats["revolution"]["states"] if len(g["pairs"]) == 3 and len({tuple(p) for p in g["pairs"]}) == 1]
     assert len(states) == 1 and len(states[0]["combinations"]) == len(faces)
 

@@ -392,3 +392,33 @@ def test_a_filleted_peg_from_stl_is_read_as_from_step(tmp_path):
     for a, b in zip(stl, step):
         assert abs(a.s - b.s) * s_step.traj.length < 1e-8
         assert _signature(a) == _signature(b)
+
+
+def test_the_exact_check_sees_rims_deep_in_a_wall_and_past_a_reflex_corner(configs):
+    """The exact check that replaces FCL between the profiles (FCL checks only the triangles off
+    them): a rim 50 um inside the hole's wall, within the box's reach, is found inside by its
+    depth; a rim beyond the floor's corner with the wall (the profile's one reflex corner), over
+    neither segment, is found inside by its distance from the corner; the nominal pose is clear."""
+    from pipeline.contacts.revolution import _all_pair_gaps, reflex_corners
+
+    s = configured_pair(configs[36])
+    pi, pc = coaxial_profiles(s.ins, s.wide, s.traj)
+    corners = reflex_corners(pc)
+    assert len(corners) == 1 and reflex_corners(pi) == []
+    C = corners[0][0]
+    from pipeline.contacts.revolution import _meridian
+    floor_corner = np.array([4.05e-3, -10e-3])
+    rho, z = _meridian(np.array([[floor_corner[0], 0.0, floor_corner[1]]]), pc.origin, pc.axis)
+    assert np.allclose(C, [rho[0], z[0]], atol=1e-9)
+    I = np.eye(3)
+    window = 1.5e-4
+    # Nominal, 5 mm in: clear (the 36-gon's wall is 50 um cos(pi / 36) away; the circles' check is exact).
+    best, deepest = _all_pair_gaps(pi, pc, I, np.array([0, 0, -5e-3]), 144, window=window)
+    assert deepest > 0 and best == pytest.approx(50e-6, abs=1e-9)
+    # 0.1 mm off the axis: the peg's rims 50 um into the wall.
+    _, deepest = _all_pair_gaps(pi, pc, I, np.array([1e-4, 0, -5e-3]), 144, window=window)
+    assert deepest == pytest.approx(-50e-6, abs=1e-7)
+    # The chamfer's upper rim (4.0 mm, 0.5 mm above the tip) 30 um beyond the wall and 20 um below
+    # the floor: inside by 36 um, over neither the floor nor the wall.
+    _, deepest = _all_pair_gaps(pi, pc, I, np.array([8e-5, 0, -10.52e-3]), 144, window=window)
+    assert deepest == pytest.approx(-np.hypot(30e-6, 20e-6), abs=1e-7)

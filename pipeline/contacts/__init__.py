@@ -226,7 +226,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
             combos = tuple(sorted(tuple(combos) + faces, key=lambda c: (c.size, c.contacts)))
     smooth_done = ()
     if verify and combos and rev is not None:
-        combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc)
+        combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc,
+                                    reach)
         # Combinations of sampled contacts are checked; those that mix them with facet contacts
         # (parts with other features beside their surfaces of revolution) are kept unchecked,
         # and counted.
@@ -314,7 +315,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                          **base)
 
 
-def _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc):
+def _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc, reach):
     """The combinations of sampled contacts checked on the exact surfaces
     (:func:`.revolution.verify_revolution_witnesses`); the others pass unchanged (to the facet
     checks). Returns the combinations kept, realised witnesses in place."""
@@ -326,8 +327,7 @@ def _verify_revolution(insertor, container, critical_point, contacts, combos, re
     checked = verify_revolution_witnesses(insertor, container, critical_point.pose, contacts, smooth, pi, pc, K,
                                           length=size, geometric_tolerance=geometric, chord=rev[5],
                                           container_features=fc,
-                                          window=max(10.0 * max((c.margin for c in combos), default=0.0),
-                                                     10.0 * geometric))
+                                          window=reach + geometric)
     kept, unrealised = [], stats.setdefault("unrealised", [])
     smooth_ids = {id(c) for c in smooth}
     for c in combos:

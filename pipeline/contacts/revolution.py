@@ -898,6 +898,7 @@ def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(
     theta = 2 * np.pi * (np.arange(samples) + 0.5) / samples
     best, deepest = np.inf, np.inf
     for which, (circ_prof, surf_prof) in enumerate(((pi, pc), (pc, pi))):
+        corners = reflex_corners(surf_prof)
         b1, b2 = _basis(circ_prof.axis)
         for i, circle in enumerate(circ_prof.circles):
             pts = (circ_prof.origin + circle[0] * (np.outer(np.cos(theta), b1) + np.outer(np.sin(theta), b2))
@@ -914,7 +915,37 @@ def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(
                     deepest = min(deepest, float(((P[near] - A) @ surf_prof.normals[j]).min()))
                 if (which, circ_prof.family(circle=i), surf_prof.family(segment=j)) not in skip:
                     best = min(best, float(d.min()))
+            for C, d1, d2 in corners:  # beyond a reflex corner, over neither of its segments
+                v = P - C
+                dist = np.linalg.norm(v, axis=1)
+                inside = (v @ d1 < 0) & (v @ d2 < 0) & (dist > band) & (dist <= window)
+                if inside.any():
+                    deepest = min(deepest, -float(dist[inside].max()))
     return best, deepest
+
+
+def reflex_corners(prof: Profile, tol: float = 1e-9) -> list:
+    """The profile's reflex corners (two segments meeting with more than 180 degrees of material
+    between them, as a blind hole's floor meets its wall): ``(corner (2,), d1, d2)`` with the
+    segments' unit directions away from it. A point near such a corner beyond both segments'
+    extents (``(x - C) . d1 < 0`` and ``(x - C) . d2 < 0``) is inside the material, over neither."""
+    scale = max(1.0, float(np.abs(prof.segments).max()))
+    ends = [(j, e) for j in range(len(prof.segments)) for e in (0, 1)]
+    out = []
+    for a in range(len(ends)):
+        for b in range(a + 1, len(ends)):
+            (j1, e1), (j2, e2) = ends[a], ends[b]
+            if j1 == j2:
+                continue
+            C = prof.segments[j1][e1]
+            if np.linalg.norm(prof.segments[j2][e2] - C) > tol * scale:
+                continue
+            d1 = prof.segments[j1][1 - e1] - C
+            d2 = prof.segments[j2][1 - e2] - C
+            d1, d2 = d1 / np.linalg.norm(d1), d2 / np.linalg.norm(d2)
+            if d2 @ prof.normals[j1] > 1e-9 and d1 @ prof.normals[j2] > 1e-9:
+                out.append((C.copy(), d1, d2))
+    return out
 
 
 def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts, combinations, pi: Profile,
@@ -944,8 +975,17 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
     # from the surfaces (the mesher's), and the geometric tolerance.
     erosion = geo + chord + max(pi.deviation, pc.deviation)
     eroded, _ = offset_faces(container, fc, np.full(fc.face_normals.shape[0], erosion))
-    body = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
-    walls = fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces), fcl.Transform())
+    # The profiles against each other are checked exactly (every rim of one against every surface
+    # of the other, within the box's reach, reflex corners included); FCL checks the rest: the
+    # insertor's triangles off its profile against the whole container, and those on it against
+    # the container's triangles off its profile. (Along a bore a micrometre apart, FCL of the
+    # whole meshes costs 8 ms a witness at 288 sides against 0.5 ms at 36.)
+    checks = []
+    off_i, off_c = ~np.asarray(pi.triangle_mask, dtype=bool), ~np.asarray(pc.triangle_mask, dtype=bool)
+    for ins_tris, con_tris in ((off_i, np.ones(len(eroded.faces), dtype=bool)), (~off_i, off_c)):
+        if ins_tris.any() and con_tris.any():
+            checks.append((fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces[ins_tris]), fcl.Transform()),
+                           fcl.CollisionObject(_bvh(eroded.vertices, eroded.faces[con_tris]), fcl.Transform())))
     for combo in combinations:
         if combo.image is not None:
             continue
@@ -972,8 +1012,11 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
             out[combo.contacts] = (None, None, f"as a finite pose a rim is {-deepest:.3g} m inside a surface "
                                                f"between the sampled directions")
             continue
-        body.setTransform(fcl.Transform(P.rotation, P.translation))
-        if fcl.collide(body, walls, fcl.CollisionRequest(), fcl.CollisionResult()):
+        hit = False
+        for body, walls in checks:
+            body.setTransform(fcl.Transform(P.rotation, P.translation))
+            hit = hit or bool(fcl.collide(body, walls, fcl.CollisionRequest(), fcl.CollisionResult()))
+        if hit:
             out[combo.contacts] = (None, None, f"as a finite pose the insertor's mesh is more than {erosion:.3g} m "
                                                f"inside the container's elsewhere")
             continue
