@@ -248,10 +248,13 @@ def _settle(ob, Q, metric, resolution):
     return X, unsettled, pressed
 
 
-def _advance(ob, X, which, d, perturbation, resolution) -> dict:
+def _advance(ob, X, which, d, perturbation, resolution, through=None) -> dict:
     """The samples ``which`` (settled, pressed onto nothing) carried along the insertion
     direction ``d`` (unit, dq coordinates) until a candidate closes inside one of its pieces, at
-    most to the box's bound. Returns sample -> the candidate it closes."""
+    most to the box's bound. Returns sample -> the candidate it closes, or -1 when none closes but
+    ``through`` (``(g0, G, E, e0)``: gaps and extent rows of the sampled contacts of smooth
+    elements, :func:`_extents`) has a rim carried through a surface within that surface's extent
+    (a first contact the sampled contacts do not resolve: a rim on the other part's rim)."""
     lo, hi = np.asarray(perturbation.lower, dtype=float), np.asarray(perturbation.upper, dtype=float)
     rate = ob.G @ d  # each gap's change per unit advance
     closing = np.flatnonzero(rate < 0)
@@ -274,7 +277,23 @@ def _advance(ob, X, which, d, perturbation, resolution) -> dict:
             if np.any(ins[0, ob.piece_candidate == closing[k]] >= 0):
                 out[int(i)] = int(closing[k])
                 break
+        if int(i) not in out and through is not None and len(through[0]):
+            g0, G, E, e0 = through
+            end = x + limit * d
+            if np.any((g0 + G @ end < -resolution) & np.all(e0 + E @ end >= -resolution, axis=1)):
+                out[int(i)] = -1
     return out
+
+
+def _extents(candidates):
+    """The sampled contacts of smooth elements (:mod:`.revolution`): gaps ``(g0, G)`` and their
+    two extent rows along the surface's meridian ``(E (m, 2, 6), e0 (m, 2))`` (their sector rows
+    left out)."""
+    smooth = [c for c in candidates if c.geometry is not None and c.pieces and c.pieces[0][0].shape[0] >= 2]
+    if not smooth:
+        return None
+    return (np.array([c.gap for c in smooth]), np.array([c.gap_row for c in smooth]),
+            np.array([c.pieces[0][0][:2] for c in smooth]), np.array([c.pieces[0][1][:2] for c in smooth]))
 
 
 def _face_states(states) -> list:
@@ -332,19 +351,23 @@ def state_shares(states, *, length: float, samples: int = SHARE_SAMPLES, seed: i
     metric = np.array([1.0, 1.0, 1.0, length ** 2, length ** 2, length ** 2])
     ob = _Obstacles(states.candidates, metric)
     X, unsettled, pressed = _settle(ob, Q, metric, resolution)
+    unresolved = set()
     direction = None if states.twist is None else np.asarray(states.twist, dtype=float)
     if direction is not None and np.linalg.norm(direction) > 0:
         free_now = np.array([not unsettled[i] and not pressed[i] for i in range(n)], dtype=bool)
         for i, j in _advance(ob, X, free_now, direction / np.linalg.norm(direction), states.perturbation,
-                             resolution).items():
-            pressed[i] = {j}
+                             resolution, _extents(states.candidates)).items():
+            if j < 0:
+                unresolved.add(i)  # met the part in a way the sampled contacts do not resolve: other
+            else:
+                pressed[i] = {j}
     index = {tuple(c.contacts): k for k, c in enumerate(states.combinations)}
     counts = np.zeros(len(states.combinations))
     free = other = 0
     faces = _face_states(states)
     for i in range(n):
         key = tuple(sorted(pressed[i]))
-        if unsettled[i]:
+        if unsettled[i] or i in unresolved:
             other += 1
         elif not key:
             free += 1
