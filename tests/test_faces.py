@@ -124,16 +124,20 @@ def test_a_chamfered_pair_has_no_face_pairs(tmp_path):
 
 def test_shares_at_the_sharp_entry(sharp):
     """Errors drawn in the box (translation +-0.1 mm) at the entry: those that touch nothing are the
-    ones within the clearance laterally, a share of pi c^2 / (2 E)^2 of the box (7.1 %; within
-    three standard errors of the estimate); errors whose rim is carried into the top face
-    off the face states (the peg tilted into the hole, its rim on the hole's rim) are not free."""
+    ones within the clearance laterally, up to the model's resolution (a rim within it of the top
+    face's edge counts as on it): between pi (c - resolution)^2 / (2 E)^2 and pi c^2 / (2 E)^2 of
+    the box (4.5 % and 7.1 %), within three standard errors; errors whose rim is carried into the
+    top face off the face states (the peg tilted into the hole, its rim on the hole's rim) are not
+    free (they were: 58 %)."""
     from pipeline.contacts.shares import state_shares
     from pipeline.schedule import ScheduleOptions
 
     s, st = _entry(sharp)
     sh = state_shares(st, length=ScheduleOptions().for_insertor(s.ins).torque_scale)
     c, E = (R_HOLE - R_PEG) * 1e-3, 1e-4
-    expected = np.pi * c * c / (2 * E) ** 2
-    assert sh.free == pytest.approx(expected, abs=3 * np.sqrt(expected * (1 - expected) / sh.samples))
+    res = st.stats["resolution"]
+    low, high = (np.pi * x * x / (2 * E) ** 2 for x in (c - res, c))
+    se = np.sqrt(high * (1 - high) / sh.samples)
+    assert low - 3 * se < sh.free < high + 3 * se
     faces = [k for k, combo in enumerate(st.combinations) if is_face_combination(st.contacts_of(combo))]
     assert sum(sh.shares[k] for k in faces) > 0.2
