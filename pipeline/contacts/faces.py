@@ -159,7 +159,10 @@ def face_combinations(contacts, guards, perturbation, pi, pc, pl, K: int, *, hor
         # The crescent's half-angle at the middle of the reachable lateral errors.
         r = float(pl.ins_circles[fp.insertor_circle][0])
         R = r + fp.clearance
-        lateral = float(np.min(np.maximum(np.abs(perturbation.lower[:3]), np.abs(perturbation.upper[:3]))))
+        # The box's smallest reach across the axis (its translation bounds along two directions
+        # across it).
+        half = np.maximum(np.abs(perturbation.lower[:3]), np.abs(perturbation.upper[:3]))
+        lateral = float(min(np.abs(pl.b1) @ half, np.abs(pl.b2) @ half))
         e = 0.5 * (fp.clearance + max(lateral, fp.clearance))
         cos_phi = np.clip((R * R - r * r - e * e) / max(2 * e * r, 1e-300), -1.0, 1.0)
         m = max(1, int(np.floor(0.5 * np.arccos(cos_phi) / (2 * np.pi / K))))
