@@ -493,6 +493,56 @@ def path_tolerance(config: Config, container: Part) -> float:
     return max(1e-6 * _size(container) if geo is None else geo, config.contacts.clearance)
 
 
+def _seat_before(insertor: Part, container: Part, traj: Trajectory, tol: float, samples: int = 64):
+    """An automatic trajectory that runs into material from some pose to its goal after the
+    insertor's leading end has gone into the container (by more than a hundredth of the
+    insertor's length along the insertion): the insertor seats on a face ahead of it before the
+    cavity's far end, as a stepped pin's collar on the top face. Returns ``(the trajectory ending
+    where the meshes first meet, found by bisection on FCL's collision test; its travel in
+    metres)``, or None (a clear path, one through material, or an insertor that does not go in:
+    the caller's check decides). Cheap: collision tests at ``samples`` poses, and the penetration
+    depth (:func:`pipeline.criticalpoints.penetration_depths`, seconds on fine meshes) only at the
+    first pose where the meshes meet before the goal. Parts that touch along the way (zero
+    clearance) are not examined further: a collar on such a pin is not found."""
+    import fcl
+
+    from .criticalpoints import _bvh, penetration_depth
+
+    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
+    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
+
+    def meeting(s_):
+        pose = traj.pose(s_)
+        a.setTransform(fcl.Transform(pose.rotation, pose.translation))
+        return bool(fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()))
+
+    values = np.linspace(0.0, 1.0, max(2, int(samples)))
+    meets = np.array([meeting(float(x)) for x in values])
+    if not meets.any():
+        return None
+    k0 = int(np.argmax(meets))
+    if k0 == 0 or k0 == len(values) - 1 or not meets[k0:].all():
+        return None  # meeting at the start, only at the goal (seated there), or not one run to it
+    if penetration_depth(insertor, container, traj.pose(float(values[k0]))) <= tol:
+        return None  # touching along the way (zero clearance; a collar on such a pin is not found)
+    lo, hi = float(values[k0 - 1]), float(values[k0])
+    for _ in range(45):  # to the last pose where the meshes do not meet
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if meeting(mid) else (mid, hi)
+    v = traj.twist()[:3]
+    length = float(np.linalg.norm(v))
+    if length == 0 or lo <= 0:
+        return None
+    d = v / length
+    seat = traj.pose(lo)
+    lead = float((seat.apply(insertor.vertices) @ d).max())
+    entry = float((container.vertices @ d).min())
+    extent = float(np.ptp(insertor.vertices @ (seat.rotation.T @ d)))
+    if lead - entry <= 1e-2 * extent:
+        return None  # it stops at the opening: it does not go in
+    return Trajectory(traj.start, seat), lo * length
+
+
 def _penetration_text(hits, traj: Trajectory, insertor: Part, container: Part, tol: float) -> str:
     """Where and how far the insertor enters the container along ``traj`` (hits of path_penetrations)."""
     from .criticalpoints import penetration_depth
@@ -578,6 +628,12 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
         if traj.length < 1e-9 * size:
             raise ConfigError(f"{config.source}: trajectory: the automatic trajectory has zero length (the insertor "
                               "starts at its goal); give trajectory.depth or poses")
+        seated = _seat_before(insertor, container, traj, tol) if check and spec.depth is None else None
+        if seated is not None:
+            traj, travel = seated
+            warnings.warn(f"{config.source}: trajectory: the insertor seats {travel * 1e3:.4g} mm along the "
+                          "insertion, before the cavity's far end (a shoulder or a step on a face ahead of "
+                          "it): the trajectory ends there", GeometryWarning, stacklevel=2)
         hits = path_penetrations(insertor, container, traj, tol) if check else []
         if not hits:
             if tried:

@@ -187,3 +187,42 @@ def test_cli_says_the_default_horizon(tmp_path):
     data = json.loads(out.stdout)
     assert data["horizon"] == pytest.approx(2 * 50e-6 * np.cos(np.pi / 36), rel=1e-4)
     assert len(data["critical_points"]) >= 2  # the chamfers' entry and the seat, not the floor alone
+
+
+def _revolved_pair(tmp_path, peg_profile, hole_radius):
+    import trimesh
+
+    def revolve(profile):
+        return trimesh.creation.revolve(np.asarray(profile, dtype=float), sections=72)
+
+    revolve(peg_profile).export(tmp_path / "peg.stl")
+    box = trimesh.creation.box(extents=(16, 16, 10))
+    box.apply_translation([0, 0, -5])
+    box.difference(revolve([[0, -8], [hole_radius, -8], [hole_radius, 1], [0, 1]]), engine="manifold").export(
+        tmp_path / "block.stl")
+    return load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'peg.stl').as_posix()}, unit: mm}}\n"
+                                       f"container: {{mesh: {(tmp_path / 'block.stl').as_posix()}, unit: mm}}\n"))
+
+
+def test_a_stepped_pin_seats_on_its_shoulder(tmp_path):
+    """A stepped pin (r 3 mm for 5 mm, then a 5 mm collar) in an 8 mm deep hole (r 3.03 mm): the
+    automatic trajectory ends where the collar meets the top face (said as a GeometryWarning),
+    not at the floor through the block; a pin wider than the hole does not seat (the path's check
+    refuses it as before)."""
+    from pipeline.criticalpoints import fcl_distance, penetration_depth
+    from pipeline.errors import GeometryWarning
+
+    config = _revolved_pair(tmp_path, [[0, 0], [3, 0], [3, 5], [5, 5], [5, 15], [0, 15]], 3.03)
+    ins, con = build_parts(config)
+    with pytest.warns(GeometryWarning, match="seats 6.5 mm along the insertion"):
+        traj = build_trajectory(config, ins, con)
+    goal = traj.goal.apply(ins.vertices)
+    collar = np.abs(ins.vertices[:, 2] - 5e-3) < 1e-9
+    assert np.abs(goal[collar, 2]).max() < 1e-8  # the collar's face on the top face
+    assert fcl_distance(ins, con, traj.goal) < 1e-8 and penetration_depth(ins, con, traj.goal) <= 1e-8
+    from pipeline.config import _seat_before, path_tolerance
+
+    wide = _revolved_pair(tmp_path, [[0, 0], [3.1, 0], [3.1, 15], [0, 15]], 3.03)
+    wi, wc = build_parts(wide)
+    along = build_trajectory(wide, wi, wc, check=False)  # into the floor, through the top face
+    assert _seat_before(wi, wc, along, path_tolerance(wide, wc)) is None  # it stops at the opening
