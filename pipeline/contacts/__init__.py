@@ -154,12 +154,12 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     rev = None  # (insertor profile, container profile, samples, candidates, guards)
     keep = None
     point = critical_point
+    h = horizon if horizon is not None else max((q.gap for q in critical_point.pairs), default=0.0)
     if revolution:
         from .revolution import coaxial_profiles, facet_filter, revolution_contacts
 
         prof = profiles if profiles is not None else coaxial_profiles(insertor, container, trajectory)
         if prof:
-            h = horizon if horizon is not None else max((q.gap for q in critical_point.pairs), default=0.0)
             got = revolution_contacts(prof[0], prof[1], critical_point, trajectory, perturbation, horizon=h,
                                       reach=reach, geometric=geometric)
             if got is not None:
@@ -211,17 +211,13 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     if rev is not None:
         # Face-on-face states of coaxial planes beside the opening (:mod:`.faces`).
         from .faces import face_combinations
-        from .revolution import _place
+        from .revolution import placed
 
-        pl = _place(rev[0], rev[1], critical_point.pose, max(1e-9, 10 * geometric,
-                                                                 1e-6 * float(np.abs(rev[1].segments).max())))
-        h = horizon if horizon is not None else max((q.gap for q in critical_point.pairs), default=0.0)
-        faces, face_pairs = face_combinations(contacts, guards, perturbation, rev[0], rev[1], pl, rev[2], horizon=h,
-                                              tol=tol, backend=backend, resolution=geometric, reach=reach)
-        from .faces import face_roles
-
-        stats["faces"] = {"pairs": len(face_pairs), "combinations": len(faces),
-                          "roles": face_roles(contacts, face_pairs, rev[0], rev[1])}
+        pl = placed(rev[0], rev[1], critical_point.pose, geometric)
+        faces, face_pairs, roles = face_combinations(contacts, guards, perturbation, rev[0], rev[1], pl, rev[2],
+                                                     horizon=h, tol=tol, backend=backend, resolution=geometric,
+                                                     reach=reach)
+        stats["faces"] = {"pairs": len(face_pairs), "combinations": len(faces), "roles": roles}
         if faces:
             combos = tuple(sorted(tuple(combos) + faces, key=lambda c: (c.size, c.contacts)))
     smooth_done = ()

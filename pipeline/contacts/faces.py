@@ -140,17 +140,18 @@ def face_combinations(contacts, guards, perturbation, pi, pc, pl, K: int, *, hor
 
     Returns
     -------
-    (tuple of Combination, list of FacePair)
-        The combinations (indices into ``contacts``) whose margin exceeds ``resolution``, and the
-        face pairs examined.
+    (tuple of Combination, list of FacePair, list of dict)
+        The combinations (indices into ``contacts``) whose margin exceeds ``resolution``, the
+        face pairs examined, and per pair which candidates are its face contact and its boundary
+        (:func:`face_roles`).
     """
-    # (The roles of the candidates, :func:`face_roles`, say which belong to each face contact.)
     from .search import _Problem
 
     pairs = face_pairs(pi, pc, pl, horizon)
-    out = []
+    out, all_roles = [], []
     for fp in pairs:
         roles = [_role(c, fp, pi, pc) for c in contacts]
+        all_roles.append(_roles_dict(roles))
         plane = {_sample(c, K): idx for idx, (c, r) in enumerate(zip(contacts, roles)) if r == "plane"}
         if len(plane) < 3:
             continue
@@ -177,18 +178,18 @@ def face_combinations(contacts, guards, perturbation, pi, pc, pl, K: int, *, hor
             if dq is None or not t > prob.tol:
                 continue
             out.append(Combination(tuple(sorted(idx)), np.asarray(dq, dtype=float), float(t)))
-    return tuple(out), pairs
+    return tuple(out), pairs, all_roles
 
 
 def face_roles(contacts, pairs, pi, pc) -> list:
     """Per face pair, the indices of the candidates that are its face contact (``"plane"``: P's
     samples on the container's plane) and its boundary (``"boundary"``), as two lists."""
-    out = []
-    for fp in pairs:
-        roles = [_role(c, fp, pi, pc) for c in contacts]
-        out.append({"plane": [k for k, r in enumerate(roles) if r == "plane"],
-                    "boundary": [k for k, r in enumerate(roles) if r == "boundary"]})
-    return out
+    return [_roles_dict([_role(c, fp, pi, pc) for c in contacts]) for fp in pairs]
+
+
+def _roles_dict(roles) -> dict:
+    return {"plane": [k for k, r in enumerate(roles) if r == "plane"],
+            "boundary": [k for k, r in enumerate(roles) if r == "boundary"]}
 
 
 def is_face_combination(members) -> bool:

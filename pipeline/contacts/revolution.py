@@ -53,7 +53,7 @@ from ..criticalpoints import FeaturePair
 from ..parts import Part
 from .states import Contact, Perturbation, _cross
 
-__all__ = ["Profile", "profile", "coaxial_profiles", "sectors", "revolution_contacts", "REVOLUTION_CHORD",
+__all__ = ["Profile", "profile", "coaxial_profiles", "sectors", "revolution_contacts", "REVOLUTION_CHORD", "placed",
            "point_and_normal", "line_contacts", "facet_filter", "chord_error", "smooth_critical_points",
            "REVOLUTION_KINDS", "exact_revolution_gaps", "verify_revolution_witnesses", "revolution_states"]
 
@@ -628,6 +628,13 @@ def _place(pi: Profile, pc: Profile, pose, tol: float):
                    [mapped(pi.neighbours(c)) for c in range(len(pi.circles))], pc)
 
 
+def placed(pi: Profile, pc: Profile, pose, geometric: float):
+    """Both profiles in the container frame at ``pose`` (:func:`_place`), the insertor's axis
+    within ten geometric tolerances (or 1e-6 of the container's profile) of the container's;
+    None when they are not coaxial there."""
+    return _place(pi, pc, pose, max(1e-9, 10 * geometric, 1e-6 * float(np.abs(pc.segments).max())))
+
+
 def _point(pl, rho, z, u):
     return pl.o + rho * u + z * pl.a
 
@@ -646,7 +653,7 @@ def revolution_contacts(pi: Profile, pc: Profile, critical_point, trajectory, pe
     pose = critical_point.pose
     R, p = pose.rotation, pose.translation
     size_tol = max(1e-9, 10 * geometric)
-    pl = _place(pi, pc, pose, max(size_tol, 1e-6 * float(np.abs(pc.segments).max())))
+    pl = placed(pi, pc, pose, geometric)
     if pl is None:
         return None
     K = sectors(reach)
