@@ -19,9 +19,12 @@ reference by ``l dw``), the schedule's torque scale. An error that settles touch
 then carried along the insertion direction (the nominal twist) until a candidate closes, at
 most to the box's bound (:func:`_advance`): the robot pushes on. The state an error meets is the
 set of candidates it is pressed onto (the positive multipliers of its last projection), or the
-one it closes on the way; it is one of the enumerated combinations, no contact at all (``free``:
-the error passes this point without touching), or another set (``other``: below the resolution,
-outside the box, beyond the enumeration's size, or not settled).
+one it closes on the way; it is one of the enumerated combinations (a set of a face state's
+samples, :mod:`.faces`, counts for the face state), no contact at all (``free``: the error passes
+this point without touching), or another set (``other``: below the resolution, outside the box,
+beyond the enumeration's size, or not settled; or carried on without closing a sampled contact
+but with a rim through a surface within its extent, a first contact the samples do not resolve,
+as a tilted peg's rim on a sharp hole's rim).
 
 Limits, stated: the obstacles are the candidates only (the search's guards, which keep features
 beyond the horizon from penetrating, are not in the settling); the projection onto the nearest
