@@ -504,24 +504,19 @@ def _seat_before(insertor: Part, container: Part, traj: Trajectory, tol: float, 
     depth (:func:`pipeline.criticalpoints.penetration_depths`, seconds on fine meshes) only at the
     first pose where the meshes meet before the goal. Parts that touch along the way (zero
     clearance) are not examined further: a collar on such a pin is not found."""
-    import fcl
+    from .criticalpoints import collision_pair, meets, penetration_depth, place
 
-    from .criticalpoints import _bvh, penetration_depth
-
-    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
-    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
+    a, b = collision_pair(insertor, container)
 
     def meeting(s_):
-        pose = traj.pose(s_)
-        a.setTransform(fcl.Transform(pose.rotation, pose.translation))
-        return bool(fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()))
+        return meets(place(a, traj.pose(s_)), b)
 
     values = np.linspace(0.0, 1.0, max(2, int(samples)))
-    meets = np.array([meeting(float(x)) for x in values])
-    if not meets.any():
+    met = np.array([meeting(float(x)) for x in values])
+    if not met.any():
         return None
-    k0 = int(np.argmax(meets))
-    if k0 == 0 or k0 == len(values) - 1 or not meets[k0:].all():
+    k0 = int(np.argmax(met))
+    if k0 == 0 or k0 == len(values) - 1 or not met[k0:].all():
         return None  # meeting at the start, only at the goal (seated there), or not one run to it
     if penetration_depth(insertor, container, traj.pose(float(values[k0]))) <= tol:
         return None  # touching along the way (zero clearance; a collar on such a pin is not found)

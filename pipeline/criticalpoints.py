@@ -99,13 +99,37 @@ def _bvh(vertices, faces):
     return m
 
 
+def collision_pair(insertor: Part, container: Part) -> tuple:
+    """python-fcl collision objects of the two meshes, the container's at its own frame; place the
+    insertor with :func:`place`."""
+    import fcl
+
+    return (fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform()),
+            fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform()))
+
+
+def place(obj, pose: Pose):
+    """Set a collision object's transform to ``pose`` (insertor2container); returns it."""
+    import fcl
+
+    obj.setTransform(fcl.Transform(pose.rotation, pose.translation))
+    return obj
+
+
+def meets(a, b) -> bool:
+    """Whether two placed collision objects' meshes meet (FCL's collision test: crossing or
+    touching)."""
+    import fcl
+
+    return bool(fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()))
+
+
 def fcl_distance(insertor: Part, container: Part, pose: Pose) -> float:
     """Minimum distance between the insertor at ``pose`` (insertor2container) and the container (FCL)."""
     import fcl
 
-    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform(pose.rotation, pose.translation))
-    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
-    return max(0.0, float(fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())))
+    a, b = collision_pair(insertor, container)
+    return max(0.0, float(fcl.distance(place(a, pose), b, fcl.DistanceRequest(), fcl.DistanceResult())))
 
 
 @dataclass(frozen=True)
@@ -149,19 +173,17 @@ def nominal_clearance(insertor: Part, container: Part, trajectory: Trajectory, *
     axis = np.asarray(trajectory.twist()[:3], dtype=float)
     length = float(np.linalg.norm(axis))
     axis = axis / length if length > 0 else np.array([0.0, 0.0, 1.0])
-    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
-    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
+    a, b = collision_pair(insertor, container)
     best, where = np.inf, float("nan")
     for s in np.arange(samples) / samples:
-        pose = trajectory.pose(float(s))
-        a.setTransform(fcl.Transform(pose.rotation, pose.translation))
+        place(a, trajectory.pose(float(s)))
         result = fcl.DistanceResult()
         d = max(0.0, float(fcl.distance(a, b, fcl.DistanceRequest(enable_nearest_points=True), result)))
         v = np.asarray(result.nearest_points[1], dtype=float) - np.asarray(result.nearest_points[0], dtype=float)
         if d <= contact:
             # python-fcl's distance is sometimes 0 for meshes apart (nearest points tens of
             # micrometres apart): touching only when the collision test agrees.
-            if fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
+            if meets(a, b):
                 return Clearance(0.0, float(s), True)
             continue
         if abs(v @ axis) <= 0.5 * max(float(np.linalg.norm(v)), 1e-300) and d < best:
@@ -258,17 +280,13 @@ def penetration_depths(insertor: Part, container: Part, poses) -> np.ndarray:
     a lower bound of the true depth, exact when the deepest point is a vertex: use it against a
     tolerance.
     """
-    import fcl
-
     poses = list(poses)
     out = np.zeros(len(poses))
-    a = fcl.CollisionObject(_bvh(insertor.vertices, insertor.faces), fcl.Transform())
-    b = fcl.CollisionObject(_bvh(container.vertices, container.faces), fcl.Transform())
+    a, b = collision_pair(insertor, container)
     P_ins, P_con = _surface_points(insertor), _surface_points(container)
     ins_pts, ins_owner, con_pts, con_owner = [], [], [], []
     for k, pose in enumerate(poses):
-        a.setTransform(fcl.Transform(pose.rotation, pose.translation))
-        if not fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
+        if not meets(place(a, pose), b):
             continue
         x = pose.apply(P_ins)
         keep = _near(x, container)
