@@ -47,8 +47,13 @@ _INDEPENDENT = 1e-7
 #: A support value within this of the maximum (coordinates scaled into the unit ball) is attained.
 _ATTAINED = 1e-9
 
-#: Parent subsets expanded at once on the last level (bounds the memory of one batch).
-_BATCH = 65_536
+#: Parent subsets expanded at once on the last level: bounds the memory of one batch, and
+#: keeps its arrays near cache size (2,048 ran the square peg's seat projections 1.5x faster than
+#: 65,536).
+_BATCH = 2_048
+
+#: Rows of candidate normals tested against the summands' points at once (cache-sized).
+_FACE_CHUNK = 2_048
 
 #: Rounding error of a normal built through directions of sine s is about this over s.
 _ROUNDING = 1e-14
@@ -401,17 +406,18 @@ def minkowski_halfspaces(summands, tol: Tolerances = DEFAULT, limit: int = MINKO
     owner = np.repeat(np.arange(len(Y)), [y.shape[0] for y in Y])
     starts = offset[:-1]
     found = []
-    for U, sub, eps in _hyperplanes(D, R):
-        if U.shape[0] == 0:
-            continue
-        vals = U @ Yall.T
-        best = np.maximum.reduceat(vals, starts, axis=1)
-        attained = vals >= best[:, owner] - eps[:, None]
-        in_face = np.ones((U.shape[0], D.shape[0]), dtype=bool)
-        if n_edge_dirs:
-            both = attained[:, pairs[:, 0]] & attained[:, pairs[:, 1]]
-            in_face[:, :n_edge_dirs] = np.logical_or.reduceat(both, group_starts, axis=1)
-        found.append(U[np.all(np.take_along_axis(in_face, sub, axis=1), axis=1)])
+    for U_all, sub_all, eps_all in _hyperplanes(D, R):
+        # In chunks of rows: the (K, points) arrays of a large batch would not stay in cache.
+        for lo in range(0, U_all.shape[0], _FACE_CHUNK):
+            U, sub, eps = U_all[lo:lo + _FACE_CHUNK], sub_all[lo:lo + _FACE_CHUNK], eps_all[lo:lo + _FACE_CHUNK]
+            vals = U @ Yall.T
+            best = np.maximum.reduceat(vals, starts, axis=1)
+            attained = vals >= best[:, owner] - eps[:, None]
+            in_face = np.ones((U.shape[0], D.shape[0]), dtype=bool)
+            if n_edge_dirs:
+                both = attained[:, pairs[:, 0]] & attained[:, pairs[:, 1]]
+                in_face[:, :n_edge_dirs] = np.logical_or.reduceat(both, group_starts, axis=1)
+            found.append(U[np.all(np.take_along_axis(in_face, sub, axis=1), axis=1)])
     G = np.vstack(found) if found else np.zeros((0, r))
     if G.shape[0] == 0:
         return None
