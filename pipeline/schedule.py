@@ -1063,6 +1063,7 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
         return out
     from concurrent.futures import FIRST_COMPLETED, wait
 
+    _preload()
     ctx = multiprocessing.get_context("fork")
     queue = ctx.SimpleQueue() if progress is not None else None
     global _ALONG
@@ -1086,6 +1087,21 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
 
 
 _ALONG = None  # (job, progress queue) of the schedule_along call whose workers are being forked
+
+
+def _preload() -> None:
+    """Import here what every worker would import on its first point, so that the forked
+    workers inherit it instead of each importing it again (highspy alone takes about 0.1 s).
+    Importing starts no solver and no thread."""
+    import importlib
+
+    from . import contacts, motion, realisation  # noqa: F401
+
+    for name in ("highspy", "cdd"):
+        try:
+            importlib.import_module(name)
+        except ImportError:  # said with its remedy where it is used
+            pass
 
 
 def _schedule_one(job, k, combination_done=None):

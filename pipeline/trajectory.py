@@ -15,7 +15,9 @@ or at a given depth (through hole).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -79,13 +81,27 @@ class Trajectory:
     start: Pose
     goal: Pose
 
-    def pose(self, s: float) -> Pose:
-        """``insertor2container`` at parameter s (clipped to [0, 1])."""
-        from scipy.spatial.transform import Rotation, Slerp
+    @cached_property
+    def _rotvec(self) -> np.ndarray:
+        """The rotation from the start to the goal, ``goal.rotation @ start.rotation.T``, as a
+        rotation vector (container frame, radians)."""
+        from scipy.spatial.transform import Rotation
 
+        return Rotation.from_matrix(self.goal.rotation @ self.start.rotation.T).as_rotvec()
+
+    def pose(self, s: float) -> Pose:
+        """``insertor2container`` at parameter s (clipped to [0, 1]): the translation linear in
+        s, the rotation along the geodesic from the start's (spherical linear interpolation),
+        ``exp(s [w]) start.rotation`` with ``w`` the start-to-goal rotation vector."""
         s = float(np.clip(s, 0.0, 1.0))
-        slerp = Slerp([0.0, 1.0], Rotation.from_matrix([self.start.rotation, self.goal.rotation]))
-        R = slerp([s]).as_matrix()[0]
+        w = s * self._rotvec
+        angle = float(np.linalg.norm(w))
+        if angle == 0.0:
+            R = self.start.rotation
+        else:  # Rodrigues' formula
+            k = w / angle
+            K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+            R = (np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)) @ self.start.rotation
         return Pose(R, (1 - s) * self.start.translation + s * self.goal.translation)
 
     def twist(self, s: float = 0.0) -> np.ndarray:
@@ -97,10 +113,7 @@ class Trajectory:
             ``v`` in metres per unit s (velocity of the insertor frame origin), ``w`` in radians per
             unit s.
         """
-        from scipy.spatial.transform import Rotation
-
-        w = Rotation.from_matrix(self.goal.rotation @ self.start.rotation.T).as_rotvec()
-        return np.concatenate([self.goal.translation - self.start.translation, w])
+        return np.concatenate([self.goal.translation - self.start.translation, self._rotvec])
 
     @property
     def length(self) -> float:

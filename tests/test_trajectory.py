@@ -48,6 +48,24 @@ def test_trajectory_interpolates_and_its_twist_is_the_derivative():
     np.testing.assert_allclose(tr.twist(s), np.concatenate([v, w]), atol=1e-6)
 
 
+def test_trajectory_rotation_is_scipys_slerp():
+    """The pose's closed-form geodesic (Rodrigues) against scipy's Slerp, on random rotations
+    up to large angles, and exactly the start's rotation on a pure translation."""
+    from scipy.spatial.transform import Slerp
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        R0, R1 = Rotation.random(2, random_state=int(rng.integers(1 << 31))).as_matrix()
+        tr = Trajectory(Pose(R0, [0.0, 0.0, 0.0]), Pose(R1, [0.0, 0.0, -1.0]))
+        ref = Slerp([0.0, 1.0], Rotation.from_matrix([R0, R1]))
+        for s in (0.0, 0.25, 0.6, 1.0):
+            np.testing.assert_allclose(tr.pose(s).rotation, ref([s]).as_matrix()[0], atol=1e-12)
+    R = Rotation.from_rotvec([0.3, 0.1, -0.2]).as_matrix()
+    straight = Trajectory(Pose(R, [0.0, 0.0, 0.0]), Pose(R, [0.0, 0.0, -1.0]))
+    assert np.array_equal(straight.pose(0.4).rotation, R)
+    np.testing.assert_array_equal(straight.pose(0.4).translation, [0.0, 0.0, -0.4])
+
+
 def test_square_peg_blind_hole(square):
     peg, block = square
     cav = find_cavity(block)
