@@ -1095,9 +1095,7 @@ def _preload() -> None:
     Importing starts no solver and no thread."""
     import importlib
 
-    from . import contacts, motion, realisation  # noqa: F401
-
-    for name in ("highspy", "cdd"):
+    for name in (f"{__package__}.contacts", f"{__package__}.motion", f"{__package__}.realisation", "highspy", "cdd"):
         try:
             importlib.import_module(name)
         except ImportError:  # said with its remedy where it is used
