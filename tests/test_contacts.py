@@ -700,3 +700,18 @@ def test_round_bounds_keep_a_subset_of_the_box_states():
             assert np.linalg.norm(lat) <= r / np.cos(np.pi / 32) * (1 + 1e-9)
             assert np.linalg.norm(tw) <= tilt / np.cos(np.pi / 32) * (1 + 1e-9)
     assert fewer > 0
+
+
+def test_cross_helper_is_numpys_cross():
+    """The contacts' cross product (a fast path for two vectors, broadcast otherwise) against
+    np.cross, real and complex (the complex-step rows use it)."""
+    from pipeline.contacts.states import _cross
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    np.testing.assert_allclose(_cross(a, b), np.cross(a, b), rtol=0, atol=1e-15)
+    A = rng.normal(size=(4, 3)) + 1j * rng.normal(size=(4, 3))
+    np.testing.assert_allclose(_cross(A, b), np.cross(A, b), rtol=0, atol=1e-14)
+    z = a + 1e-20j * b
+    np.testing.assert_allclose(_cross(z, b).imag, 1e-20 * np.cross(b, b), atol=1e-35)
+    np.testing.assert_allclose(_cross(z, a).imag, 1e-20 * np.cross(b, a), rtol=1e-12)
