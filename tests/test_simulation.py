@@ -60,6 +60,42 @@ def test_a_block_pushed_below_the_friction_limit_sticks(block):
     assert classify(obs, f_max=50, progress_threshold=1e-10, rotation_limit=0.1, duration=0.05)["outcome"] == "stuck"
 
 
+def test_settling_backs_off_onto_every_face_it_came_onto():
+    """A wedge pressed 1 um into a V-groove of the same 30 degree slopes: backing off along the
+    push leaves it touching both faces, with no contact deeper than the surface error (closed
+    form: it moves up by the 1 um it was pressed in); steps along the deepest contact's normal
+    (``_push_out``) lift it off both (the trials at a chamfer resting on a chamfer started off
+    their contacts that way)."""
+    import mujoco
+
+    from pipeline.simulation import trial as T
+
+    t30, mm = np.tan(np.radians(30.0)), 1e-3
+    groove = prism_part(np.array([(-4, -4), (4, -4), (4, 0), (2, 0), (0, -2 * t30), (-2, 0), (-4, 0)]) * mm,
+                        -2e-3, 2e-3, "groove")
+    wedge = prism_part(np.array([(0, 0), (1.5, 1.5 * t30), (1.5, 3), (-1.5, 3), (-1.5, 1.5 * t30)]) * mm
+                       + [0.0, -2 * t30 * mm - 1e-6], -1e-3, 1e-3, "wedge")
+    sim = build_model(wedge, groove, mu=0.25, reference=(0, 0, 0), torque_scale=0.002)
+    inside = np.zeros(sim.model.ngeom, dtype=bool)
+    inside[sim.insertor_geoms] = True
+    R, p = np.eye(3), np.zeros(3)
+    for back_off in (True, False):
+        data = mujoco.MjData(sim.model)
+        T._place(sim, data, R, p)
+        assert -T._contacts(inside, data)[3].min() == pytest.approx(1e-6 * np.cos(np.radians(30.0)), rel=1e-3)
+        if back_off:
+            q = T._back_off(sim, data, inside, R, p, np.array([0.0, 0.0, -1.0]))
+        else:
+            q = T._push_out(sim, data, inside, R, p)
+        _, nrm, _, dist = T._contacts(inside, data)
+        touching = {int(np.sign(n[0])) for n, d in zip(nrm, dist) if abs(n[0]) > 0.1 and d <= 1e-9}
+        if back_off:
+            assert np.allclose(q, [0.0, 0.0, 1e-6], atol=2e-9)
+            assert dist.min() >= -max(1e-10, sim.surface_error) and touching == {-1, 1}
+        else:
+            assert touching != {-1, 1}
+
+
 def _whitney(mu=0.25, r=1e-3, L=2e-3, c=2e-4):
     """A planar peg (width 2r) in a slot (width 2r + c), tilted into two-point contact: the slot's
     left rim corner on the peg's left wall at height L above its tip, the peg's bottom right

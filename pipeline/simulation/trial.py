@@ -276,7 +276,46 @@ def _settle(sim: SimulationModel, data, is_insertor, claimed, R, p, distance: fl
     R1 = data.xmat[body].reshape(3, 3).copy()
     p1 = data.xpos[body] - R1 @ sim.reference
     _place(sim, data, R1, p1)
-    return R1, _push_out(sim, data, is_insertor, R1, p1)
+    return R1, _back_off(sim, data, is_insertor, R1, p1, push)
+
+
+def _back_off(sim: SimulationModel, data, is_insertor, R, p, push, tol: float | None = None):
+    """Move the insertor at ``(R, p)`` back along ``-push`` (unit) by the least distance that
+    leaves no MuJoCo contact deeper than ``tol`` (default the model's surface error, at least
+    1e-10 m), by bisection: it rests on the contacts it came onto, at their depth of touch. (Steps
+    along the deepest contact's normal, as :func:`_push_out`, can lift a peg resting on a contact
+    spread over many points, such as a cone on a cone, off all of them.) Returns the new ``p``
+    (the insertor placed there)."""
+    tol = max(1e-10, sim.surface_error) if tol is None else float(tol)
+
+    def depth(t):
+        _place(sim, data, R, p - t * push)
+        _, _, _, dist = _contacts(is_insertor, data)
+        return float(-dist.min()) if dist.size else 0.0
+
+    d0 = depth(0.0)
+    if d0 <= tol:
+        _place(sim, data, R, p)
+        return p
+    lo, hi = 0.0, d0
+    for _ in range(30):  # a contact whose normal is oblique to the push needs more than its depth
+        if depth(hi) <= tol:
+            break
+        lo, hi = hi, 2.0 * hi
+    else:
+        _place(sim, data, R, p)
+        return _push_out(sim, data, is_insertor, R, p)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if depth(mid) <= tol:
+            hi = mid
+        else:
+            lo = mid
+        if hi - lo <= 0.05 * tol:
+            break
+    p = p - hi * push
+    _place(sim, data, R, p)
+    return p
 
 
 def _push_out(sim: SimulationModel, data, is_insertor, R, p, limit: float = np.inf, factor: float = 1.0):
