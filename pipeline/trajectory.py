@@ -24,6 +24,7 @@ import numpy as np
 from .errors import InputError, MeshError
 from .parts import Part
 from .polyhedron import check_matrix, check_vector
+from .statics import skew
 
 __all__ = ["Pose", "Trajectory", "Cavity", "part_axis", "find_cavity", "nominal_trajectory"]
 
@@ -99,8 +100,7 @@ class Trajectory:
         if angle == 0.0:
             R = self.start.rotation
         else:  # Rodrigues' formula
-            k = w / angle
-            K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+            K = skew(w / angle)
             R = (np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)) @ self.start.rotation
         return Pose(R, (1 - s) * self.start.translation + s * self.goal.translation)
 
