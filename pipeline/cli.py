@@ -615,6 +615,46 @@ def _check_parts(path: Path, schedule: dict, config) -> None:
                          f"has {want['clearance']} m: the parts do not match")
 
 
+def _referee_parts(config, schedule: dict, tessellation: float):
+    """``pipeline simulate --tessellation``: the configuration's STEP solids tessellated at
+    ``tessellation`` metres for the simulation only, as (insertor, widened container, their
+    features). Refused for mesh parts (nothing finer to read) and for schedules with contacts
+    between facets, whose features index the schedule's own mesh (the smooth elements' contacts
+    carry their exact geometry and hold on any tessellation)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from .brep import STEP_FORMATS
+    from .config import build_parts, build_trajectory
+    from .contacts import enlarge_cavity
+    from .parts import extract_features
+
+    for key in ("insertor", "container"):
+        spec = getattr(config, key)
+        if Path(spec.mesh).suffix.lower() not in STEP_FORMATS:
+            raise InputError(f"--tessellation applies to STEP parts; the {key} of {config.source} is a mesh "
+                             f"({spec.mesh}), which the simulation uses as it is")
+    for k, point in enumerate(schedule.get("critical_points", [])):
+        for combo in point.get("combinations", []):
+            if any(c.get("surface") is None for c in combo["contacts"]):
+                raise InputError(f"--tessellation: critical point {k}, combination {combo['index']} has a contact "
+                                 f"between facets, whose features are those of the schedule's own tessellation; "
+                                 f"simulate it without --tessellation")
+    fine = replace(config, insertor=replace(config.insertor, tessellation=tessellation),
+                   container=replace(config.container, tessellation=tessellation))
+    with _mesh_warnings_to_stderr():
+        insertor, container = build_parts(fine)
+        fi, fc = extract_features(insertor), extract_features(container)
+    points = schedule.get("critical_points") or []
+    if points:  # widened along the schedule's own insertion
+        direction = np.asarray(points[0]["twist"][:3], dtype=float)
+    else:
+        direction = build_trajectory(fine, insertor, container).twist()[:3]
+    widened, fw = enlarge_cavity(container, fc, direction, config.contacts.clearance)
+    return insertor, widened, fi, fw
+
+
 def _cmd_simulate(args) -> int:
     from tqdm import tqdm
 
@@ -652,6 +692,8 @@ def _cmd_simulate(args) -> int:
         with _mesh_warnings_to_stderr():
             fi, fw = extract_features(insertor), extract_features(widened)
         write_schedule = True
+    if args.tessellation is not None:  # a finer referee: the same solids, tessellated again
+        insertor, widened, fi, fw = _referee_parts(config, schedule, args.tessellation)
     sim = build_model(insertor, widened, mu=schedule["options"]["mu"], reference=schedule["conventions"]["reference"],
                       torque_scale=schedule["options"]["torque_scale"], insertor_features=fi, container_features=fw)
     workers = args.workers or os.cpu_count() or 1
@@ -756,6 +798,9 @@ def _parser() -> argparse.ArgumentParser:
     pm.add_argument("--seed", type=int, default=0, help="random seed of the sampling (default 0)")
     pm.add_argument("--combinations", type=_positive_int, default=None,
                     help="simulate at most this many combinations per critical point (a seeded sample)")
+    pm.add_argument("--tessellation", type=_positive_float, default=None, metavar="METRES",
+                    help="STEP parts: simulate meshes tessellated at this linear deflection instead of the "
+                         "configuration's (a finer referee for curved parts; docs/simulation.md)")
     _add_contact_arguments(pm)
     pm.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     pm.add_argument("--workers", type=_positive_int, default=None,

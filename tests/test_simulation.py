@@ -252,6 +252,40 @@ def test_simulate_refuses_a_schedule_of_other_parts_and_writes_nothing(square_si
     assert not any(tmp_path.iterdir())
 
 
+def test_simulate_tessellation_is_for_step_parts(square_simulation, tmp_path, capsys):
+    """``--tessellation`` re-tessellates STEP solids for the referee; a mesh has nothing finer to
+    read: one line naming the option and the part, exit 2, nothing written."""
+    code = main(["simulate", str(square_simulation / "schedule.json"), "--tessellation", "1e-7", "-q",
+                 "-o", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and "--tessellation applies to STEP parts" in err and "square_peg.stl" in err
+    assert "Traceback" not in err and list(tmp_path.iterdir()) == []
+
+
+def test_simulate_tessellation_reads_the_step_solids_finer():
+    """The referee's parts at a finer deflection: the same solids (volumes within the coarser
+    deflection's chord loss), more facets, the deflection recorded; the schedule's facet contacts
+    would index another mesh, so a schedule with one is refused."""
+    pytest.importorskip("OCP", reason="pipeline[cad] is not installed")
+    from pipeline.cli import _referee_parts
+    from pipeline.config import build_parts, load_config
+    from pipeline.errors import InputError
+
+    config = load_config(ROOT / "configs" / "round_peg.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        coarse, _ = build_parts(config)
+        fine, widened, fi, fw = _referee_parts(config, {"critical_points": []}, 5e-7)
+    assert fine.deflection == pytest.approx(5e-7) and coarse.deflection > fine.deflection
+    assert fine.faces.shape[0] > 2 * coarse.faces.shape[0]
+    v_fine, v_coarse = fine.trimesh().volume, coarse.trimesh().volume
+    assert v_coarse < v_fine and v_fine - v_coarse < 1e-3 * v_fine  # chords cut inside a convex solid
+    assert fw.vertices.shape[0] == widened.vertices.shape[0]
+    facet = {"critical_points": [{"combinations": [{"index": 3, "contacts": [{"type": "vertex-face"}]}]}]}
+    with pytest.raises(InputError, match="combination 3 has a contact between facets"):
+        _referee_parts(config, facet, 5e-7)
+
+
 def test_simulate_refuses_a_schedule_without_witnesses(square_simulation, tmp_path, capsys):
     data = json.loads((square_simulation / "schedule.json").read_text())
     del data["critical_points"][1]["combinations"][0]["witness"]
