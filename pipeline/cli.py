@@ -615,26 +615,33 @@ def _check_parts(path: Path, schedule: dict, config) -> None:
                          f"has {want['clearance']} m: the parts do not match")
 
 
-def _referee_parts(config, schedule: dict, tessellation: float):
-    """``pipeline simulate --tessellation``: the configuration's STEP solids tessellated at
-    ``tessellation`` metres for the simulation only, as (insertor, widened container, their
-    features). Refused for mesh parts (nothing finer to read) and for schedules with contacts
-    between facets, whose features index the schedule's own mesh (the smooth elements' contacts
-    carry their exact geometry and hold on any tessellation)."""
-    from dataclasses import replace
-
-    import numpy as np
-
+def _require_step_parts(config) -> None:
+    """``pipeline simulate --tessellation`` re-reads STEP solids: a mesh part has nothing finer to
+    read (checked before anything is computed)."""
     from .brep import STEP_FORMATS
-    from .config import build_parts, build_trajectory
-    from .contacts import enlarge_cavity
-    from .parts import extract_features
 
     for key in ("insertor", "container"):
         spec = getattr(config, key)
         if Path(spec.mesh).suffix.lower() not in STEP_FORMATS:
             raise InputError(f"--tessellation applies to STEP parts; the {key} of {config.source} is a mesh "
                              f"({spec.mesh}), which the simulation uses as it is")
+
+
+def _referee_parts(config, schedule: dict, tessellation: float):
+    """``pipeline simulate --tessellation``: the configuration's STEP solids
+    (:func:`_require_step_parts`) tessellated at ``tessellation`` metres for the simulation only,
+    as (insertor, widened container, their features). Refused for schedules with contacts
+    between facets, whose features index the schedule's own mesh (the smooth elements' contacts
+    carry their exact geometry and hold on any tessellation)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from .config import build_parts, build_trajectory
+    from .contacts import enlarge_cavity
+    from .parts import extract_features
+
+    _require_step_parts(config)
     for k, point in enumerate(schedule.get("critical_points", [])):
         for combo in point.get("combinations", []):
             if any(c.get("surface") is None for c in combo["contacts"]):
@@ -672,6 +679,8 @@ def _cmd_simulate(args) -> int:
         schedule = _load_schedule(source)
         config = load_config(args.config or schedule.get("config") or "")
         _check_parts(source, schedule, config)
+        if args.tessellation is not None:
+            _require_step_parts(config)
         out = _output_folder(args.output or str(source.parent))
         with _mesh_warnings_to_stderr():
             insertor, container = build_parts(config)
@@ -688,6 +697,8 @@ def _cmd_simulate(args) -> int:
     else:
         out = _output_folder(args.output or "out")
         config = load_config(source or _default_config())
+        if args.tessellation is not None:
+            _require_step_parts(config)  # before the run, not after it
         schedule, scheduled, insertor, widened, report = _schedule_run(config, args)
         with _mesh_warnings_to_stderr():
             fi, fw = extract_features(insertor), extract_features(widened)

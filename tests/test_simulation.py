@@ -252,14 +252,27 @@ def test_simulate_refuses_a_schedule_of_other_parts_and_writes_nothing(square_si
     assert not any(tmp_path.iterdir())
 
 
-def test_simulate_tessellation_is_for_step_parts(square_simulation, tmp_path, capsys):
+def test_simulate_tessellation_is_for_step_parts(square_simulation, tmp_path, capsys, monkeypatch):
     """``--tessellation`` re-tessellates STEP solids for the referee; a mesh has nothing finer to
-    read: one line naming the option and the part, exit 2, nothing written."""
+    read: one line naming the option and the part, exit 2, nothing written; from a
+    configuration, before the pipeline runs."""
+    import pipeline.cli as cli
+
     code = main(["simulate", str(square_simulation / "schedule.json"), "--tessellation", "1e-7", "-q",
                  "-o", str(tmp_path)])
     err = capsys.readouterr().err
     assert code == 2 and "--tessellation applies to STEP parts" in err and "square_peg.stl" in err
     assert "Traceback" not in err and list(tmp_path.iterdir()) == []
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the pipeline ran before the option was refused")
+
+    monkeypatch.setattr(cli, "_schedule_run", no_run)
+    code = main(["simulate", str(ROOT / "configs" / "square_peg.yaml"), "--tessellation", "1e-7", "-q",
+                 "-o", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--tessellation applies to STEP parts" in err
+    assert not any((tmp_path / "run").glob("*"))
 
 
 def test_simulate_tessellation_reads_the_step_solids_finer():
