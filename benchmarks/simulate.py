@@ -28,6 +28,13 @@ def _rate(part: dict, key: str) -> str:
     return f"{100 * part['rate']:.0f}% ({part[key]}/{part['meaningful']})"
 
 
+def _blocked(summary: dict) -> str:
+    rec, push = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
+    if not rec.get("trials"):
+        return "-"
+    return f"{_rate(rec, 'success')} / {_rate(push, 'success')}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("configs", nargs="*", help="configuration files (default: configs/*.yaml)")
@@ -38,8 +45,9 @@ def main() -> int:
     configs = [Path(c) for c in args.configs] or sorted((ROOT / "configs").glob("*.yaml"))
     print("| configuration | s | combinations simulated | command success (covered) | command, baseline's criterion "
           "(all) | baseline push (10 N) | inside agrees | outside agrees | far outside agrees | not meaningful "
-          "| inside samples of thin regions (not counted) | ms per trial | wall (schedule + trials) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| inside samples of thin regions (not counted) | blocked states brought in: sequence / push as long "
+          "| ms per trial | wall (schedule + trials) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for cfg in configs:
         with tempfile.TemporaryDirectory() as out:
             cmd = [sys.executable, "-m", "pipeline.cli", "simulate", str(cfg), "-o", out, "-q",
@@ -64,6 +72,7 @@ def main() -> int:
                   f"{_rate(summary['baseline'], 'success')} | {_rate(summary['inside'], 'agree')} | "
                   f"{_rate(summary['outside'], 'agree')} | {_rate(summary['far'], 'agree')} | "
                   f"{summary['not_meaningful']} of {summary['trials']} | {summary['inside'].get('thin', 0)} | "
+                  f"{_blocked(summary)} | "
                   f"{'-' if per is None else f'{per * 1e3:.1f}'} | {f'{wall:.1f} s' if s == 'all' else ''} |")
     return 0
 

@@ -548,7 +548,10 @@ def _print_schedule(config, scheduled, out) -> None:
                 state += f" ({len(hopeless)} of the others held by no wrench within the bound)"
             if m.get("blocked"):
                 state += (f"; {len(m['blocked'])} BLOCKED short of the goal (the insertor rests on a face ahead of it, "
-                          f"beside the opening: held there, not brought in)")
+                          f"beside the opening: the command holds it there)")
+                slid = sum(r.wrench is not None for r in m.get("recoveries", ()))
+                if slid:
+                    state += f", {slid} with a recovery (slide back, then the command)"
             shares = m.get("share_summary")
             if shares and m.get("uncovered"):
                 state += (f"; covers the states of {shares['covered']:.0%} of the perturbations, "
@@ -729,20 +732,30 @@ def _pct(part: dict, key: str) -> str:
     return "-" if rate is None else f"{100 * rate:.0f}% of {part['meaningful']}"
 
 
+def _blocked_words(summary: dict) -> str:
+    """The blocked states' command sequences against the push given as long (or "-")."""
+    rec, push = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
+    if not rec.get("trials"):
+        return "-"
+    return f"{_pct(rec, 'success')} / {_pct(push, 'success')}"
+
+
 def _print_simulation(config, result: dict, out: Path) -> None:
     model = result["model"]
     print(f"{config.name}: simulated in MuJoCo -> {out / 'simulation.json'}, {out / 'report.html'}")
     print(f"  container {model['container_pieces']} convex slabs ({model['slab_thickness'] * 1e3:.3g} mm), "
           f"insertor {model['insertor_pieces']} piece(s); surface error {model['surface_error']:.2g} m")
     print(f"  {'s':>9}  {'command (covered)':>17}  {'command (all)':>16}  {'baseline push':>16}  {'inside agrees':>16}  "
-          f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}  {'thin':>5}  {'line shares':>11}")
+          f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}  {'thin':>5}  {'line shares':>11}  "
+          f"{'blocked, brought in: sequence / push':>36}")
     for p in result["critical_points"]:
         s = p["summary"]
         print(f"  {p['s']:9.6f}  {_pct(s['command'], 'success'):>17}  {_pct(s['command_all'], 'success'):>16}  "
               f"{_pct(s['baseline'], 'success'):>16}  "
               f"{_pct(s['inside'], 'agree'):>16}  {_pct(s['outside'], 'agree'):>16}  {_pct(s['far'], 'agree'):>14}  "
               f"{s['not_meaningful']:>5} of {s['trials']:<6}  {s['inside'].get('thin', 0):>5}  "
-              f"{s['outside'].get('unresolved', 0) + s['far'].get('unresolved', 0):>11}")
+              f"{s['outside'].get('unresolved', 0) + s['far'].get('unresolved', 0):>11}  "
+              f"{_blocked_words(s):>36}")
     t = result["summary"]
     per = t["seconds_per_trial"]
     print(f"  {t['trials']} trials, {per * 1e3:.1f} ms each" if per else "  no trials")

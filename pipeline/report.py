@@ -500,6 +500,10 @@ class Report:
             got = part.get("success", part.get("agree"))
             return "&ndash;" if r is None else f"{100 * r:.0f}% ({got} of {part['meaningful']})"
 
+        def blocked(summary):
+            rec, push = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
+            return "&ndash;" if not rec.get("trials") else f"{rate(rec)} / {rate(push)}"
+
         m = result["model"]
         self.sim_rates = {round(p["s"], 9): p["summary"]["command"] for p in result["critical_points"]}
         rows = [f"<section id='simulation'><h2>Simulation (MuJoCo)</h2><p class='note'>The container as "
@@ -511,13 +515,14 @@ class Report:
                 "<table class='simulation'><tr><th>s</th><th>command success (covered states)</th>"
                 "<th>command, baseline criterion (all)</th><th>baseline push "
                 f"({result['campaign']['push']:g} N)</th><th>inside agrees</th><th>outside agrees</th><th>far outside "
-                "agrees</th><th>not meaningful</th><th>ms per trial</th></tr>"]
+                "agrees</th><th>blocked states brought in: sequence / push as long</th><th>not meaningful</th>"
+                "<th>ms per trial</th></tr>"]
         for p in result["critical_points"]:
             s_ = p["summary"]
             per = s_["seconds_per_trial"]
             rows.append(f"<tr><td>{p['s']:.6f}</td><td>{rate(s_['command'])}</td><td>{rate(s_['command_all'])}</td>"
                         f"<td>{rate(s_['baseline'])}</td><td>{rate(s_['inside'])}</td><td>{rate(s_['outside'])}</td>"
-                        f"<td>{rate(s_['far'])}</td><td>{s_['not_meaningful']} of {s_['trials']}</td>"
+                        f"<td>{rate(s_['far'])}</td><td>{blocked(s_)}</td><td>{s_['not_meaningful']} of {s_['trials']}</td>"
                         f"<td>{_num(None if per is None else per * 1e3, '.1f')}</td></tr>")
         rows.append("</table>")
         for k, p in enumerate(result["critical_points"]):
@@ -564,6 +569,17 @@ class Report:
         why = _why(cp)
         if why:
             parts.append("<ul>" + "".join(f"<li>{w}</li>" for w in why) + "</ul>")
+        recs = [r for r in cp.get("recoveries") or () if r.get("wrench") is not None]
+        if recs:
+            rows = "".join(f"<tr><td>{r['combination']}</td><td>{r['distance'] * 1e6:.3g}</td>"
+                           f"<td>{_vector(r['twist'][:3])}</td><td>{_vector(r['twist'][3:])}</td>"
+                           f"<td>{_vector(r['wrench'][:3])}</td><td>{_vector(r['wrench'][3:], 1e3)}</td>"
+                           f"<td>{_vector(r['signature'], fmt='.2f')}</td></tr>" for r in recs)
+            parts.append(f"<details><summary>Command sequence: {len(recs)} blocked state(s) with a recovery (slide "
+                         "back towards the nominal pose, pressing on the face, then the command)</summary>"
+                         "<table><tr><th>state</th><th>slide (um)</th><th>slide direction v</th><th>w (per m)</th>"
+                         "<th>force (N)</th><th>torque (N mm)</th><th>reaction signature</th></tr>"
+                         f"{rows}</table></details>")
         parts.append("<div class='figure parts'>" + figures.parts_svg(cp, self.insertor) + "</div>")
         if wrench is not None and n:
             region, used, other = _covered_region(cp)

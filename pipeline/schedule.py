@@ -52,7 +52,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states"]
 
-SCHEMA_VERSION = "2.4"
+SCHEMA_VERSION = "2.5"
 
 
 @dataclass(frozen=True)
@@ -640,6 +640,13 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
         merge["covers"] = [r.index for r in regions if wrench is not None and outcomes[r.index].ok]
         merge["uncovered"] = [r.index for r in regions if r.index not in set(merge["covers"])]
         merge["blocked"] = blocked_states(states, regions)
+        if merge["blocked"] and wrench is not None:
+            # The command holds a blocked state where it rests; its recovery slides it off the
+            # face ahead (the command sequence, pipeline.recovery).
+            from .recovery import recoveries
+
+            merge["recoveries"] = recoveries(states, merge["blocked"], options,
+                                             float(states.stats.get("resolution") or 0.0))
         if wrench is not None and regions:
             merge["outcomes"] = {r.index: outcomes[r.index].to_dict() for r in regions}
         if shares is not None:
@@ -1187,7 +1194,8 @@ def point_to_dict(p) -> dict:
                        "sets": stats.get("degenerate_sets", [])[:50], "unrealised_sets": stats.get("unrealised", [])[:50]},
         "combinations": combos,
         "merged": m["merged"], "covers": m.get("covers", m["merged"]), "uncovered": m.get("uncovered", []),
-        "uncoverable": m.get("uncoverable", []), "blocked": m.get("blocked", []), "transient": m["transient"],
+        "uncoverable": m.get("uncoverable", []), "blocked": m.get("blocked", []),
+        "recoveries": [r.to_dict() for r in m.get("recoveries", ())], "transient": m["transient"],
         "conflict": m["conflict"],
         "explanation": m.get("explanation"), "consistent": m["consistent"], "region": m["region"].to_dict(),
         "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),

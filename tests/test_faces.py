@@ -141,3 +141,74 @@ def test_shares_at_the_sharp_entry(sharp):
     assert low - 3 * se < sh.free < high + 3 * se
     faces = [k for k, combo in enumerate(st.combinations) if is_face_combination(st.contacts_of(combo))]
     assert sum(sh.shares[k] for k in faces) > 0.2
+
+
+def test_face_states_get_recoveries_that_slide_them_back(sharp):
+    """Every face state (blocked) gets a recovery (pipeline.recovery): the slide keeps the end face
+    on the top face (no normal velocity at its contacts), takes the peg's bottom centre back towards
+    the hole's axis, and its wrench, with the contacts pressing and rubbing against the slide,
+    leaves a pure drive along the slide: the quasi-static balance, solved here by least squares
+    for the press p and the drive b, has no residual, with 0 < p <= f_max per contact."""
+    from pipeline.schedule import ScheduleOptions, schedule_point
+
+    s, st = _entry(sharp)
+    opts = ScheduleOptions().for_insertor(s.ins)
+    point = schedule_point(st, options=opts)
+    recs = {r.combination: r for r in point.merge["recoveries"]}
+    assert recs and set(recs) == set(point.merge["blocked"])
+    ref, L, mu = np.asarray(opts.reference), opts.torque_scale, opts.forces.mu
+    for k, r in recs.items():
+        assert r.wrench is not None and r.outcome.ok and r.distance > st.stats["resolution"]
+        combo = st.combinations[k]
+        cs = st.contacts_of(combo)
+        x = np.array([c.point_insertor for c in cs])
+        n = np.array([c.normal_insertor for c in cs])
+        t = r.twist
+        assert np.linalg.norm(t[:3]) + L * np.linalg.norm(t[3:]) == pytest.approx(1.0)
+        v = t[:3] + np.cross(t[3:], x - ref)
+        assert np.abs(np.einsum("ij,ij->i", v, n)).max() < 1e-9  # sliding on the face, not leaving it
+        pose = perturbed_pose(st.pose, combo.witness)
+        centre = pose.apply(np.zeros(3))  # the peg's bottom centre (its frame's origin), container frame
+        moving = pose.rotation @ (t[:3] + np.cross(t[3:], -ref))
+        assert centre[:2] @ moving[:2] < 0  # towards the hole's axis
+        # The balance: W + p * sum_i (n_i - mu m_i) / K (as wrenches) = b * C t / |t|_C.
+        m = v - np.einsum("ij,ij->i", v, n)[:, None] * n
+        m /= np.linalg.norm(m, axis=1)[:, None]
+        f = (n - mu * m) / len(x)
+        contact = np.r_[f.sum(axis=0), np.cross(x - ref, f).sum(axis=0)]
+        Ct = np.r_[t[:3], L ** 2 * t[3:]] / np.linalg.norm(np.r_[t[:3], L * t[3:]])
+        A = np.column_stack([-contact, Ct])
+        (p, b), *_ = np.linalg.lstsq(A, r.wrench, rcond=None)
+        assert np.linalg.norm(A @ [p, b] - r.wrench) < 1e-9 * np.linalg.norm(r.wrench)
+        assert 0 < p <= opts.forces.f_max * len(x) and b > mu * p  # the drive beats the friction
+        assert b == pytest.approx(r.drive)
+
+
+def test_a_recovery_brings_a_face_state_in_where_the_push_does_not(sharp):
+    """MuJoCo, from a face state's witness (the peg's end face on the top face beside the hole):
+    the recovery slides it off the face (its rim's samples end below the top face by more than
+    the depth) and the command then takes it deeper; the baseline push, given the same time and
+    admittance, leaves it on the face. Both are the campaign's sequence trials."""
+    pytest.importorskip("mujoco", reason="pipeline[sim] (mujoco) is not installed")
+    from pipeline.schedule import ScheduleOptions, point_to_dict, schedule_point, schedule_to_dict
+    from pipeline.simulation import campaign as C
+    from pipeline.simulation.model import build_model
+
+    s, st = _entry(sharp)
+    opts = ScheduleOptions().for_insertor(s.ins)
+    point = schedule_point(st, options=opts)
+    doc = schedule_to_dict([point], options=opts)
+    cp = doc["critical_points"][0]
+    sim = build_model(s.ins, s.wide, mu=doc["options"]["mu"], reference=doc["conventions"]["reference"],
+                      torque_scale=doc["options"]["torque_scale"], insertor_features=s.fi, container_features=s.fw)
+    camp = C.CampaignOptions(samples=0, seed=0)
+    ctx = C._context(sim, 0, cp, doc["options"], camp)
+    k = point.merge["blocked"][0]
+    trials = {t["kind"]: t for t in C.combination_trials(sim, ctx, cp["combinations"][k], camp)}
+    rec, push = trials["recovery"], trials["blocked_baseline"]
+    assert rec["success"] is True and rec["observed"]["off_face"]
+    assert max(rec["observed"]["final_gaps"]) < -rec["observed"]["depth"]
+    assert rec["observed"]["command"]["progress"] >= rec["observed"]["depth"]
+    assert push["success"] is False and not push["observed"]["off_face"]
+    assert trials["command"]["push_success"]  # the command alone holds it on the face
+    assert point_to_dict(point)["recoveries"][0]["combination"] == k

@@ -168,19 +168,22 @@ def square_simulation(tmp_path_factory):
 def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
     sim = json.loads((square_simulation / "simulation.json").read_text())
     sched = json.loads((square_simulation / "schedule.json").read_text())
-    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.1"
+    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.2"
     assert len(sim["critical_points"]) == len(sched["critical_points"]) == 3
     for p in sim["critical_points"]:
         summary = p["summary"]
-        for key in ("command", "command_all", "baseline", "inside", "outside", "far"):
+        for key in ("command", "command_all", "baseline", "inside", "outside", "far", "recovery", "blocked_baseline"):
             assert set(summary[key]) >= {"trials", "meaningful", "rate"}
         assert summary["trials"] == len(p["trials"]) > 0
         assert len(p["simulated_combinations"]) == 6
         for t in p["trials"]:
-            assert t["kind"] in ("command", "baseline", "inside", "outside", "far")
+            assert t["kind"] in ("command", "baseline", "inside", "outside", "far", "recovery", "blocked_baseline")
             assert len(t["wrench"]) == 6 and t["observed"]["outcome"]
             meaningful = t["observed"]["outcome"] != "not meaningful"
-            if t["kind"] in ("command", "baseline"):
+            if t["kind"] in ("recovery", "blocked_baseline"):  # a blocked state's command sequence
+                assert t["combination"] in sched["critical_points"][sim["critical_points"].index(p)]["blocked"]
+                assert (t["success"] is not None) == meaningful
+            elif t["kind"] in ("command", "baseline"):
                 assert (t["push_success"] is not None) == meaningful
                 covered = t["kind"] == "baseline" or t["predicted"]["covered"]
                 assert (t["success"] is not None) == (meaningful and covered)

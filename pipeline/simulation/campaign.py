@@ -69,7 +69,7 @@ from .trial import classify, run_trial
 __all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point",
            "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
 
-SIMULATION_SCHEMA_VERSION = "1.1"
+SIMULATION_SCHEMA_VERSION = "1.2"
 
 
 @dataclass(frozen=True)
@@ -367,6 +367,10 @@ class _PointContext:
     closure: float = 0.0
     """Metres: how far an end of a line contact carrying no force may be open and still be held
     (the point's resolution and the start overlap; :func:`pipeline.simulation.trial.classify`)."""
+    recoveries: dict = None
+    """Combination index -> its recovery (schedule.json's ``recoveries`` entries with a wrench)."""
+    resolution: float = 0.0
+    """Metres: the point's resolution."""
 
 
 def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign: CampaignOptions) -> _PointContext:
@@ -389,7 +393,9 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
                                          torque_scale=options["torque_scale"]),
                          float(options.get("slip_angle") or np.radians(10.0)), overlap,
                          int(((point.get("contact_stats") or {}).get("revolution") or {}).get("sectors", 0)),
-                         _resolution(point) + overlap)
+                         _resolution(point) + overlap,
+                         {int(r["combination"]): r for r in point.get("recoveries") or () if r.get("wrench") is not None},
+                         _resolution(point))
 
 
 def _resolution(point: dict) -> float:
@@ -515,7 +521,84 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
         trials.append(entry)
         if progress is not None:
             progress()
+    rec = (ctx.recoveries or {}).get(int(combo["index"]))
+    if rec is not None and ctx.command is not None:
+        smooth = any(c.geometry is not None for c in claimed)
+        overlap = ctx.start_overlap if smooth else 0.0
+        tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * overlap) if smooth else None
+        push = np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)]
+        for kind, first in (("recovery", np.asarray(rec["wrench"], dtype=float)), ("blocked_baseline", push)):
+            entry = {"combination": combo["index"], "kind": kind, "wrench": first.tolist(),
+                     "predicted": {"outcome": "in", "recovery": rec}, "agrees": None, "success": None,
+                     "push_success": None}
+            if not realised:
+                entry["observed"] = {"outcome": "not meaningful",
+                                     "note": f"the witness was not realised (largest gap {residual:.3g} m after Newton steps)"}
+            else:
+                entry.update(sequence_trial(sim, ctx, start, claimed, first, rec, realise_tol=tol, separate=overlap,
+                                            groups=groups))
+            trials.append(entry)
+            if progress is not None:
+                progress()
     return trials
+
+
+RECOVERY_SPAN = 20.0
+"""A recovery's slide runs this many trial durations (1 s by default), at the admittance that
+moves the insertor by the slide's size over that time."""
+
+
+def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
+                   realise_tol=None, separate: float = 0.0, groups=None) -> dict:
+    """A blocked state's command sequence (:mod:`pipeline.recovery`) from its witness pose
+    ``start``: ``first`` (its recovery wrench, or for comparison the baseline push) for
+    :data:`RECOVERY_SPAN` trial durations, at the admittance under which the recovery's drive
+    moves the insertor by the slide's size in that time (the push gets the same admittance and
+    time); then, from where that ends, the point's command for one trial.
+
+    Success: the state's contacts have left the face they rested on (each claimed contact's
+    material point at least ``max(1 um, 2 x the point's resolution)`` beyond its face's plane:
+    the insertor has dropped into the opening), no settled contact force above ``f_max`` in
+    either phase, and the command then advances along the insertion.
+
+    Returns
+    -------
+    dict with ``observed`` (``outcome``, ``slide``: the first phase's observation, ``command``:
+    the second's, ``off_face`` and the depths), ``success`` and the phases' admittances.
+    """
+    w = np.asarray(first, dtype=float)
+    span = RECOVERY_SPAN * sim.options.duration
+    spn = float(rec["distance"]) / (max(float(rec.get("drive") or 0.0), 1e-3) * span)
+    obs1 = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, realise_tol=realise_tol,
+                     separate=separate, groups=groups, duration=span)
+    depth = max(1e-6, 2.0 * ctx.resolution)
+    if not obs1.realised:
+        return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
+    off = bool(obs1.final_gaps) and all(g < -depth for g in obs1.final_gaps)
+    excess1 = ctx.f_max is not None and obs1.settled_force > ctx.f_max * (1.0 + 1e-3)
+    # The command then runs as long, at the admittance that would move the free insertor by the
+    # slide's size: it must take the insertor deeper by the depth, not only creep.
+    spn2 = float(rec["distance"]) / (max(float(np.linalg.norm(ctx.command[:3])), 1e-3) * span)
+    # The second phase starts where the first ended, pressed into its contacts as MuJoCo left it.
+    tol2 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs1.penetration)
+    obs2 = run_trial(sim, obs1.end_pose, ctx.command, [], ctx.insertion, speed_per_newton=spn2, realise_tol=tol2,
+                     duration=span)
+    cl2 = classify(obs2, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
+    cl2["advanced"] = obs2.progress >= depth
+    observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
+                ("excess force" if excess1 or cl2["excess"] else ("stuck" if not off else "stuck after the slide")),
+                "off_face": off, "depth": depth, "final_gaps": list(obs1.final_gaps),
+                "slide": {"progress": obs1.progress, "largest_force": obs1.largest_force,
+                          "settled_force": obs1.settled_force, "rotation": obs1.rotation,
+                          "penetration": obs1.penetration},
+                "command": {"outcome": cl2["outcome"], "progress": obs2.progress, "speed": obs2.speed,
+                            "largest_force": obs2.largest_force, "settled_force": obs2.settled_force,
+                            "penetration": obs2.penetration, "note": obs2.note}}
+    if cl2["outcome"] == "not meaningful":
+        observed["outcome"] = "not meaningful"
+    ok = None if observed["outcome"] == "not meaningful" else observed["outcome"] == "in"
+    return {"observed": observed, "success": ok, "speed_per_newton": spn, "command_speed_per_newton": spn2,
+            "progress_threshold": depth}
 
 
 def _chosen(point: dict, k: int, campaign: CampaignOptions) -> list:
@@ -580,6 +663,12 @@ def summarise(trials, seconds: float = 0.0, wall: float | None = None) -> dict:
         ok = sum(bool(t[key]) for t in meaningful)
         out[name] = {"trials": len(ts), "meaningful": len(meaningful), "success": ok,
                      "rate": _rate(ok, len(meaningful))}
+    for kind in ("recovery", "blocked_baseline"):
+        # The blocked states' command sequences, and the baseline push given as long: brought in.
+        ts = pick(kind)
+        meaningful = [t for t in ts if t["success"] is not None]
+        ok = sum(bool(t["success"]) for t in meaningful)
+        out[kind] = {"trials": len(ts), "meaningful": len(meaningful), "success": ok, "rate": _rate(ok, len(meaningful))}
     for kind in ("inside", "outside", "far"):
         ts = [t for t in pick(kind) if t["agrees"] is not None]
         ok = sum(bool(t["agrees"]) for t in ts)

@@ -334,7 +334,7 @@ def _push_out(sim: SimulationModel, data, is_insertor, R, p, limit: float = np.i
 
 def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
               realise_tol: float | None = None, speed_per_newton: float | None = None, slidings=None,
-              separate: float = 0.0, groups=None) -> Observation:
+              separate: float = 0.0, groups=None, duration: float | None = None) -> Observation:
     """Simulate the insertor starting at rest at ``pose`` under a constant ``wrench``.
 
     Parameters
@@ -369,6 +369,9 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
         A MuJoCo contact on the segment between two ends (within the matching radius, normal
         within 45 degrees) belongs to the nearer end: a point-contact simulator puts a line's
         load where the meshes' chords meet, anywhere along it.
+    duration : float, optional
+        Seconds (default ``options.duration``): a recovery's slide (:mod:`pipeline.recovery`)
+        runs longer than a trial of a state.
 
     Returns
     -------
@@ -410,7 +413,8 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     pos, nrm, frc, dist = _contacts(is_insertor, data)
     if not note and dist.size and dist.min() < -tol:
         note = f"the insertor is {-dist.min():.3g} m inside the container at the start"
-    n_samples = max(1, int(round(opts.duration / opts.timestep)) // sample_every)
+    span = float(duration) if duration is not None else opts.duration
+    n_samples = max(1, int(round(span / opts.timestep)) // sample_every)
     K = len(claimed)
     half, last = n_samples // 2, max(1, n_samples // 5)
     half_pose = (data.xmat[body].reshape(3, 3).copy(), data.xpos[body].copy())
@@ -508,7 +512,7 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
 
     rotation = float(np.linalg.norm(Rotation.from_matrix(R1 @ R0.T).as_rotvec()))
     progress = float((positions[-1] - positions[0]) @ u) if u.size else 0.0
-    speed = float((positions[-1] - positions[half]) @ u) / (opts.duration * (n_samples - half) / n_samples)
+    speed = float((positions[-1] - positions[half]) @ u) / (span * (n_samples - half) / n_samples)
     f_hold = 1e-3  # newtons: a claimed contact that ends with less is lost
     held = tuple(bool(final[j] > f_hold) for j in range(K))
     finals = tuple({"point": (R1.T @ (x - end.translation)).tolist(), "normal": n.tolist(), "force": float(f)}
@@ -519,7 +523,7 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
         # second half, in its tangent plane: along the predicted sliding direction and across.
         Rh, ph = half_pose
         th = ph - Rh @ c
-        span = opts.duration * (n_samples - half) / n_samples
+        second = span * (n_samples - half) / n_samples
         cp_end, cn_end = _claimed_geometry(sim, claimed, R1, end.translation)
         out = []
         for j, m in enumerate(slidings):
@@ -528,13 +532,13 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             n = cn_end[j]
             tang = d - (d @ n) * n
             if m is None:
-                out.append({"along": None, "across": float(np.linalg.norm(tang)) / span})
+                out.append({"along": None, "across": float(np.linalg.norm(tang)) / second})
                 continue
             mw = R1 @ np.asarray(m, dtype=float)
             mw = mw - (mw @ n) * n
             mw /= max(np.linalg.norm(mw), 1e-300)
             along = float(tang @ mw)
-            out.append({"along": along / span, "across": float(np.linalg.norm(tang - along * mw)) / span})
+            out.append({"along": along / second, "across": float(np.linalg.norm(tang - along * mw)) / second})
         slides = tuple(out)
     final_gaps = tuple(float(exact_gap(k, end, fi, fc)) for k in claimed)
     return Observation(not note, note, progress, speed, rotation, held, tuple(peaks.tolist()),

@@ -1,0 +1,199 @@
+r"""Recoveries of blocked states: the second command of a critical point's command sequence.
+
+A *blocked* state (:func:`pipeline.schedule.blocked_states`) rests on a face ahead of the
+insertor, beside the opening (a corner of a square peg on the hole's top face, a round peg's
+bottom face on the rim's face): the point's command holds it there, and no push along the
+insertion brings the part in, since the error that put it there is lateral. Its recovery is
+what an engineer does by hand: keep pressing lightly on the face and slide across it (and turn)
+back towards the nominal pose, until the contacts leave the face and the insertor drops in;
+then the point's command again. So a critical point with blocked states has
+a command *sequence*: the command; on a blocked state, that state's recovery wrench until the
+insertor moves on along the insertion; the command.
+
+Frames and units as in :mod:`pipeline.motion`: insertor frame, wrenches ``[F (N), M (N m)]``
+about the schedule's reference point.
+
+The slide (:class:`Recovery`). The configuration error that put the state there is what the
+recovery undoes: the twist from the state's witness pose back to the nominal pose (the reference
+point's displacement and the rotation vector, insertor frame), projected, in the schedule's
+wrench metric, onto the twists that keep the state's contacts closed
+(:func:`pipeline.motion.compatible_twist`): the insertor slides on the face it rests on, and
+turns, towards where the trajectory meant it, until its contacts leave the face. Its *size* is
+the projected twist's ``|v| + l |w|`` (metres, ``l`` the schedule's ``torque_scale``); a state
+whose size is below the point's resolution has no recovery (nothing to undo).
+
+The wrench. The sum of a *press* and a *drive*. The press is the wrench that balances the state's
+contact forces when each contact presses with ``p / K`` newtons and slides under the twist
+(friction ``mu p / K`` against its sliding direction): with it alone the insertor rests; the
+drive ``b C t`` (``C = diag(I, l^2 I)``, ``t`` the unit twist, ``b`` newtons) then moves it along
+the twist under the admittance. Candidates: ``p`` = 2, 5, 10, 20 N (at most ``f_max`` per contact
+and within the bound) and ``b = r mu p`` for ``r`` = 1.5, 2, 3, 4. Each is judged by the
+admittance model with the twist as the nominal motion (:class:`pipeline.motion.StatePredictor`):
+the contacts stay closed, slide forward within the slip angle, within ``f_max``. The chosen one:
+predicted to slide, the largest margin up to the schedule's robustness, then the smallest (in
+the schedule's wrench metric).
+
+The signature. What a wrist force/torque sensor reads in the state, per newton of contact
+force: the unit wrench of the contacts' normal forces on the insertor (their mean row
+``[n, (x - c) x n]``, scaled to unit norm in the schedule's metric). Blocked states beside an
+opening differ in where they touch, so a robot that stalls (no progress under the command) tells
+them apart by the torque of the reaction, and applies that state's recovery.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Recovery", "recovery", "recoveries", "PRESSES", "RATIOS"]
+
+PRESSES = (2.0, 5.0, 10.0, 20.0)
+"""Newtons: the candidate presses along the insertion of a recovery (those within ``f_max`` per
+contact and the bound)."""
+RATIOS = (1.5, 2.0, 3.0, 4.0)
+"""The candidate slides' pushes, in multiples of the friction ``mu p`` the press holds back."""
+
+
+@dataclass(frozen=True, eq=False)
+class Recovery:
+    """The recovery of one blocked state.
+
+    Attributes
+    ----------
+    combination : int
+        The state's combination index at its critical point.
+    twist : ndarray, shape (6,)
+        The slide ``[v, w]`` of the reference point, insertor frame, unit size (``|v| + l |w| = 1``).
+    distance : float
+        Metres: the slide's size (the configuration error it undoes, in ``|v| + l |w|``).
+    wrench : ndarray, shape (6,) or None
+        The recovery wrench, insertor frame, about the reference point; None when no candidate
+        is predicted to slide (``note`` says why).
+    signature : ndarray, shape (6,)
+        Unit reaction wrench of the state's contacts on the insertor (module docstring).
+    outcome : pipeline.motion.Outcome or None
+        The admittance model's prediction under ``wrench`` with the slide as the nominal motion.
+    note : str or None
+    drive : float
+        Newtons: the drive's ``b`` in ``wrench`` (0 without one).
+    """
+
+    combination: int
+    twist: np.ndarray
+    distance: float
+    wrench: np.ndarray | None
+    signature: np.ndarray
+    outcome: object = None
+    note: str | None = None
+    drive: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"combination": int(self.combination), "twist": self.twist.tolist(),
+                "distance": float(self.distance),
+                "wrench": None if self.wrench is None else np.asarray(self.wrench, dtype=float).tolist(),
+                "signature": self.signature.tolist(),
+                "outcome": None if self.outcome is None else self.outcome.to_dict(), "note": self.note,
+                "drive": float(self.drive)}
+
+
+def _slide(states, combo, reference, length: float):
+    """(unit twist (6,) or None, size (m), points (K, 3), normals (K, 3)) of a combination's slide,
+    insertor frame (module docstring)."""
+    from scipy.spatial.transform import Rotation
+
+    from .contacts.states import perturbed_pose
+    from .motion import compatible_twist
+
+    cs = states.contacts_of(combo)
+    x = np.array([c.point_insertor for c in cs], dtype=float).reshape(-1, 3)
+    n = np.array([c.normal_insertor for c in cs], dtype=float).reshape(-1, 3)
+    nominal = states.pose
+    witness = perturbed_pose(nominal, np.asarray(combo.witness, dtype=float))
+    Rw = witness.rotation
+    back = np.r_[Rw.T @ (nominal.apply(reference) - witness.apply(reference)),
+                 Rotation.from_matrix(Rw.T @ nominal.rotation).as_rotvec()]
+    t = compatible_twist(x, n, back, reference, length)
+    size = float(np.linalg.norm(t[:3]) + length * np.linalg.norm(t[3:]))
+    return (t / size if size > 0 else None), size, x, n
+
+
+def _signature(x, n, reference, length: float) -> np.ndarray:
+    rows = np.hstack([n, np.cross(x - reference, n)])
+    w = rows.mean(axis=0)
+    size = float(np.linalg.norm(np.r_[w[:3], w[3:] / length]))
+    return w / size if size > 0 else w
+
+
+def _press(x, n, t, reference, force: float, mu: float) -> np.ndarray:
+    """The wrench that balances the contacts' forces (``force`` shared, friction against each
+    contact's sliding direction under the twist ``t``), insertor frame about the reference."""
+    w = np.zeros(6)
+    k = x.shape[0]
+    for r, nn in zip(x, n):
+        v = t[:3] + np.cross(t[3:], r - reference)
+        m = v - (v @ nn) * nn
+        norm = float(np.linalg.norm(m))
+        f = (force / k) * (nn - (mu * m / norm if norm > 1e-12 * (1.0 + float(np.linalg.norm(v))) else 0.0))
+        w -= np.r_[f, np.cross(r - reference, f)]
+    return w
+
+
+def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
+    """The recovery of combination ``index`` of ``states`` (a blocked state; module docstring).
+
+    Parameters
+    ----------
+    states : pipeline.contacts.ContactStates
+    index : int
+    options : pipeline.schedule.ScheduleOptions
+    resolution : float
+        Metres: an error below it is not one to undo.
+
+    Returns
+    -------
+    Recovery
+    """
+    from .motion import StatePredictor
+
+    combo = states.combinations[index]
+    ref = np.asarray(options.reference, dtype=float)
+    length = float(options.torque_scale)
+    t, size, x, n = _slide(states, combo, ref, length)
+    signature = _signature(x, n, ref, length)
+    if t is None or size <= resolution:
+        return Recovery(index, np.zeros(6) if t is None else t, size, None, signature, None,
+                        f"its configuration error ({size:.3g} m) is within the resolution ({resolution:.3g} m): "
+                        f"nothing to undo")
+    f = options.forces
+    mu = f.mu
+    k = x.shape[0]
+    predictor = StatePredictor(t, ref, length, mu=mu, f_min=f.f_min, f_max=f.f_max, slip_angle=options.slip_angle)
+    keys = list(range(k))
+    metric = np.r_[np.ones(3), np.full(3, length ** 2)]
+    drive = metric * t / float(np.linalg.norm(np.r_[t[:3], length * t[3:]]))  # unit force-equivalent along t
+    scale = np.r_[np.ones(3), np.full(3, 1.0 / length)]
+    bound = np.r_[[options.force_bound] * 3, [options.torque_bound] * 3]
+    cap = min(options.force_bound, (f.f_max or np.inf) * k)
+    want = options.robustness
+    best = None
+    for p in [q for q in PRESSES if q <= cap] or [min(PRESSES[0], cap)]:
+        press = _press(x, n, t, ref, p, mu)
+        for r in RATIOS:
+            w = press + r * mu * p * drive
+            if np.any(np.abs(w) > bound * (1.0 + 1e-12)):
+                continue
+            o = predictor.outcome(keys, x, n, w)
+            key = (not o.ok, -min(o.margin, want) if o.ok else 0.0, float(np.linalg.norm(scale * w)))
+            if best is None or key < best[0]:
+                best = (key, w, o, r * mu * p)
+    if best is None or not best[2].ok:
+        why = "no candidate within the bound" if best is None else best[2].reason
+        return Recovery(index, t, size, None, signature, None if best is None else best[2],
+                        f"no candidate recovery wrench is predicted to slide it: {why}")
+    return Recovery(index, t, size, best[1], signature, best[2], drive=best[3])
+
+
+def recoveries(states, blocked, options, resolution: float = 0.0) -> tuple:
+    """:func:`recovery` of every blocked combination index in ``blocked``."""
+    return tuple(recovery(states, int(i), options, resolution) for i in blocked)
