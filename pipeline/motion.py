@@ -439,6 +439,7 @@ class StatePredictor:
         self.tan_slip = math.tan(slip_angle)
         self._cache = {}
         self._turned = {}
+        self._subsets = {}  # (keys, wrench direction) -> the closed subset (positively homogeneous in W)
 
     def _mode(self, keys, points, normals):
         key = tuple(keys)
@@ -478,6 +479,19 @@ class StatePredictor:
         normals = np.asarray(normals, dtype=float).reshape(-1, 3)
         W = np.asarray(wrench, dtype=float).reshape(6)
         k = points.shape[0]
+        # Which contacts stay closed depends on the wrench's direction only (forces and motion
+        # are linear in it, the tests homogeneous): pushes of several sizes share the search.
+        size_w = float(np.linalg.norm(W))
+        memo = (tuple(keys), tuple(np.round(W / size_w, 12).tolist())) if size_w > 0 else None
+        A = self._subsets.get(memo) if memo is not None else None
+        if A is not None:
+            if A:
+                motion, sol = self._mode([keys[i] for i in A], points[A], normals[A])
+                lam, t = sol.L @ W, sol.T @ W
+            else:
+                motion, sol, lam = None, None, np.zeros(0)
+                t = np.array([1.0, 1.0, 1.0, *[1.0 / self.length ** 2] * 3]) * W
+            return self._judge(A, motion, sol, lam, t, points, normals, W, tuple(keys[i] for i in A))
         J = _rows(points, normals, self.reference)
         for size in range(k, -1, -1):
             for A in itertools.combinations(range(k), size):
@@ -497,6 +511,8 @@ class StatePredictor:
                 scale = float(np.linalg.norm(t[:3]) + self.length * np.linalg.norm(t[3:])) or 1.0
                 if rest and (J[rest] @ t).min() < -1e-9 * scale:
                     continue  # a released contact would close again: not this subset
+                if memo is not None:
+                    self._subsets[memo] = A
                 return self._judge(A, motion, sol if A else None, lam, t, points, normals, W,
                                    tuple(keys[i] for i in A))
         return Outcome(False, (), "free", (), "no consistent set of closed contacts")

@@ -107,3 +107,25 @@ def test_predicted_contacts_and_forces_match_the_frictionless_quadratic_program(
         checked += 1
         sizes.add(len(pressing))
     assert checked >= 40 and {0, 1, 2} <= sizes  # free, one and two pressing contacts all met
+
+
+def test_the_predictor_shares_the_closed_subset_among_pushes_of_one_direction():
+    """Which contacts stay closed depends on the wrench's direction only (the predictor searches
+    once per direction and state): outcomes of scaled wrenches, asked of one predictor in any
+    order, equal those of a fresh predictor per wrench, forces scaling with the wrench and the
+    f_max verdict changing with its size."""
+    points = np.array([[0.01, 0.0, 0.0], [-0.01, 0.0, 0.02], [0.0, 0.01, 0.01]])
+    normals = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, -0.6, 0.8]])
+    kw = dict(mu=0.25, f_min=0.5, f_max=30.0, slip_angle=math.radians(10.0))
+    shared = StatePredictor(DOWN, ORIGIN, 0.01, **kw)
+    rng = np.random.default_rng(2)
+    directions = np.vstack([[[0.0, 0.0, -1.0, 0.0, 0.0, 0.0], [0.05, 0.1, -1.0, 0.0, 0.0, 0.0]],
+                            rng.normal(0.0, [5, 5, 5, 0.05, 0.05, 0.05], size=(12, 6))])
+    verdicts = set()
+    for scale in (1.0, 40.0, 0.1, 7.0):
+        for W in directions:
+            a = shared.outcome((0, 1, 2), points, normals, scale * W)
+            b = StatePredictor(DOWN, ORIGIN, 0.01, **kw).outcome((0, 1, 2), points, normals, scale * W)
+            assert a == b
+            verdicts.add((a.ok, a.reason is not None and "f_max" in a.reason))
+    assert (False, True) in verdicts and (True, False) in verdicts  # some sizes exceed f_max, some pass
