@@ -548,6 +548,33 @@ RECOVERY_SPAN = 20.0
 moves the insertor by the slide's size over that time."""
 
 
+def _left_face(sim: SimulationModel, claimed, pose, depth: float, insertion) -> tuple:
+    """Whether a blocked state's contacts ahead of the insertor (normal against the insertion
+    direction by more than 60 degrees from square: the ones that block it; all when none is)
+    have left the face(s) they rested on at ``pose``: each contact with a face (vertex-face,
+    face-vertex, a rim on a surface) is beyond that face's plane by more than ``depth``, and each
+    edge-edge one below it by as much or its two edges more than ``depth`` apart (the lines of
+    two edges, extended, may still cross where the edges have passed each other). A contact on
+    a wall along the insertion may stay: sliding down it is going in. Returns (bool, the
+    contacts' exact gaps at ``pose``)."""
+    from ..realisation import exact_gap, feature_distance
+
+    gaps = [float(exact_gap(k, pose, sim.insertor_features, sim.container_features)) for k in claimed]
+    if not claimed:
+        return False, gaps
+    u = np.asarray(insertion, dtype=float)
+    ahead = [j for j, k in enumerate(claimed) if float(np.asarray(k.normal) @ u) < -0.5] or list(range(len(claimed)))
+    for j in ahead:
+        k, gap = claimed[j], gaps[j]
+        if gap < -depth:
+            continue
+        if k.kind == "edge-edge" and k.geometry is None and feature_distance(
+                k, pose, sim.insertor, sim.insertor_features, sim.container, sim.container_features) > depth:
+            continue
+        return False, gaps
+    return True, gaps
+
+
 def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
                    realise_tol=None, separate: float = 0.0, groups=None) -> dict:
     """A blocked state's command sequence (:mod:`pipeline.recovery`) from its witness pose
@@ -556,10 +583,10 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     moves the insertor by the slide's size in that time (the push gets the same admittance and
     time); then, from where that ends, the point's command for one trial.
 
-    Success: the state's contacts have left the face they rested on (each claimed contact's
-    material point at least ``max(1 um, 2 x the point's resolution)`` beyond its face's plane:
-    the insertor has dropped into the opening), no settled contact force above ``f_max`` in
-    either phase, and the command then advances along the insertion.
+    Success: at the end, the state's contacts have left the face they rested on
+    (:func:`_left_face`, by ``depth = max(1 um, 2 x the point's resolution)``: the insertor has
+    dropped into the opening), no settled contact force above ``f_max`` in either phase, and
+    the command has taken the reference point at least ``depth`` deeper along the insertion.
 
     Returns
     -------
@@ -574,7 +601,6 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     depth = max(1e-6, 2.0 * ctx.resolution)
     if not obs1.realised:
         return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
-    off = bool(obs1.final_gaps) and all(g < -depth for g in obs1.final_gaps)
     excess1 = ctx.f_max is not None and obs1.settled_force > ctx.f_max * (1.0 + 1e-3)
     # The command then runs as long, at the admittance that would move the free insertor by the
     # slide's size: it must take the insertor deeper by the depth, not only creep.
@@ -585,9 +611,12 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
                      duration=span)
     cl2 = classify(obs2, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
     cl2["advanced"] = obs2.progress >= depth
+    # Brought in: off the face at the end (the slide may leave the insertor at the opening's
+    # brink, from where the command takes it in), and deeper by the depth under the command.
+    off, gaps = _left_face(sim, claimed, obs2.end_pose, depth, ctx.insertion)
     observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
-                ("excess force" if excess1 or cl2["excess"] else ("stuck" if not off else "stuck after the slide")),
-                "off_face": off, "depth": depth, "final_gaps": list(obs1.final_gaps),
+                ("excess force" if excess1 or cl2["excess"] else ("on the face" if not off else "stuck")),
+                "off_face": off, "depth": depth, "final_gaps": gaps, "slide_gaps": list(obs1.final_gaps),
                 "slide": {"progress": obs1.progress, "largest_force": obs1.largest_force,
                           "settled_force": obs1.settled_force, "rotation": obs1.rotation,
                           "penetration": obs1.penetration},
