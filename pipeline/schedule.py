@@ -1160,6 +1160,23 @@ def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = Sch
     return out
 
 
+def _sequence(command, merge: dict):
+    """The point's command sequence (docs/schedule.md, 2.5): the command, and per blocked state
+    with a recovery the step that applies it when the insertor stalls with that state's
+    signature; None when there is no recovery."""
+    recs = [r for r in merge.get("recoveries", ()) if r.wrench is not None]
+    if command is None or not recs:
+        return None
+    steps = [{"step": "command", "wrench": np.asarray(command, dtype=float).tolist(),
+              "until": "the goal, or a stall (no progress along the insertion)"}]
+    for r in recs:
+        steps.append({"step": "recovery", "combination": int(r.combination),
+                      "when": "stalled, the reaction wrench along this state's signature",
+                      "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
+                      "until": "the insertor moves on along the insertion", "then": "command"})
+    return steps
+
+
 def point_to_dict(p) -> dict:
     """A ScheduledPoint's entry of ``critical_points`` in the JSON form (docs/schedule.md)."""
     combos = []
@@ -1195,7 +1212,8 @@ def point_to_dict(p) -> dict:
         "combinations": combos,
         "merged": m["merged"], "covers": m.get("covers", m["merged"]), "uncovered": m.get("uncovered", []),
         "uncoverable": m.get("uncoverable", []), "blocked": m.get("blocked", []),
-        "recoveries": [r.to_dict() for r in m.get("recoveries", ())], "transient": m["transient"],
+        "recoveries": [r.to_dict() for r in m.get("recoveries", ())],
+        "sequence": _sequence(p.command_wrench, m), "transient": m["transient"],
         "conflict": m["conflict"],
         "explanation": m.get("explanation"), "consistent": m["consistent"], "region": m["region"].to_dict(),
         "command_wrench": None if p.command_wrench is None else np.asarray(p.command_wrench).tolist(),

@@ -211,4 +211,10 @@ def test_a_recovery_brings_a_face_state_in_where_the_push_does_not(sharp):
     assert rec["observed"]["command"]["progress"] >= rec["observed"]["depth"]
     assert push["success"] is False and not push["observed"]["off_face"]
     assert trials["command"]["push_success"]  # the command alone holds it on the face
-    assert point_to_dict(point)["recoveries"][0]["combination"] == k
+    entry = point_to_dict(point)
+    assert entry["recoveries"][0]["combination"] == k
+    steps = entry["sequence"]  # the command, then one recovery step per blocked state, back to the command
+    assert steps[0]["step"] == "command" and steps[0]["wrench"] == cp["command_wrench"]
+    assert [x["combination"] for x in steps[1:]] == point.merge["blocked"]
+    assert all(x["then"] == "command" and len(x["signature"]) == 6 for x in steps[1:])
+    assert steps[1]["wrench"] == rec["predicted"]["recovery"]["wrench"]
