@@ -27,7 +27,8 @@ contact forces when each contact presses with ``p / K`` newtons and slides under
 (friction ``mu p / K`` against its sliding direction): with it alone the insertor rests; the
 drive ``b C t`` (``C = diag(I, l^2 I)``, ``t`` the unit twist, ``b`` newtons) then moves it along
 the twist under the admittance. Candidates: ``p`` = 2, 5, 10, 20 N (at most ``f_max`` per contact
-and within the bound) and ``b = r mu p`` for ``r`` = 1.5, 2, 3, 4. Each is judged by the
+and within the bound) and ``b = r max(mu, 0.1) p`` for ``r`` = 1.5, 2, 3, 4 (frictionless
+contacts still need a drive to move). Each is judged by the
 admittance model with the twist as the nominal motion (:class:`pipeline.motion.StatePredictor`):
 the contacts stay closed, slide forward within the slip angle, within ``f_max``. The chosen one:
 predicted to slide, the largest margin up to the schedule's robustness, then the smallest (in
@@ -52,7 +53,8 @@ PRESSES = (2.0, 5.0, 10.0, 20.0)
 """Newtons: the candidate presses along the insertion of a recovery (those within ``f_max`` per
 contact and the bound)."""
 RATIOS = (1.5, 2.0, 3.0, 4.0)
-"""The candidate slides' pushes, in multiples of the friction ``mu p`` the press holds back."""
+"""The candidate slides' drives, in multiples of the friction ``mu p`` the press holds back (of
+``0.1 p`` when ``mu`` is below 0.1)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,13 +182,14 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
     for p in [q for q in PRESSES if q <= cap] or [min(PRESSES[0], cap)]:
         press = _press(x, n, t, ref, p, mu)
         for r in RATIOS:
-            w = press + r * mu * p * drive
+            b = r * max(mu, 0.1) * p
+            w = press + b * drive
             if np.any(np.abs(w) > bound * (1.0 + 1e-12)):
                 continue
             o = predictor.outcome(keys, x, n, w)
             key = (not o.ok, -min(o.margin, want) if o.ok else 0.0, float(np.linalg.norm(scale * w)))
             if best is None or key < best[0]:
-                best = (key, w, o, r * mu * p)
+                best = (key, w, o, b)
     if best is None or not best[2].ok:
         why = "no candidate within the bound" if best is None else best[2].reason
         return Recovery(index, t, size, None, signature, None if best is None else best[2],

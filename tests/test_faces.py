@@ -218,3 +218,20 @@ def test_a_recovery_brings_a_face_state_in_where_the_push_does_not(sharp):
     assert [x["combination"] for x in steps[1:]] == point.merge["blocked"]
     assert all(x["then"] == "command" and len(x["signature"]) == 6 for x in steps[1:])
     assert steps[1]["wrench"] == rec["predicted"]["recovery"]["wrench"]
+
+
+def test_frictionless_face_states_still_get_a_drive(sharp):
+    """With mu = 0 the press holds nothing back, yet the insertor only moves with a drive: every
+    face state still gets a recovery wrench, with a drive, predicted to slide."""
+    from dataclasses import replace
+
+    from pipeline.recovery import recovery
+    from pipeline.schedule import ScheduleOptions
+
+    s, st = _entry(sharp)
+    opts = ScheduleOptions().for_insertor(s.ins)
+    opts = replace(opts, forces=replace(opts.forces, mu=0.0))
+    faces = [k for k, c in enumerate(st.combinations) if is_face_combination(st.contacts_of(c))]
+    for k in faces[:4]:
+        r = recovery(st, k, opts, st.stats["resolution"])
+        assert r.wrench is not None and r.outcome.ok and r.drive > 0
