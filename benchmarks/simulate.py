@@ -35,6 +35,13 @@ def _blocked(summary: dict) -> str:
     return f"{_rate(rec, 'success')} / {_rate(push, 'success')}"
 
 
+def _strict(summary: dict) -> str:
+    strict = summary.get("strict") or {}
+    if not (strict.get("command") or {}).get("trials"):
+        return "-"
+    return f"{_rate(strict['command'], 'success')} / {_rate(strict['baseline'], 'success')}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("configs", nargs="*", help="configuration files (default: configs/*.yaml)")
@@ -46,8 +53,8 @@ def main() -> int:
     print("| configuration | s | combinations simulated | command success (covered) | command, baseline's criterion "
           "(all) | baseline push (10 N) | inside agrees | outside agrees | far outside agrees | not meaningful "
           "| inside samples of thin regions (not counted) | blocked states brought in: sequence / push as long "
-          "| ms per trial | wall (schedule + trials) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| all states, strict: command (sequence where blocked) / push | ms per trial | wall (schedule + trials) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for cfg in configs:
         with tempfile.TemporaryDirectory() as out:
             cmd = [sys.executable, "-m", "pipeline.cli", "simulate", str(cfg), "-o", out, "-q",
@@ -72,7 +79,7 @@ def main() -> int:
                   f"{_rate(summary['baseline'], 'success')} | {_rate(summary['inside'], 'agree')} | "
                   f"{_rate(summary['outside'], 'agree')} | {_rate(summary['far'], 'agree')} | "
                   f"{summary['not_meaningful']} of {summary['trials']} | {summary['inside'].get('thin', 0)} | "
-                  f"{_blocked(summary)} | "
+                  f"{_blocked(summary)} | {_strict(summary)} | "
                   f"{'-' if per is None else f'{per * 1e3:.1f}'} | {f'{wall:.1f} s' if s == 'all' else ''} |")
     return 0
 

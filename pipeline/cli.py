@@ -740,6 +740,15 @@ def _blocked_words(summary: dict) -> str:
     return f"{_pct(rec, 'success')} / {_pct(push, 'success')}"
 
 
+def _strict_words(summary: dict) -> str:
+    """The strict criterion over all of a point's states (simulation.json ``strict``): the
+    command (its sequence at blocked states) against the push."""
+    strict = summary.get("strict") or {}
+    if not (strict.get("command") or {}).get("trials"):
+        return "-"
+    return f"{_pct(strict['command'], 'success')} / {_pct(strict['baseline'], 'success')}"
+
+
 def _print_simulation(config, result: dict, out: Path) -> None:
     model = result["model"]
     print(f"{config.name}: simulated in MuJoCo -> {out / 'simulation.json'}, {out / 'report.html'}")
@@ -747,7 +756,7 @@ def _print_simulation(config, result: dict, out: Path) -> None:
           f"insertor {model['insertor_pieces']} piece(s); surface error {model['surface_error']:.2g} m")
     print(f"  {'s':>9}  {'command (covered)':>17}  {'command (all)':>16}  {'baseline push':>16}  {'inside agrees':>16}  "
           f"{'outside agrees':>16}  {'far agrees':>14}  {'not meaningful':>14}  {'thin':>5}  {'line shares':>11}  "
-          f"{'blocked, brought in: sequence / push':>36}")
+          f"{'blocked, brought in: sequence / push':>36}  {'all states, strict: command / push':>34}")
     for p in result["critical_points"]:
         s = p["summary"]
         print(f"  {p['s']:9.6f}  {_pct(s['command'], 'success'):>17}  {_pct(s['command_all'], 'success'):>16}  "
@@ -755,7 +764,7 @@ def _print_simulation(config, result: dict, out: Path) -> None:
               f"{_pct(s['inside'], 'agree'):>16}  {_pct(s['outside'], 'agree'):>16}  {_pct(s['far'], 'agree'):>14}  "
               f"{s['not_meaningful']:>5} of {s['trials']:<6}  {s['inside'].get('thin', 0):>5}  "
               f"{s['outside'].get('unresolved', 0) + s['far'].get('unresolved', 0):>11}  "
-              f"{_blocked_words(s):>36}")
+              f"{_blocked_words(s):>36}  {_strict_words(s):>34}")
     t = result["summary"]
     per = t["seconds_per_trial"]
     print(f"  {t['trials']} trials, {per * 1e3:.1f} ms each" if per else "  no trials")

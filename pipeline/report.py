@@ -504,6 +504,11 @@ class Report:
             rec, push = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
             return "&ndash;" if not rec.get("trials") else f"{rate(rec)} / {rate(push)}"
 
+        def strict(summary):
+            st = summary.get("strict") or {}
+            return ("&ndash;" if not (st.get("command") or {}).get("trials")
+                    else f"{rate(st['command'])} / {rate(st['baseline'])}")
+
         m = result["model"]
         self.sim_rates = {round(p["s"], 9): p["summary"]["command"] for p in result["critical_points"]}
         rows = [f"<section id='simulation'><h2>Simulation (MuJoCo)</h2><p class='note'>The container as "
@@ -515,14 +520,16 @@ class Report:
                 "<table class='simulation'><tr><th>s</th><th>command success (covered states)</th>"
                 "<th>command, baseline criterion (all)</th><th>baseline push "
                 f"({result['campaign']['push']:g} N)</th><th>inside agrees</th><th>outside agrees</th><th>far outside "
-                "agrees</th><th>blocked states brought in: sequence / push as long</th><th>not meaningful</th>"
+                "agrees</th><th>blocked states brought in: sequence / push as long</th><th>all states, strict: command "
+                "(sequence where blocked) / push</th><th>not meaningful</th>"
                 "<th>ms per trial</th></tr>"]
         for p in result["critical_points"]:
             s_ = p["summary"]
             per = s_["seconds_per_trial"]
             rows.append(f"<tr><td>{p['s']:.6f}</td><td>{rate(s_['command'])}</td><td>{rate(s_['command_all'])}</td>"
                         f"<td>{rate(s_['baseline'])}</td><td>{rate(s_['inside'])}</td><td>{rate(s_['outside'])}</td>"
-                        f"<td>{rate(s_['far'])}</td><td>{blocked(s_)}</td><td>{s_['not_meaningful']} of {s_['trials']}</td>"
+                        f"<td>{rate(s_['far'])}</td><td>{blocked(s_)}</td><td>{strict(s_)}</td>"
+                        f"<td>{s_['not_meaningful']} of {s_['trials']}</td>"
                         f"<td>{_num(None if per is None else per * 1e3, '.1f')}</td></tr>")
         rows.append("</table>")
         for k, p in enumerate(result["critical_points"]):

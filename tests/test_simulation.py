@@ -174,6 +174,7 @@ def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
         summary = p["summary"]
         for key in ("command", "command_all", "baseline", "inside", "outside", "far", "recovery", "blocked_baseline"):
             assert set(summary[key]) >= {"trials", "meaningful", "rate"}
+        assert summary["strict"]["command"]["trials"] == summary["strict"]["baseline"]["trials"] == 6
         assert summary["trials"] == len(p["trials"]) > 0
         assert len(p["simulated_combinations"]) == 6
         for t in p["trials"]:
@@ -382,3 +383,24 @@ def test_ends_of_a_line_contact_are_judged_together(forces, gaps, groups, lost):
     cl = classify(obs, f_max=50, progress_threshold=1e-6, rotation_limit=0.1, duration=0.05, closure=1e-5)
     assert cl["lost"] == lost
     assert cl["outcome"] == ("progress" if not lost else "contact lost")
+
+
+def test_the_strict_criterion_counts_blocked_states_by_their_sequences():
+    """simulation.json's ``strict`` summary: a state that is not blocked counts by the baseline's
+    criterion of its trial; a blocked one only by whether its sequence trial brought it in
+    (held on the face is not in), and not at all without one."""
+    from pipeline.simulation.campaign import summarise
+
+    def trial(c, kind, blocked, push=None, success=None):
+        return {"combination": c, "kind": kind, "blocked": blocked, "push_success": push, "success": success,
+                "agrees": None, "predicted": {"covered": True}, "observed": {"outcome": "progress"}}
+
+    trials = [trial(0, "command", False, True, True), trial(0, "baseline", False, False, False),
+              trial(1, "command", True, True, True), trial(1, "baseline", True, True, True),
+              trial(1, "recovery", True, success=True), trial(1, "blocked_baseline", True, success=False),
+              trial(2, "command", True, True, True), trial(2, "baseline", True, True, True)]
+    out = summarise(trials)
+    assert out["baseline"]["rate"] == pytest.approx(2 / 3)  # the lenient criterion: held counts
+    assert out["strict"]["command"] == {"trials": 3, "meaningful": 3, "success": 2, "rate": pytest.approx(2 / 3)}
+    assert out["strict"]["baseline"]["success"] == 0
+    assert out["recovery"]["success"] == 1 and out["blocked_baseline"]["success"] == 0

@@ -371,6 +371,8 @@ class _PointContext:
     """Combination index -> its recovery (schedule.json's ``recoveries`` entries with a wrench)."""
     resolution: float = 0.0
     """Metres: the point's resolution."""
+    blocked: frozenset = frozenset()
+    """The point's blocked combinations (schedule.json's ``blocked``)."""
 
 
 def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign: CampaignOptions) -> _PointContext:
@@ -395,7 +397,7 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
                          int(((point.get("contact_stats") or {}).get("revolution") or {}).get("sectors", 0)),
                          _resolution(point) + overlap,
                          {int(r["combination"]): r for r in point.get("recoveries") or () if r.get("wrench") is not None},
-                         _resolution(point))
+                         _resolution(point), frozenset(int(i) for i in point.get("blocked") or ()))
 
 
 def _resolution(point: dict) -> float:
@@ -476,7 +478,8 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
     realised = bool(np.isfinite(residual) and residual <= sim.options.start_tolerance)
     trials = []
     for kind, w, predicted in plan:
-        entry = {"combination": combo["index"], "kind": kind, "wrench": np.asarray(w, dtype=float).tolist(),
+        entry = {"combination": combo["index"], "kind": kind, "blocked": int(combo["index"]) in ctx.blocked,
+                 "wrench": np.asarray(w, dtype=float).tolist(),
                  "predicted": predicted, "agrees": None, "success": None, "push_success": None}
         spn = sim.options.trial_admittance(float(combo["margin"]), max(float(np.linalg.norm(s * w)), ctx.f_max or 0.0))
         threshold = spn * ctx.progress_force * sim.options.duration
@@ -528,7 +531,7 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
         tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * overlap) if smooth else None
         push = np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)]
         for kind, first in (("recovery", np.asarray(rec["wrench"], dtype=float)), ("blocked_baseline", push)):
-            entry = {"combination": combo["index"], "kind": kind, "wrench": first.tolist(),
+            entry = {"combination": combo["index"], "kind": kind, "blocked": True, "wrench": first.tolist(),
                      "predicted": {"outcome": "in", "recovery": rec}, "agrees": None, "success": None,
                      "push_success": None}
             if not realised:
@@ -675,6 +678,36 @@ def _rate(ok: int, n: int):
     return None if n == 0 else ok / n
 
 
+def _strict(trials) -> dict:
+    """Per simulated combination, whether the part goes on in: at a state that is not blocked, the
+    baseline's criterion for the trial (progress, or held against something ahead: at a state
+    not blocked, the goal); at a blocked state, whether the sequence trial brought it in (the
+    command's sequence, against the push given as long; a blocked state without a recovery is
+    not brought in by either). ``command``: the command (its sequence where blocked),
+    ``baseline``: the push; each ``trials``, ``meaningful``, ``success``, ``rate``."""
+    per = {}
+    for t in trials:
+        per.setdefault(t["combination"], {})[t["kind"]] = t
+    out = {}
+    for name, plain, sequence in (("command", "command", "recovery"), ("baseline", "baseline", "blocked_baseline")):
+        n = ok = meaningful = 0
+        for kinds in per.values():
+            first = kinds.get(plain)
+            if first is None:
+                continue
+            n += 1
+            if first.get("blocked"):
+                t = kinds.get(sequence)
+                got = False if t is None else t["success"]
+            else:
+                got = first["push_success"]
+            if got is not None:
+                meaningful += 1
+                ok += bool(got)
+        out[name] = {"trials": n, "meaningful": meaningful, "success": ok, "rate": _rate(ok, meaningful)}
+    return out
+
+
 def summarise(trials, seconds: float = 0.0, wall: float | None = None) -> dict:
     """Counts and rates of a list of trials (per critical point, or all of them). ``seconds``:
     the time spent simulating them (summed over processes); ``wall``: elapsed time, when given."""
@@ -698,6 +731,7 @@ def summarise(trials, seconds: float = 0.0, wall: float | None = None) -> dict:
         meaningful = [t for t in ts if t["success"] is not None]
         ok = sum(bool(t["success"]) for t in meaningful)
         out[kind] = {"trials": len(ts), "meaningful": len(meaningful), "success": ok, "rate": _rate(ok, len(meaningful))}
+    out["strict"] = _strict(trials)
     for kind in ("inside", "outside", "far"):
         ts = [t for t in pick(kind) if t["agrees"] is not None]
         ok = sum(bool(t["agrees"]) for t in ts)
