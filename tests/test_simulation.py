@@ -193,6 +193,8 @@ def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
             else:
                 assert (t["agrees"] is not None) == meaningful
         assert summary["inside"]["thin"] == sum(bool(t.get("excluded")) for t in p["trials"])
+    every = sim["summary"]["strict"]["command"]  # summed over the points, whose indices repeat
+    assert every["trials"] == 6 * len(sim["critical_points"])
     page = (square_simulation / "report.html").read_text()
     assert "Simulation (MuJoCo)" in page
     import re

@@ -817,7 +817,20 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
                          "push": campaign.push, "combinations": campaign.combinations,
                          "progress_force": campaign.progress_force, "regions": campaign.regions},
             "critical_points": records,
-            "summary": summarise(every, sum(seconds), wall=time.perf_counter() - t0)}
+            "summary": _overall(records, every, sum(seconds), time.perf_counter() - t0)}
+
+
+def _overall(records, every, seconds: float, wall: float) -> dict:
+    """The summary of every trial; the strict criterion summed over the points (its states are
+    per point: combination indices repeat from one point to the next)."""
+    out = summarise(every, seconds, wall=wall)
+    strict = {}
+    for name in ("command", "baseline"):
+        parts = [r["summary"]["strict"][name] for r in records]
+        n, m, ok = (sum(x[key] for x in parts) for key in ("trials", "meaningful", "success"))
+        strict[name] = {"trials": n, "meaningful": m, "success": ok, "rate": _rate(ok, m)}
+    out["strict"] = strict
+    return out
 
 
 _JOB = None  # (sim, contexts, points, campaign, progress queue) of the campaign being forked
