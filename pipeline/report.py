@@ -581,11 +581,12 @@ class Report:
             rows = "".join(f"<tr><td>{r['combination']}</td><td>{r['distance'] * 1e6:.3g}</td>"
                            f"<td>{_vector(r['twist'][:3])}</td><td>{_vector(r['twist'][3:])}</td>"
                            f"<td>{_vector(r['wrench'][:3])}</td><td>{_vector(r['wrench'][3:], 1e3)}</td>"
-                           f"<td>{_vector(r['signature'], fmt='.2f')}</td></tr>" for r in recs)
+                           f"<td>{_vector(r['signature'][:3], fmt='.2f')} / {_vector(r['signature'][3:], 1e3, fmt='.2f')}"
+                           "</td></tr>" for r in recs)
             parts.append(f"<details><summary>Command sequence: {len(recs)} blocked state(s) with a recovery (slide "
                          "back towards the nominal pose, pressing on the face, then the command)</summary>"
                          "<table><tr><th>state</th><th>slide (um)</th><th>slide direction v</th><th>w (per m)</th>"
-                         "<th>force (N)</th><th>torque (N mm)</th><th>reaction signature</th></tr>"
+                         "<th>force (N)</th><th>torque (N mm)</th><th>reaction signature: force / torque (mm), per newton</th></tr>"
                          f"{rows}</table></details>")
         parts.append("<div class='figure parts'>" + figures.parts_svg(cp, self.insertor) + "</div>")
         if wrench is not None and n:
