@@ -28,18 +28,11 @@ def _rate(part: dict, key: str) -> str:
     return f"{100 * part['rate']:.0f}% ({part[key]}/{part['meaningful']})"
 
 
-def _blocked(summary: dict) -> str:
-    rec, push = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
-    if not rec.get("trials"):
-        return "-"
-    return f"{_rate(rec, 'success')} / {_rate(push, 'success')}"
+def _versus(summary: dict, which: str) -> str:
+    from pipeline.simulation.campaign import versus
 
-
-def _strict(summary: dict) -> str:
-    strict = summary.get("strict") or {}
-    if not (strict.get("command") or {}).get("trials"):
-        return "-"
-    return f"{_rate(strict['command'], 'success')} / {_rate(strict['baseline'], 'success')}"
+    pair = versus(summary, which)
+    return "-" if pair is None else f"{_rate(pair[0], 'success')} / {_rate(pair[1], 'success')}"
 
 
 def main() -> int:
@@ -79,7 +72,7 @@ def main() -> int:
                   f"{_rate(summary['baseline'], 'success')} | {_rate(summary['inside'], 'agree')} | "
                   f"{_rate(summary['outside'], 'agree')} | {_rate(summary['far'], 'agree')} | "
                   f"{summary['not_meaningful']} of {summary['trials']} | {summary['inside'].get('thin', 0)} | "
-                  f"{_blocked(summary)} | {_strict(summary)} | "
+                  f"{_versus(summary, 'blocked')} | {_versus(summary, 'strict')} | "
                   f"{'-' if per is None else f'{per * 1e3:.1f}'} | {f'{wall:.1f} s' if s == 'all' else ''} |")
     return 0
 

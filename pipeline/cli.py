@@ -732,21 +732,12 @@ def _pct(part: dict, key: str) -> str:
     return "-" if rate is None else f"{100 * rate:.0f}% of {part['meaningful']}"
 
 
-def _blocked_words(summary: dict) -> str:
-    """The blocked states' command sequences against the push given as long (or "-")."""
-    rec, push = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
-    if not rec.get("trials"):
-        return "-"
-    return f"{_pct(rec, 'success')} / {_pct(push, 'success')}"
+def _versus_words(summary: dict, which: str) -> str:
+    """:func:`pipeline.simulation.campaign.versus` as "a / b" (or "-")."""
+    from .simulation.campaign import versus
 
-
-def _strict_words(summary: dict) -> str:
-    """The strict criterion over all of a point's states (simulation.json ``strict``): the
-    command (its sequence at blocked states) against the push."""
-    strict = summary.get("strict") or {}
-    if not (strict.get("command") or {}).get("trials"):
-        return "-"
-    return f"{_pct(strict['command'], 'success')} / {_pct(strict['baseline'], 'success')}"
+    pair = versus(summary, which)
+    return "-" if pair is None else f"{_pct(pair[0], 'success')} / {_pct(pair[1], 'success')}"
 
 
 def _print_simulation(config, result: dict, out: Path) -> None:
@@ -764,7 +755,7 @@ def _print_simulation(config, result: dict, out: Path) -> None:
               f"{_pct(s['inside'], 'agree'):>16}  {_pct(s['outside'], 'agree'):>16}  {_pct(s['far'], 'agree'):>14}  "
               f"{s['not_meaningful']:>5} of {s['trials']:<6}  {s['inside'].get('thin', 0):>5}  "
               f"{s['outside'].get('unresolved', 0) + s['far'].get('unresolved', 0):>11}  "
-              f"{_blocked_words(s):>36}  {_strict_words(s):>34}")
+              f"{_versus_words(s, 'blocked'):>36}  {_versus_words(s, 'strict'):>34}")
     t = result["summary"]
     per = t["seconds_per_trial"]
     print(f"  {t['trials']} trials, {per * 1e3:.1f} ms each" if per else "  no trials")

@@ -500,14 +500,11 @@ class Report:
             got = part.get("success", part.get("agree"))
             return "&ndash;" if r is None else f"{100 * r:.0f}% ({got} of {part['meaningful']})"
 
-        def blocked(summary):
-            rec, push = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
-            return "&ndash;" if not rec.get("trials") else f"{rate(rec)} / {rate(push)}"
+        from .simulation.campaign import versus
 
-        def strict(summary):
-            st = summary.get("strict") or {}
-            return ("&ndash;" if not (st.get("command") or {}).get("trials")
-                    else f"{rate(st['command'])} / {rate(st['baseline'])}")
+        def pair(summary, which):
+            got = versus(summary, which)
+            return "&ndash;" if got is None else f"{rate(got[0])} / {rate(got[1])}"
 
         m = result["model"]
         self.sim_rates = {round(p["s"], 9): p["summary"]["command"] for p in result["critical_points"]}
@@ -528,7 +525,7 @@ class Report:
             per = s_["seconds_per_trial"]
             rows.append(f"<tr><td>{p['s']:.6f}</td><td>{rate(s_['command'])}</td><td>{rate(s_['command_all'])}</td>"
                         f"<td>{rate(s_['baseline'])}</td><td>{rate(s_['inside'])}</td><td>{rate(s_['outside'])}</td>"
-                        f"<td>{rate(s_['far'])}</td><td>{blocked(s_)}</td><td>{strict(s_)}</td>"
+                        f"<td>{rate(s_['far'])}</td><td>{pair(s_, 'blocked')}</td><td>{pair(s_, 'strict')}</td>"
                         f"<td>{s_['not_meaningful']} of {s_['trials']}</td>"
                         f"<td>{_num(None if per is None else per * 1e3, '.1f')}</td></tr>")
         rows.append("</table>")

@@ -66,7 +66,7 @@ from ..trajectory import Pose
 from .model import SimulationModel
 from .trial import classify, run_trial
 
-__all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point",
+__all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point", "versus",
            "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
 
 SIMULATION_SCHEMA_VERSION = "1.2"
@@ -676,6 +676,19 @@ def _point_record(point, ctx, index, campaign, trials, seconds) -> dict:
 
 def _rate(ok: int, n: int):
     return None if n == 0 else ok / n
+
+
+def versus(summary: dict, which: str):
+    """The two sides of a comparison in a summary, or None when it has no trials: ``which`` =
+    ``"blocked"`` (the blocked states' sequences against the push given as long) or ``"strict"``
+    (the strict criterion over all states: the command, its sequence where blocked, against the
+    push)."""
+    if which == "blocked":
+        a, b = summary.get("recovery") or {}, summary.get("blocked_baseline") or {}
+    else:
+        strict = summary.get("strict") or {}
+        a, b = strict.get("command") or {}, strict.get("baseline") or {}
+    return (a, b) if a.get("trials") else None
 
 
 def _strict(trials) -> dict:
