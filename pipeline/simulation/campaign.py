@@ -476,6 +476,9 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             if j == 0:
                 plan.append(("far", far / s, {"outcome": "violation", "facets": [facet], "constraints": cons}))
     realised = bool(np.isfinite(residual) and residual <= sim.options.start_tolerance)
+    smooth = any(c.geometry is not None for c in claimed)
+    overlap = ctx.start_overlap if smooth else 0.0
+    tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * overlap) if smooth else None
     trials = []
     for kind, w, predicted in plan:
         entry = {"combination": combo["index"], "kind": kind, "blocked": int(combo["index"]) in ctx.blocked,
@@ -487,9 +490,6 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             entry["observed"] = {"outcome": "not meaningful",
                                  "note": f"the witness was not realised (largest gap {residual:.3g} m after Newton steps)"}
         else:
-            smooth = any(c.geometry is not None for c in claimed)
-            overlap = ctx.start_overlap if smooth else 0.0
-            tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * overlap) if smooth else None
             obs = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, slidings=slidings,
                             realise_tol=tol, separate=overlap, groups=groups)
             cl = classify(obs, f_max=ctx.f_max, progress_threshold=threshold, rotation_limit=ctx.rotation_limit,
@@ -526,9 +526,6 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             progress()
     rec = (ctx.recoveries or {}).get(int(combo["index"]))
     if rec is not None and ctx.command is not None:
-        smooth = any(c.geometry is not None for c in claimed)
-        overlap = ctx.start_overlap if smooth else 0.0
-        tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * overlap) if smooth else None
         push = np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)]
         for kind, first in (("recovery", np.asarray(rec["wrench"], dtype=float)), ("blocked_baseline", push)):
             entry = {"combination": combo["index"], "kind": kind, "blocked": True, "wrench": first.tolist(),
@@ -584,7 +581,8 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     ``start``: ``first`` (its recovery wrench, or for comparison the baseline push) for
     :data:`RECOVERY_SPAN` trial durations, at the admittance under which the recovery's drive
     moves the insertor by the slide's size in that time (the push gets the same admittance and
-    time); then, from where that ends, the point's command for one trial.
+    time); then, from where that ends, the point's command as long, at the admittance that would
+    move the free insertor by the slide's size.
 
     Success: at the end, the state's contacts have left the face they rested on
     (:func:`_left_face`, by ``depth = max(1 um, 2 x the point's resolution)``: the insertor has
@@ -731,19 +729,17 @@ def summarise(trials, seconds: float = 0.0, wall: float | None = None) -> dict:
            "seconds": seconds, "seconds_per_trial": seconds / len(trials) if trials else None}
     if wall is not None:
         out["wall_seconds"] = wall
+    # The blocked states' command sequences and the baseline push given as long (brought in)
+    # count like the command and the push.
     for name, kind, key, covered in (("command", "command", "success", True), ("command_all", "command", "push_success", False),
-                                     ("baseline", "baseline", "push_success", False)):
+                                     ("baseline", "baseline", "push_success", False),
+                                     ("recovery", "recovery", "success", False),
+                                     ("blocked_baseline", "blocked_baseline", "success", False)):
         ts = [t for t in pick(kind) if not covered or t["predicted"].get("covered")]
         meaningful = [t for t in ts if t[key] is not None]
         ok = sum(bool(t[key]) for t in meaningful)
         out[name] = {"trials": len(ts), "meaningful": len(meaningful), "success": ok,
                      "rate": _rate(ok, len(meaningful))}
-    for kind in ("recovery", "blocked_baseline"):
-        # The blocked states' command sequences, and the baseline push given as long: brought in.
-        ts = pick(kind)
-        meaningful = [t for t in ts if t["success"] is not None]
-        ok = sum(bool(t["success"]) for t in meaningful)
-        out[kind] = {"trials": len(ts), "meaningful": len(meaningful), "success": ok, "rate": _rate(ok, len(meaningful))}
     out["strict"] = _strict(trials)
     for kind in ("inside", "outside", "far"):
         ts = [t for t in pick(kind) if t["agrees"] is not None]
