@@ -120,25 +120,26 @@ def _slide(states, combo, reference, length: float):
     return (t / size if size > 0 else None), size, x, n
 
 
-def _signature(x, n, reference, length: float) -> np.ndarray:
-    rows = np.hstack([n, np.cross(x - reference, n)])
-    w = rows.mean(axis=0)
-    size = float(np.linalg.norm(np.r_[w[:3], w[3:] / length]))
+def _signature(x, n, reference, scaling) -> np.ndarray:
+    from .motion import _rows
+
+    w = _rows(x, n, reference).mean(axis=0)
+    size = float(np.linalg.norm(scaling * w))
     return w / size if size > 0 else w
 
 
 def _press(x, n, t, reference, force: float, mu: float) -> np.ndarray:
     """The wrench that balances the contacts' forces (``force`` shared, friction against each
     contact's sliding direction under the twist ``t``), insertor frame about the reference."""
-    w = np.zeros(6)
-    k = x.shape[0]
+    from .motion import _rows
+
+    f = []
     for r, nn in zip(x, n):
         v = t[:3] + np.cross(t[3:], r - reference)
         m = v - (v @ nn) * nn
         norm = float(np.linalg.norm(m))
-        f = (force / k) * (nn - (mu * m / norm if norm > 1e-12 * (1.0 + float(np.linalg.norm(v))) else 0.0))
-        w -= np.r_[f, np.cross(r - reference, f)]
-    return w
+        f.append((force / x.shape[0]) * (nn - (mu * m / norm if norm > 1e-12 * (1.0 + float(np.linalg.norm(v))) else 0.0)))
+    return -_rows(x, f, reference).sum(axis=0)
 
 
 def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
@@ -157,12 +158,14 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
     Recovery
     """
     from .motion import StatePredictor
+    from .schedule import wrench_scaling
 
     combo = states.combinations[index]
     ref = np.asarray(options.reference, dtype=float)
     length = float(options.torque_scale)
+    scale = wrench_scaling(options)
     t, size, x, n = _slide(states, combo, ref, length)
-    signature = _signature(x, n, ref, length)
+    signature = _signature(x, n, ref, scale)
     if t is None or size <= resolution:
         return Recovery(index, np.zeros(6) if t is None else t, size, None, signature, None,
                         f"its configuration error ({size:.3g} m) is within the resolution ({resolution:.3g} m): "
@@ -174,7 +177,6 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
     keys = list(range(k))
     metric = np.r_[np.ones(3), np.full(3, length ** 2)]
     drive = metric * t / float(np.linalg.norm(np.r_[t[:3], length * t[3:]]))  # unit force-equivalent along t
-    scale = np.r_[np.ones(3), np.full(3, 1.0 / length)]
     bound = np.r_[[options.force_bound] * 3, [options.torque_bound] * 3]
     cap = min(options.force_bound, (f.f_max or np.inf) * k)
     want = options.robustness
