@@ -676,7 +676,8 @@ def _cmd_simulate(args) -> int:
     from .simulation.model import build_model, require_mujoco
 
     require_mujoco()
-    campaign = CampaignOptions(samples=args.samples, seed=args.seed, combinations=args.combinations)
+    campaign = CampaignOptions(samples=args.samples, seed=args.seed, combinations=args.combinations,
+                               sequences=not args.no_sequences)
     source = Path(args.input) if args.input else None
     if source is not None and source.suffix.lower() == ".json":
         schedule = _load_schedule(source)
@@ -822,6 +823,9 @@ def _parser() -> argparse.ArgumentParser:
     pm.add_argument("--seed", type=int, default=0, help="random seed of the sampling (default 0)")
     pm.add_argument("--combinations", type=_positive_int, default=None,
                     help="simulate at most this many combinations per critical point (a seeded sample)")
+    pm.add_argument("--no-sequences", action="store_true",
+                    help="skip the blocked states' sequence trials (their recoveries, then the command; two long "
+                         "runs each)")
     pm.add_argument("--tessellation", type=_positive_float, default=None, metavar="METRES",
                     help="STEP parts: simulate meshes tessellated at this linear deflection instead of the "
                          "configuration's (a finer referee for curved parts; docs/simulation.md)")

@@ -406,3 +406,19 @@ def test_the_strict_criterion_counts_blocked_states_by_their_sequences():
     assert out["strict"]["command"] == {"trials": 3, "meaningful": 3, "success": 2, "rate": pytest.approx(2 / 3)}
     assert out["strict"]["baseline"]["success"] == 0
     assert out["recovery"]["success"] == 1 and out["blocked_baseline"]["success"] == 0
+
+
+def test_skipped_sequences_are_not_counted_by_the_strict_criterion():
+    """``--no-sequences``: a blocked state with a recovery whose sequence trials were skipped is
+    left out of the strict summary (not brought in by neither); one without a recovery counts as
+    not brought in."""
+    from pipeline.simulation.campaign import summarise
+
+    def trial(c, kind, **extra):
+        return {"combination": c, "kind": kind, "blocked": True, "push_success": True, "success": True,
+                "agrees": None, "predicted": {"covered": True}, "observed": {"outcome": "held"}, **extra}
+
+    out = summarise([trial(0, "command", sequence_skipped=True), trial(0, "baseline", sequence_skipped=True),
+                     trial(1, "command"), trial(1, "baseline")])["strict"]
+    assert out["command"] == {"trials": 2, "meaningful": 1, "success": 0, "rate": 0.0}
+    assert out["baseline"]["meaningful"] == 1 and out["baseline"]["success"] == 0

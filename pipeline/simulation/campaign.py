@@ -97,6 +97,9 @@ class CampaignOptions:
     regions : {"command", "necessary"}
         Which region of each combination the agreement trials sample: its command region (the
         default, where the schedule has one) or its necessary (projected) region.
+    sequences : bool
+        Whether blocked states with a recovery get their sequence trials (default True; each is
+        two long MuJoCo runs).
     """
 
     samples: int = 4
@@ -106,6 +109,7 @@ class CampaignOptions:
     combinations: int | None = None
     progress_force: float | None = None
     regions: str = "command"
+    sequences: bool = True
 
     def __post_init__(self):
         if self.regions not in ("command", "necessary"):
@@ -525,7 +529,10 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
         if progress is not None:
             progress()
     rec = (ctx.recoveries or {}).get(int(combo["index"]))
-    if rec is not None and ctx.command is not None:
+    if rec is not None and not campaign.sequences:
+        for entry in trials:  # skipped: the strict criterion does not count the state
+            entry["sequence_skipped"] = True
+    if rec is not None and ctx.command is not None and campaign.sequences:
         push = np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)]
         for kind, first in (("recovery", np.asarray(rec["wrench"], dtype=float)), ("blocked_baseline", push)):
             entry = {"combination": combo["index"], "kind": kind, "blocked": True, "wrench": first.tolist(),
@@ -694,7 +701,7 @@ def _strict(trials) -> dict:
     baseline's criterion for the trial (progress, or held against something ahead: at a state
     not blocked, the goal); at a blocked state, whether the sequence trial brought it in (the
     command's sequence, against the push given as long; a blocked state without a recovery is
-    not brought in by either). ``command``: the command (its sequence where blocked),
+    not brought in by either, one whose sequence trials were skipped is not counted). ``command``: the command (its sequence where blocked),
     ``baseline``: the push; each ``trials``, ``meaningful``, ``success``, ``rate``."""
     per = {}
     for t in trials:
@@ -709,7 +716,7 @@ def _strict(trials) -> dict:
             n += 1
             if first.get("blocked"):
                 t = kinds.get(sequence)
-                got = False if t is None else t["success"]
+                got = (None if first.get("sequence_skipped") else False) if t is None else t["success"]
             else:
                 got = first["push_success"]
             if got is not None:
@@ -824,7 +831,8 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
             "model": sim.describe(),
             "campaign": {"samples": campaign.samples, "seed": campaign.seed, "band": campaign.band,
                          "push": campaign.push, "combinations": campaign.combinations,
-                         "progress_force": campaign.progress_force, "regions": campaign.regions},
+                         "progress_force": campaign.progress_force, "regions": campaign.regions,
+                         "sequences": campaign.sequences},
             "critical_points": records,
             "summary": _overall(records, every, sum(seconds), time.perf_counter() - t0)}
 
