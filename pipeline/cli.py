@@ -547,8 +547,8 @@ def _print_schedule(config, scheduled, out) -> None:
             if hopeless:
                 state += f" ({len(hopeless)} of the others held by no wrench within the bound)"
             if m.get("blocked"):
-                state += (f"; {len(m['blocked'])} BLOCKED short of the goal (the insertor rests on a face ahead of it, "
-                          f"beside the opening: the command holds it there)")
+                state += (f"; {len(m['blocked'])} BLOCKED short of the goal (the insertor rests on something ahead "
+                          f"of it, as the face beside the opening: the command holds it there)")
                 slid = sum(r.wrench is not None for r in m.get("recoveries", ()))
                 if slid:
                     state += f", {slid} with a recovery (slide back, then the command)"
