@@ -8,7 +8,7 @@ what an engineer does by hand: keep pressing lightly on the face and slide acros
 back towards the nominal pose, until the contacts leave the face and the insertor drops in;
 then the point's command again. So a critical point with blocked states has
 a command *sequence*: the command; on a blocked state, that state's recovery wrench until the
-insertor moves on along the insertion; the command.
+reaction leaves the state's signature (its contacts have left their faces); the command.
 
 Frames and units as in :mod:`pipeline.motion`: insertor frame, wrenches ``[F (N), M (N m)]``
 about the schedule's reference point.

@@ -1173,7 +1173,8 @@ def _sequence(command, merge: dict):
         steps.append({"step": "recovery", "combination": int(r.combination),
                       "when": "stalled, the reaction wrench along this state's signature",
                       "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
-                      "until": "the insertor moves on along the insertion", "then": "command"})
+                      "until": "the reaction leaves this signature (the state's contacts have left their faces)",
+                      "then": "command"})
     return steps
 
 

@@ -551,8 +551,11 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
 
 
 RECOVERY_SPAN = 20.0
-"""A recovery's slide runs this many trial durations (1 s by default), at the admittance that
-moves the insertor by the slide's size over that time."""
+"""A recovery's slide runs at most this many trial durations (1 s by default), at the admittance
+that moves the insertor by the slide's size over that time."""
+RECOVERY_CHUNKS = 10
+"""The slide is checked for the state's contacts having left their faces this many times over
+its span."""
 
 
 def _left_face(sim: SimulationModel, claimed, pose, depth: float, insertion) -> tuple:
@@ -585,10 +588,11 @@ def _left_face(sim: SimulationModel, claimed, pose, depth: float, insertion) -> 
 def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
                    realise_tol=None, separate: float = 0.0, groups=None) -> dict:
     """A blocked state's command sequence (:mod:`pipeline.recovery`) from its witness pose
-    ``start``: ``first`` (its recovery wrench, or for comparison the baseline push) for
-    :data:`RECOVERY_SPAN` trial durations, at the admittance under which the recovery's drive
-    moves the insertor by the slide's size in that time (the push gets the same admittance and
-    time); then, from where that ends, the point's command as long, at the admittance that would
+    ``start``: ``first`` (its recovery wrench, or for comparison the baseline push) until the
+    state's contacts have left their faces (:func:`_left_face`, checked :data:`RECOVERY_CHUNKS`
+    times), for at most :data:`RECOVERY_SPAN` trial durations, at the admittance under which the
+    recovery's drive moves the insertor by the slide's size in that time (the push gets the
+    same admittance and time); then, from where that ends, the point's command as long, at the admittance that would
     move the free insertor by the slide's size.
 
     Success: at the end, the state's contacts have left the face they rested on
@@ -601,15 +605,34 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     dict with ``observed`` (``outcome``, ``slide``: the first phase's observation, ``command``:
     the second's, ``off_face`` and the depths), ``success`` and the phases' admittances.
     """
+    from scipy.spatial.transform import Rotation
+
+    from ..realisation import exact_gap
+
     w = np.asarray(first, dtype=float)
     span = RECOVERY_SPAN * sim.options.duration
     spn = float(rec["distance"]) / (max(float(rec.get("drive") or 0.0), 1e-3) * span)
-    obs1 = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, realise_tol=realise_tol,
-                     separate=separate, groups=groups, duration=span)
     depth = max(1e-6, 2.0 * ctx.resolution)
+    # The first wrench until the state's contacts have left their faces (the state has changed,
+    # as the schedule's sequence says; progress along the insertion alone is not it: a peg
+    # tipping about its corner on the face advances too), checked after each of RECOVERY_CHUNKS
+    # parts of the span; each part starts where the last ended, pressed into its contacts as
+    # MuJoCo left it.
+    obs1 = run_trial(sim, start, w, claimed, ctx.insertion, speed_per_newton=spn, realise_tol=realise_tol,
+                     separate=separate, groups=groups, duration=span / RECOVERY_CHUNKS)
     if not obs1.realised:
         return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
+    moved, largest, deepest, parts = obs1.progress, obs1.largest_force, obs1.penetration, 1
+    while parts < RECOVERY_CHUNKS and not _left_face(sim, claimed, obs1.end_pose, depth, ctx.insertion)[0]:
+        tol1 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs1.penetration)
+        obs1 = run_trial(sim, obs1.end_pose, w, [], ctx.insertion, speed_per_newton=spn, realise_tol=tol1,
+                         duration=span / RECOVERY_CHUNKS)
+        if not obs1.realised:
+            return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
+        moved += obs1.progress
+        largest, deepest, parts = max(largest, obs1.largest_force), max(deepest, obs1.penetration), parts + 1
     excess1 = ctx.f_max is not None and obs1.settled_force > ctx.f_max * (1.0 + 1e-3)
+    slide_gaps = [float(exact_gap(k, obs1.end_pose, sim.insertor_features, sim.container_features)) for k in claimed]
     # The command then runs as long, at the admittance that would move the free insertor by the
     # slide's size: it must take the insertor deeper by the depth, not only creep.
     spn2 = float(rec["distance"]) / (max(float(np.linalg.norm(ctx.command[:3])), 1e-3) * span)
@@ -624,10 +647,11 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     off, gaps = _left_face(sim, claimed, obs2.end_pose, depth, ctx.insertion)
     observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
                 ("excess force" if excess1 or cl2["excess"] else ("on the face" if not off else "stuck")),
-                "off_face": off, "depth": depth, "final_gaps": gaps, "slide_gaps": list(obs1.final_gaps),
-                "slide": {"progress": obs1.progress, "largest_force": obs1.largest_force,
-                          "settled_force": obs1.settled_force, "rotation": obs1.rotation,
-                          "penetration": obs1.penetration},
+                "off_face": off, "depth": depth, "final_gaps": gaps, "slide_gaps": slide_gaps,
+                "slide": {"progress": moved, "largest_force": largest, "settled_force": obs1.settled_force,
+                          "rotation": float(np.linalg.norm(Rotation.from_matrix(
+                              obs1.end_pose.rotation @ start.rotation.T).as_rotvec())),
+                          "penetration": deepest, "seconds": parts * span / RECOVERY_CHUNKS},
                 "command": {"outcome": cl2["outcome"], "progress": obs2.progress, "speed": obs2.speed,
                             "largest_force": obs2.largest_force, "settled_force": obs2.settled_force,
                             "penetration": obs2.penetration, "note": obs2.note}}
