@@ -666,6 +666,9 @@ class Report:
                 push = "&ndash;" if u is None else f"{W[:3] @ u:.3g} N along {_axis_words(u)}"
             n = len(cp["combinations"])
             cov = f"{len(cp.get('covers', cp.get('merged', [])))} / {n}" if n else "no states"
+            slid = sum(r.get("wrench") is not None for r in cp.get("recoveries") or ())
+            if slid:
+                cov += f"; {slid} blocked with a recovery"
             sim = self.sim_rates.get(round(cp["s"], 9))
             sim_text = ("&ndash;" if sim is None or sim.get("rate") is None
                         else f"{100 * sim['rate']:.0f}% ({sim['success']} of {sim['meaningful']})")
@@ -676,7 +679,8 @@ class Report:
                         f"<td>{push}</td><td class='{cls}'>{esc(verdict)}</td><td>{cov}</td><td>{sim_text}</td></tr>")
         rows.append("</table><p class='note'>Depth: distance travelled along the insertion past the first critical "
                     "point (first contact). Coverage: contact states the command is predicted to carry through "
-                    "(progress, or held at a seating state) over the states anticipated at the point. Verdicts: "
+                    "(progress, or held at a seating state) over the states anticipated at the point, and the "
+                    "blocked ones with a recovery (the command sequence). Verdicts: "
                     "predicted (every state), partly predicted (some), no anticipated state (none above the "
                     "model's resolution: a plain push).</p>")
         if points:
