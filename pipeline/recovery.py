@@ -1,9 +1,10 @@
 r"""Recoveries of blocked states: the second command of a critical point's command sequence.
 
-A *blocked* state (:func:`pipeline.schedule.blocked_states`) rests on a face ahead of the
-insertor, beside the opening (a corner of a square peg on the hole's top face, a round peg's
-bottom face on the rim's face): the point's command holds it there, and no push along the
-insertion brings the part in, since the error that put it there is lateral. Its recovery is
+A *blocked* state (:func:`pipeline.schedule.blocked_states`) rests on something ahead of the
+insertor short of the goal (a corner of a square peg on the hole's top face, a round peg's end
+face on the face beside the opening, an edge on the rim with a vertex on the wall): the point's
+command holds it there, and no push along the insertion brings the part in, since the error
+that put it there is lateral. Its recovery is
 what an engineer does by hand: keep pressing lightly on the face and slide across it (and turn)
 back towards the nominal pose, until the contacts leave the face and the insertor drops in;
 then the point's command again. So a critical point with blocked states has
@@ -50,8 +51,8 @@ import numpy as np
 __all__ = ["Recovery", "recovery", "recoveries", "PRESSES", "RATIOS"]
 
 PRESSES = (2.0, 5.0, 10.0, 20.0)
-"""Newtons: the candidate presses along the insertion of a recovery (those within ``f_max`` per
-contact and the bound)."""
+"""Newtons: the candidate presses of a recovery, shared among its contacts (those within
+``f_max`` per contact and the bound)."""
 RATIOS = (1.5, 2.0, 3.0, 4.0)
 """The candidate slides' drives, in multiples of the friction ``mu p`` the press holds back (of
 ``0.1 p`` when ``mu`` is below 0.1)."""
