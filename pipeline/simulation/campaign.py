@@ -592,8 +592,8 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     state's contacts have left their faces (:func:`_left_face`, checked :data:`RECOVERY_CHUNKS`
     times), for at most :data:`RECOVERY_SPAN` trial durations, at the admittance under which the
     recovery's drive moves the insertor by the slide's size in that time (the push gets the
-    same admittance and time); then, from where that ends, the point's command as long, at the admittance that would
-    move the free insertor by the slide's size.
+    same admittance and time); then, from where that ends, the point's command as long, at the
+    admittance that would move the free insertor by the slide's size.
 
     Success: at the end, the state's contacts have left the face they rested on
     (:func:`_left_face`, by ``depth = max(1 um, 2 x the point's resolution)``: the insertor has
@@ -606,8 +606,6 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     the second's, ``off_face`` and the depths), ``success`` and the phases' admittances.
     """
     from scipy.spatial.transform import Rotation
-
-    from ..realisation import exact_gap
 
     w = np.asarray(first, dtype=float)
     span = RECOVERY_SPAN * sim.options.duration
@@ -623,7 +621,8 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     if not obs1.realised:
         return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
     moved, largest, deepest, parts = obs1.progress, obs1.largest_force, obs1.penetration, 1
-    while parts < RECOVERY_CHUNKS and not _left_face(sim, claimed, obs1.end_pose, depth, ctx.insertion)[0]:
+    left, slide_gaps = _left_face(sim, claimed, obs1.end_pose, depth, ctx.insertion)
+    while parts < RECOVERY_CHUNKS and not left:
         tol1 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs1.penetration)
         obs1 = run_trial(sim, obs1.end_pose, w, [], ctx.insertion, speed_per_newton=spn, realise_tol=tol1,
                          duration=span / RECOVERY_CHUNKS)
@@ -631,8 +630,8 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
             return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
         moved += obs1.progress
         largest, deepest, parts = max(largest, obs1.largest_force), max(deepest, obs1.penetration), parts + 1
+        left, slide_gaps = _left_face(sim, claimed, obs1.end_pose, depth, ctx.insertion)
     excess1 = ctx.f_max is not None and obs1.settled_force > ctx.f_max * (1.0 + 1e-3)
-    slide_gaps = [float(exact_gap(k, obs1.end_pose, sim.insertor_features, sim.container_features)) for k in claimed]
     # The command then runs as long, at the admittance that would move the free insertor by the
     # slide's size: it must take the insertor deeper by the depth, not only creep.
     spn2 = float(rec["distance"]) / (max(float(np.linalg.norm(ctx.command[:3])), 1e-3) * span)
