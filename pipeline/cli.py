@@ -631,8 +631,9 @@ def _require_step_parts(config) -> None:
 
 
 def _referee_parts(config, schedule: dict, tessellation: float):
-    """``pipeline simulate --tessellation``: the configuration's STEP solids
-    (:func:`_require_step_parts`) tessellated at ``tessellation`` metres for the simulation only,
+    """``pipeline simulate --tessellation``: the configuration's STEP solids (the caller has
+    checked them with :func:`_require_step_parts`, before computing anything) tessellated at
+    ``tessellation`` metres for the simulation only,
     as (insertor, widened container, their features). Refused for schedules with contacts
     between facets, whose features index the schedule's own mesh (the smooth elements' contacts
     carry their exact geometry and hold on any tessellation)."""
@@ -644,7 +645,6 @@ def _referee_parts(config, schedule: dict, tessellation: float):
     from .contacts import enlarge_cavity
     from .parts import extract_features
 
-    _require_step_parts(config)
     for k, point in enumerate(schedule.get("critical_points", [])):
         for combo in point.get("combinations", []):
             if any(c.get("surface") is None for c in combo["contacts"]):
