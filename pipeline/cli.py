@@ -480,7 +480,7 @@ def _schedule_run(config, args):
     ScheduledPoints), the parts, the widened container and the report (not yet written)."""
     from tqdm import tqdm
 
-    from .config import build_parts, build_perturbation, build_trajectory, part_fingerprints
+    from .config import build_parts, build_perturbation, build_schedule_options, build_trajectory, part_fingerprints
     from .contacts import enlarge_cavity
     from .schedule import point_to_dict, schedule_along, schedule_to_dict
 
@@ -499,7 +499,7 @@ def _schedule_run(config, args):
     workers = args.workers or 2 * (os.cpu_count() or 1)
     widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
     fingerprints = part_fingerprints(config)
-    options = config.schedule.for_insertor(insertor)
+    options = build_schedule_options(config, insertor, container, traj)
     report = []  # built a point at a time as the workers finish, while the others compute
     entries = {}  # point index -> its entry of schedule.json
     with tqdm(total=len(points), desc="critical points", unit="point", disable=args.quiet, file=sys.stderr) as bar:

@@ -731,10 +731,27 @@ def build_perturbation(config: Config, insertor: Part, container: Part, trajecto
     return box.rounded(v)
 
 
-def build_schedule_options(config: Config, insertor: Part):
+def build_schedule_options(config: Config, insertor: Part, container: Part | None = None, trajectory=None):
     """The configuration's schedule options with their defaults that depend on the parts filled
-    in (``torque_scale``: the insertor's radius about the reference point)."""
-    return config.schedule.for_insertor(insertor)
+    in (:meth:`pipeline.schedule.ScheduleOptions.for_insertor`): ``torque_scale``, the insertor's
+    radius about the reference point; with the trajectory, ``insertor_radius`` about its
+    insertion axis; with the container too, ``clearance``: ``contacts.clearance`` when set (the
+    cavity is widened by it), else the parts' nearest lateral approach along the insertion
+    (:func:`pipeline.criticalpoints.nominal_clearance`, 33 poses), none when they touch."""
+    if trajectory is None:
+        return config.schedule.for_insertor(insertor)
+    v = np.asarray(trajectory.twist()[:3], dtype=float)
+    axis = trajectory.pose(0.0).rotation.T @ v if np.linalg.norm(v) > 0 else None
+    clearance = None
+    if container is not None:
+        if config.contacts.clearance > 0:
+            clearance = float(config.contacts.clearance)
+        else:
+            from .criticalpoints import nominal_clearance
+
+            c = nominal_clearance(insertor, container, trajectory, samples=33, contact=1e-6 * _size(container))
+            clearance = float(c.distance) if not c.touching and np.isfinite(c.distance) and c.distance > 0 else None
+    return config.schedule.for_insertor(insertor, axis=axis, clearance=clearance)
 
 
 def part_fingerprints(config: Config) -> dict:

@@ -35,6 +35,24 @@ the contacts stay closed, slide forward within the slip angle, within ``f_max``.
 predicted to slide, the largest margin up to the schedule's robustness, then the smallest (in
 the schedule's wrench metric).
 
+The level. The slide undoes the error's rotation only as far as it has gone when the contacts
+leave the face: the insertor drops into the opening still tilted, hanging on the rim, and a plain
+push then turns it further about the rim and wedges it (Whitney's wedging: two-point contact at a
+tilt above ``c / (mu a)``, ``c`` the lateral clearance, ``a`` the insertor's radius about the
+insertion axis). So the sequence levels it first: the robot holds the nominal orientation
+with a rotational stiffness ``k`` (Cartesian impedance about the reference point, compliant in
+translation) while pressing with the slide's press ``p`` along the insertion; the press's moment
+about a contact at the rim, at most ``p a``, then tilts it by at most ``p a / k``, which
+``k = LEVEL_SAFETY p a / theta_w`` keeps at ``1 / LEVEL_SAFETY`` of the wedging tilt
+``theta_w = c / (max(mu, 0.1) a)``. The level ends when the orientation is within
+``LEVEL_FRACTION theta_w`` of the nominal and the insertor has advanced; then the command. It
+needs the clearance (:attr:`pipeline.schedule.ScheduleOptions.clearance`, which the CLI sets);
+without it there is no level step. Measured on the paper's square peg (1 um clearance, MuJoCo):
+stiffnesses from about 20 to 400 N m / rad level the hanging peg and let it in at presses of 2 to
+40 N (at 20 it stays tilted by 2 mrad under 40 N and wedges, as ``p a / k`` says; at 600 and
+more it levels before it has sunk into the opening and sits on the rim); the rule gives 25 to 50
+there.
+
 The signature. What a wrist force/torque sensor reads in the state, per newton of contact
 force: the unit wrench of the contacts' normal forces on the insertor (their mean row
 ``[n, (x - c) x n]``, scaled to unit norm in the schedule's metric). Blocked states beside an
@@ -48,7 +66,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Recovery", "recovery", "recoveries", "PRESSES", "RATIOS"]
+__all__ = ["Recovery", "recovery", "recoveries", "level_parameters", "PRESSES", "RATIOS", "LEVEL_SAFETY",
+           "LEVEL_FRACTION"]
 
 PRESSES = (2.0, 5.0, 10.0, 20.0)
 """Newtons: the candidate presses of a recovery, shared among its contacts (those within
@@ -56,6 +75,11 @@ PRESSES = (2.0, 5.0, 10.0, 20.0)
 RATIOS = (1.5, 2.0, 3.0, 4.0)
 """The candidate slides' drives, in multiples of the friction ``mu p`` the press holds back (of
 ``0.1 p`` when ``mu`` is below 0.1)."""
+LEVEL_SAFETY = 20.0
+"""The level's stiffness keeps the tilt its press can cause at this fraction's inverse of the
+wedging tilt (module docstring)."""
+LEVEL_FRACTION = 0.25
+"""The level ends within this fraction of the wedging tilt of the nominal orientation."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,6 +104,12 @@ class Recovery:
     note : str or None
     drive : float
         Newtons: the drive's ``b`` in ``wrench`` (0 without one).
+    level : dict or None
+        The levelling step after the slide (module docstring; :func:`level_parameters`):
+        ``wrench`` (6,) the press along the insertion (insertor frame, about the reference
+        point), ``stiffness`` (N m / rad) with which the nominal orientation is held,
+        ``wedging_tilt`` and ``tilt`` (radians: the level ends within ``tilt`` of the nominal
+        orientation); None without the clearance or without a recovery wrench.
     """
 
     combination: int
@@ -90,6 +120,7 @@ class Recovery:
     outcome: object = None
     note: str | None = None
     drive: float = 0.0
+    level: dict | None = None
 
     def to_dict(self) -> dict:
         return {"combination": int(self.combination), "twist": self.twist.tolist(),
@@ -97,7 +128,7 @@ class Recovery:
                 "wrench": None if self.wrench is None else np.asarray(self.wrench, dtype=float).tolist(),
                 "signature": self.signature.tolist(),
                 "outcome": None if self.outcome is None else self.outcome.to_dict(), "note": self.note,
-                "drive": float(self.drive)}
+                "drive": float(self.drive), "level": self.level}
 
 
 def _slide(states, combo, reference, length: float):
@@ -141,6 +172,33 @@ def _press(x, n, t, reference, force: float, mu: float) -> np.ndarray:
         norm = float(np.linalg.norm(m))
         f.append((force / x.shape[0]) * (nn - (mu * m / norm if norm > 1e-12 * (1.0 + float(np.linalg.norm(v))) else 0.0)))
     return -_rows(x, f, reference).sum(axis=0)
+
+
+def level_parameters(press: float, axis, options) -> dict | None:
+    """The levelling step of a recovery whose slide presses with ``press`` newtons (module
+    docstring), or None when the schedule's options lack the clearance or the insertor's radius.
+
+    Parameters
+    ----------
+    press : float
+        Newtons along the insertion.
+    axis : array-like, shape (3,)
+        The insertion direction, insertor frame.
+    options : pipeline.schedule.ScheduleOptions
+
+    Returns
+    -------
+    dict or None
+        ``wrench`` (list of 6), ``stiffness`` (N m / rad), ``wedging_tilt``, ``tilt`` (radians).
+    """
+    c, a = options.clearance, options.insertor_radius
+    if not c or not a:
+        return None
+    u = np.asarray(axis, dtype=float)
+    u = u / max(float(np.linalg.norm(u)), 1e-300)
+    wedging = float(c) / (max(options.forces.mu, 0.1) * float(a))
+    return {"wrench": np.r_[press * u, np.zeros(3)].tolist(), "stiffness": LEVEL_SAFETY * press * float(a) / wedging,
+            "wedging_tilt": wedging, "tilt": LEVEL_FRACTION * wedging}
 
 
 def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
@@ -192,12 +250,16 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
             o = predictor.outcome(keys, x, n, w)
             key = (not o.ok, -min(o.margin, want) if o.ok else 0.0, float(np.linalg.norm(scale * w)))
             if best is None or key < best[0]:
-                best = (key, w, o, b)
+                best = (key, w, o, b, p)
     if best is None or not best[2].ok:
         why = "no candidate within the bound" if best is None else best[2].reason
         return Recovery(index, t, size, None, signature, None if best is None else best[2],
                         f"no candidate recovery wrench is predicted to slide it: {why}")
-    return Recovery(index, t, size, best[1], signature, best[2], drive=best[3])
+    level = None
+    twist = getattr(states, "twist", None)
+    if twist is not None and np.linalg.norm(twist[:3]) > 0:
+        level = level_parameters(best[4], states.pose.rotation.T @ np.asarray(twist[:3], dtype=float), options)
+    return Recovery(index, t, size, best[1], signature, best[2], drive=best[3], level=level)
 
 
 def recoveries(states, blocked, options, resolution: float = 0.0) -> tuple:

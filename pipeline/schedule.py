@@ -52,7 +52,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states"]
 
-SCHEMA_VERSION = "2.5"
+SCHEMA_VERSION = "2.6"
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,14 @@ class ScheduleOptions:
         sliding direction in a command region.
     nominal_margin : float
         Kept for configurations written before ``margin``: used as the margin when given.
+    clearance : float or None
+        Metres: the parts' lateral clearance (per side) at the opening, for the recoveries'
+        levelling step (:mod:`pipeline.recovery`); None (the default): unknown, no levelling step.
+        The CLI sets it (:func:`pipeline.config.build_schedule_options`).
+    insertor_radius : float or None
+        Metres: the insertor's radius about the insertion axis through the reference point (the
+        lever of a press about a contact at its rim); resolved by :meth:`for_insertor` when it is
+        given the insertion direction.
     """
 
     forces: ForceParameters = ForceParameters()
@@ -111,6 +119,8 @@ class ScheduleOptions:
     nominal_force: float | None = None
     margin: float | None = None
     slip_angle: float = float(np.radians(10.0))
+    clearance: float | None = None
+    insertor_radius: float | None = None
 
     def __post_init__(self):
         if self.nominal_wrench is not None:
@@ -125,6 +135,10 @@ class ScheduleOptions:
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise InputError(f"{name} must be a nonnegative number of newtons or None; got {v!r}")
+        for name in ("clearance", "insertor_radius"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise InputError(f"{name} must be a nonnegative number of metres or None; got {v!r}")
         if not (isinstance(self.slip_angle, (int, float)) and 0 < self.slip_angle < np.pi / 2):
             raise InputError(f"slip_angle must be between 0 and pi/2 radians; got {self.slip_angle!r}")
         f = self.forces
@@ -142,15 +156,26 @@ class ScheduleOptions:
                              f"the largest force the command may have")
         object.__setattr__(self, "reference", tuple(check_vector(self.reference, "reference", size=3).tolist()))
 
-    def for_insertor(self, insertor) -> "ScheduleOptions":
-        """These options with ``torque_scale`` resolved: when None, the insertor's radius about
-        the reference point (the largest distance of a vertex from it, metres)."""
-        if self.torque_scale is not None:
-            return self
+    def for_insertor(self, insertor, axis=None, clearance: float | None = None) -> "ScheduleOptions":
+        """These options with ``torque_scale`` resolved (when None, the insertor's radius about
+        the reference point: the largest distance of a vertex from it, metres); with ``axis`` (the
+        insertion direction, insertor frame, shape (3,)) ``insertor_radius`` too (the largest
+        distance of a vertex from the axis through the reference point), and ``clearance``
+        (metres) when it is not set."""
         from dataclasses import replace
 
-        radius = float(np.linalg.norm(insertor.vertices - np.asarray(self.reference), axis=1).max())
-        return replace(self, torque_scale=radius)
+        out = self
+        offsets = np.asarray(insertor.vertices, dtype=float) - np.asarray(self.reference)
+        if out.torque_scale is None:
+            out = replace(out, torque_scale=float(np.linalg.norm(offsets, axis=1).max()))
+        if axis is not None and out.insertor_radius is None:
+            u = check_vector(axis, "axis", size=3)
+            u = u / max(float(np.linalg.norm(u)), 1e-300)
+            across = offsets - np.outer(offsets @ u, u)
+            out = replace(out, insertor_radius=float(np.linalg.norm(across, axis=1).max()))
+        if clearance is not None and out.clearance is None:
+            out = replace(out, clearance=float(clearance))
+        return out
 
     @property
     def robustness(self) -> float:
@@ -1151,7 +1176,8 @@ def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = Sch
                     "torque_scale": options.torque_scale, "force_bound": options.force_bound,
                     "torque_bound": options.torque_bound, "margin": options.robustness,
                     "nominal_force": options.nominal_force, "nominal_wrench": options.nominal_wrench,
-                    "slip_angle": options.slip_angle},
+                    "slip_angle": options.slip_angle, "clearance": options.clearance,
+                    "insertor_radius": options.insertor_radius},
         "critical_points": [],
     }
     if point_dicts is not None and len(point_dicts) != len(points):
@@ -1174,7 +1200,14 @@ def _sequence(command, merge: dict):
                       "when": "stalled, the reaction wrench along this state's signature",
                       "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
                       "until": "the reaction leaves this signature (the state's contacts have left their faces)",
-                      "then": "command"})
+                      "then": "level" if r.level is not None else "command"})
+        if r.level is not None:
+            steps.append({"step": "level", "combination": int(r.combination), "wrench": list(r.level["wrench"]),
+                          "stiffness": float(r.level["stiffness"]),
+                          "hold": "the nominal orientation, with this rotational stiffness (N m / rad) about "
+                                  "the reference point, compliant in translation",
+                          "until": f"within {r.level['tilt']:.3g} rad of the nominal orientation, and advanced "
+                                   f"along the insertion", "then": "command"})
     return steps
 
 

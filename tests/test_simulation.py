@@ -52,6 +52,28 @@ def test_a_pushed_block_slides_at_the_speed_force_friction_and_damping_give(bloc
     assert obs.largest_force < abs(force[2])  # the block's four corners share the load
 
 
+@pytest.mark.parametrize("stiffness", [20.0, 80.0])
+def test_a_held_orientation_pulls_the_free_insertor_back_at_the_rate_the_admittance_gives(block, stiffness):
+    """run_trial(hold=...): the free cube (1 cm above the plate), tilted by 5 mrad about a
+    skew axis, turns back towards the held orientation about that axis at the rate the rotational
+    spring k and damping c l^2 give: the angle decays as exp(-k t / (c l^2)); without the hold it
+    keeps its tilt."""
+    from scipy.spatial.transform import Rotation
+
+    axis = np.array([1.0, 2.0, 0.5]) / np.linalg.norm([1.0, 2.0, 0.5])
+    R0 = Rotation.from_rotvec(0.005 * axis).as_matrix()
+    pose = Pose(R0, np.array([0, 0, 0.01]))
+    spn, l, T = 1e-6, 0.002, block.options.duration
+    obs = run_trial(block, pose, np.zeros(6), [], [0, 0, -1], speed_per_newton=spn, hold=(np.eye(3), stiffness))
+    left = Rotation.from_matrix(obs.end_pose.rotation).as_rotvec()
+    expected = 0.005 * np.exp(-stiffness * spn * T / l ** 2)
+    assert expected < 0.004  # the test turns it measurably
+    assert np.linalg.norm(left) == pytest.approx(expected, rel=0.03)
+    assert left @ axis == pytest.approx(np.linalg.norm(left), rel=1e-6)  # about the same axis
+    free = run_trial(block, pose, np.zeros(6), [], [0, 0, -1], speed_per_newton=spn)
+    assert np.linalg.norm(Rotation.from_matrix(free.end_pose.rotation).as_rotvec()) == pytest.approx(0.005, rel=1e-6)
+
+
 def test_a_block_pushed_below_the_friction_limit_sticks(block):
     pose = Pose(np.eye(3), np.array([0, 0, 0.001]))
     obs = run_trial(block, pose, [4.5, 0, -20, 0, 0, 0], [], [1, 0, 0])
@@ -168,7 +190,7 @@ def square_simulation(tmp_path_factory):
 def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
     sim = json.loads((square_simulation / "simulation.json").read_text())
     sched = json.loads((square_simulation / "schedule.json").read_text())
-    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.2"
+    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.3"
     assert len(sim["critical_points"]) == len(sched["critical_points"]) == 3
     for p in sim["critical_points"]:
         summary = p["summary"]
@@ -422,3 +444,57 @@ def test_skipped_sequences_are_not_counted_by_the_strict_criterion():
                      trial(1, "command"), trial(1, "baseline")])["strict"]
     assert out["command"] == {"trials": 2, "meaningful": 1, "success": 0, "rate": 0.0}
     assert out["baseline"]["meaningful"] == 1 and out["baseline"]["success"] == 0
+
+
+def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(square_simulation):
+    """The square peg's first entry point (1 um clearance): a blocked state's slide takes the
+    corner off the top face, but the peg drops in still tilted and the command wedges it; with
+    the level step (the nominal orientation held at the recovery's stiffness while pressing) it
+    goes in. The level's parameters follow from the configuration's clearance and the peg's
+    radius about its axis (sqrt(2) mm for the 2 x 2 mm peg), and schedule.json's sequence
+    puts the level between the recovery and the command."""
+    from pipeline.config import build_parts, build_trajectory, load_config
+    from pipeline.contacts import enlarge_cavity
+    from pipeline.recovery import LEVEL_FRACTION, LEVEL_SAFETY
+    from pipeline.simulation import campaign as C
+
+    sched = json.loads((square_simulation / "schedule.json").read_text())
+    opts = sched["options"]
+    assert opts["clearance"] == 1e-6 and opts["insertor_radius"] == pytest.approx(np.sqrt(2) * 1e-3)
+    cp = sched["critical_points"][0]
+    rec = cp["recoveries"][0]
+    level = rec["level"]
+    press = -level["wrench"][1]  # the insertion is -y in the peg's frame
+    assert level["wrench"] == [0.0, -press, 0.0, 0.0, 0.0, 0.0] and press > 0
+    wedging = 1e-6 / (0.25 * np.sqrt(2) * 1e-3)  # Whitney: c / (mu a)
+    assert level["wedging_tilt"] == pytest.approx(wedging)
+    assert level["stiffness"] == pytest.approx(LEVEL_SAFETY * press * np.sqrt(2) * 1e-3 / wedging)
+    assert level["tilt"] == pytest.approx(LEVEL_FRACTION * wedging)
+    kinds = [(x["step"], x.get("combination")) for x in cp["sequence"]]
+    k = rec["combination"]
+    assert kinds[kinds.index(("recovery", k)) + 1] == ("level", k)
+    assert cp["sequence"][kinds.index(("level", k))]["then"] == "command"
+
+    cfg = load_config(ROOT / "configs" / "square_peg.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ins, con = build_parts(cfg)
+        fc = extract_features(con)
+    traj = build_trajectory(cfg, ins, con)
+    wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
+    sim = build_model(ins, wide, mu=opts["mu"], reference=sched["conventions"]["reference"],
+                      torque_scale=opts["torque_scale"], insertor_features=extract_features(ins),
+                      container_features=extract_features(wide))
+    camp = C.CampaignOptions(samples=0, seed=0)
+    combo = next(c for c in cp["combinations"] if c["index"] == k)
+    outcomes = {}
+    for name, point in (("level", cp), ("no level", {**cp, "recoveries": [{**rec, "level": None}]})):
+        ctx = C._context(sim, 0, point, opts, camp)
+        trials = {t["kind"]: t for t in C.combination_trials(sim, ctx, combo, camp)}
+        outcomes[name] = trials["recovery"]
+    with_level, without = outcomes["level"], outcomes["no level"]
+    assert with_level["success"] is True
+    assert with_level["observed"]["level"]["tilt"] <= level["tilt"]
+    assert with_level["observed"]["command"]["progress"] >= with_level["observed"]["depth"]
+    assert without["success"] is False and without["observed"]["level"] is None
+    assert without["observed"]["command"]["progress"] < without["observed"]["depth"]  # wedged

@@ -69,7 +69,7 @@ from .trial import classify, run_trial
 __all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point", "versus",
            "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
 
-SIMULATION_SCHEMA_VERSION = "1.2"
+SIMULATION_SCHEMA_VERSION = "1.3"
 
 
 @dataclass(frozen=True)
@@ -542,8 +542,12 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
                 entry["observed"] = {"outcome": "not meaningful",
                                      "note": f"the witness was not realised (largest gap {residual:.3g} m after Newton steps)"}
             else:
+                # The recovery's level step (when it has one) after its slide; the push gets the
+                # level's time on top of the slide's instead.
+                level = rec.get("level")
                 entry.update(sequence_trial(sim, ctx, start, claimed, first, rec, realise_tol=tol, separate=overlap,
-                                            groups=groups))
+                                            groups=groups, level=level if kind == "recovery" else None,
+                                            spans=1.0 if kind == "recovery" or level is None else 2.0))
             trials.append(entry)
             if progress is not None:
                 progress()
@@ -586,14 +590,20 @@ def _left_face(sim: SimulationModel, claimed, pose, depth: float, insertion) -> 
 
 
 def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
-                   realise_tol=None, separate: float = 0.0, groups=None) -> dict:
+                   realise_tol=None, separate: float = 0.0, groups=None, level: dict | None = None,
+                   spans: float = 1.0) -> dict:
     """A blocked state's command sequence (:mod:`pipeline.recovery`) from its witness pose
     ``start``: ``first`` (its recovery wrench, or for comparison the baseline push) until the
     state's contacts have left their faces (:func:`_left_face`, checked :data:`RECOVERY_CHUNKS`
-    times), for at most :data:`RECOVERY_SPAN` trial durations, at the admittance under which the
-    recovery's drive moves the insertor by the slide's size in that time (the push gets the
-    same admittance and time); then, from where that ends, the point's command as long, at the
-    admittance that would move the free insertor by the slide's size.
+    times), for at most ``spans`` x :data:`RECOVERY_SPAN` trial durations, at the admittance
+    under which the recovery's drive moves the insertor by the slide's size in one span (the
+    push gets the same admittance, and the level's time too); then, with ``level`` (the
+    recovery's level step), its press with the nominal orientation held at its stiffness
+    (``run_trial(hold=...)``) until the orientation is within the level's ``tilt`` of the
+    nominal and the insertor has advanced by the depth below (checked :data:`RECOVERY_CHUNKS`
+    times over at most a span); then, from where that ends, the point's command for a span;
+    the level and the command at the admittance that would move the free insertor by the
+    slide's size under the command in a span.
 
     Success: at the end, the state's contacts have left the face they rested on
     (:func:`_left_face`, by ``depth = max(1 um, 2 x the point's resolution)``: the insertor has
@@ -609,6 +619,7 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
 
     w = np.asarray(first, dtype=float)
     span = RECOVERY_SPAN * sim.options.duration
+    chunks = max(1, int(round(RECOVERY_CHUNKS * spans)))
     spn = float(rec["distance"]) / (max(float(rec.get("drive") or 0.0), 1e-3) * span)
     depth = max(1e-6, 2.0 * ctx.resolution)
     # The first wrench until the state's contacts have left their faces (the state has changed,
@@ -622,7 +633,7 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
     moved, largest, deepest, parts = obs1.progress, obs1.largest_force, obs1.penetration, 1
     left, slide_gaps = _left_face(sim, claimed, obs1.end_pose, depth, ctx.insertion)
-    while parts < RECOVERY_CHUNKS and not left:
+    while parts < chunks and not left:
         tol1 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs1.penetration)
         obs1 = run_trial(sim, obs1.end_pose, w, [], ctx.insertion, speed_per_newton=spn, realise_tol=tol1,
                          duration=span / RECOVERY_CHUNKS)
@@ -635,9 +646,27 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     # The command then runs as long, at the admittance that would move the free insertor by the
     # slide's size: it must take the insertor deeper by the depth, not only creep.
     spn2 = float(rec["distance"]) / (max(float(np.linalg.norm(ctx.command[:3])), 1e-3) * span)
-    # The second phase starts where the first ended, pressed into its contacts as MuJoCo left it.
-    tol2 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs1.penetration)
-    obs2 = run_trial(sim, obs1.end_pose, ctx.command, [], ctx.insertion, speed_per_newton=spn2, realise_tol=tol2,
+    # Each phase starts where the last ended, pressed into its contacts as MuJoCo left it.
+    before, levelled = obs1, None
+    if level is not None:
+        wl, hold = np.asarray(level["wrench"], dtype=float), (ctx.pose.rotation, float(level["stiffness"]))
+        advanced, l_largest, l_deepest, l_parts = 0.0, 0.0, 0.0, 0
+        while l_parts < RECOVERY_CHUNKS:
+            tol_l = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * before.penetration)
+            before = run_trial(sim, before.end_pose, wl, [], ctx.insertion, speed_per_newton=spn2, realise_tol=tol_l,
+                               duration=span / RECOVERY_CHUNKS, hold=hold)
+            if not before.realised:
+                return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
+            advanced, l_largest, l_parts = advanced + before.progress, max(l_largest, before.largest_force), l_parts + 1
+            l_deepest = max(l_deepest, before.penetration)
+            tilt = float(np.linalg.norm(Rotation.from_matrix(ctx.pose.rotation.T @ before.end_pose.rotation).as_rotvec()))
+            if tilt <= float(level["tilt"]) and advanced >= depth:
+                break
+        excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
+        levelled = {"progress": advanced, "tilt": tilt, "largest_force": l_largest,
+                    "settled_force": before.settled_force, "penetration": l_deepest, "seconds": l_parts * span / RECOVERY_CHUNKS}
+    tol2 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * before.penetration)
+    obs2 = run_trial(sim, before.end_pose, ctx.command, [], ctx.insertion, speed_per_newton=spn2, realise_tol=tol2,
                      duration=span)
     cl2 = classify(obs2, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
     cl2["advanced"] = obs2.progress >= depth
@@ -651,6 +680,7 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
                           "rotation": float(np.linalg.norm(Rotation.from_matrix(
                               obs1.end_pose.rotation @ start.rotation.T).as_rotvec())),
                           "penetration": deepest, "seconds": parts * span / RECOVERY_CHUNKS},
+                "level": levelled,
                 "command": {"outcome": cl2["outcome"], "progress": obs2.progress, "speed": obs2.speed,
                             "largest_force": obs2.largest_force, "settled_force": obs2.settled_force,
                             "penetration": obs2.penetration, "note": obs2.note}}

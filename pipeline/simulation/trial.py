@@ -334,7 +334,7 @@ def _push_out(sim: SimulationModel, data, is_insertor, R, p, limit: float = np.i
 
 def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, sample_every: int = 5,
               realise_tol: float | None = None, speed_per_newton: float | None = None, slidings=None,
-              separate: float = 0.0, groups=None, duration: float | None = None) -> Observation:
+              separate: float = 0.0, groups=None, duration: float | None = None, hold=None) -> Observation:
     """Simulate the insertor starting at rest at ``pose`` under a constant ``wrench``.
 
     Parameters
@@ -372,6 +372,10 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     duration : float, optional
         Seconds (default ``options.duration``): a recovery's slide (:mod:`pipeline.recovery`)
         runs longer than a trial of a state.
+    hold : (ndarray (3, 3), float) or None, optional
+        An orientation the robot holds (container frame) and the rotational stiffness (N m / rad)
+        it holds it with, on top of ``wrench``: a torque ``-k sin(theta) e`` for the rotation
+        ``theta e`` from it (a recovery's level step); None: the wrench alone.
 
     Returns
     -------
@@ -436,6 +440,10 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
         F = R @ w[:3]
         data.xfrc_applied[body, :3] = F
         data.xfrc_applied[body, 3:] = R @ w[3:] + _cross3(data.xpos[body] - data.xipos[body], F)
+        if hold is not None:
+            E = R @ hold[0].T
+            data.xfrc_applied[body, 3:] -= hold[1] * 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0],
+                                                                     E[1, 0] - E[0, 1]])
         mujoco.mj_step(model, data, nstep=sample_every)
         positions[s + 1] = data.xpos[body]
         if s + 1 == half:
