@@ -453,10 +453,7 @@ def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(s
     goes in. The level's parameters follow from the configuration's clearance and the peg's
     radius about its axis (sqrt(2) mm for the 2 x 2 mm peg), and schedule.json's sequence
     puts the level between the recovery and the command."""
-    from pipeline.config import build_parts, build_trajectory, load_config
-    from pipeline.contacts import enlarge_cavity
     from pipeline.recovery import LEVEL_FRACTION, LEVEL_SAFETY
-    from pipeline.simulation import campaign as C
 
     sched = json.loads((square_simulation / "schedule.json").read_text())
     opts = sched["options"]
@@ -474,8 +471,47 @@ def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(s
     k = rec["combination"]
     assert kinds[kinds.index(("recovery", k)) + 1] == ("level", k)
     assert cp["sequence"][kinds.index(("level", k))]["then"] == "command"
+    with_level, without = _sequences_with_and_without_level(sched, ROOT / "configs" / "square_peg.yaml")
+    assert with_level["success"] is True
+    assert with_level["observed"]["level"]["tilt"] <= level["tilt"]
+    assert with_level["observed"]["command"]["progress"] >= with_level["observed"]["depth"]
+    assert without["success"] is False and without["observed"]["level"] is None
+    assert without["observed"]["command"]["progress"] < without["observed"]["depth"]  # wedged
 
-    cfg = load_config(ROOT / "configs" / "square_peg.yaml")
+
+def test_the_level_step_is_slow_enough_for_the_contacts_when_the_command_is_small(tmp_path):
+    """With mu = 0.1 the square peg's seated command is a 1 N push, whose admittance (that of
+    the command phase) turned the held orientation in under 2 ms, levelling the peg before it
+    sank and sitting it on the rim; the level runs at the admittance that gives the held
+    orientation a time constant of a tenth of its span, and the peg goes in at both entry
+    points."""
+    text = (ROOT / "configs" / "square_peg.yaml").read_text().replace("../meshes", str(ROOT / "meshes"))
+    cfg = tmp_path / "square_mu01.yaml"
+    cfg.write_text(text + "forces: {mu: 0.1}\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["run", str(cfg), "-o", str(tmp_path), "-q", "--workers", "2"]) == 0
+    sched = json.loads((tmp_path / "schedule.json").read_text())
+    assert sched["options"]["mu"] == 0.1
+    for point in (0, 1):
+        with_level, _ = _sequences_with_and_without_level(sched, cfg, point, compare=False)
+        assert with_level["success"] is True, with_level["observed"]
+        spn = with_level["observed"]["level"]["speed_per_newton"]
+        stiffness = sched["critical_points"][point]["recoveries"][0]["level"]["stiffness"]
+        assert sched["options"]["torque_scale"] ** 2 / (stiffness * spn) == pytest.approx(0.1)
+
+
+def _sequences_with_and_without_level(sched, config, point=0, compare=True):
+    """The first recovery's sequence trial at ``point`` of ``sched``, as the schedule has it and
+    with its level removed (None when ``compare`` is false)."""
+    from pipeline.config import build_parts, build_trajectory, load_config
+    from pipeline.contacts import enlarge_cavity
+    from pipeline.simulation import campaign as C
+
+    opts = sched["options"]
+    cp = sched["critical_points"][point]
+    rec = cp["recoveries"][0]
+    cfg = load_config(config)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ins, con = build_parts(cfg)
@@ -486,15 +522,11 @@ def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(s
                       torque_scale=opts["torque_scale"], insertor_features=extract_features(ins),
                       container_features=extract_features(wide))
     camp = C.CampaignOptions(samples=0, seed=0)
-    combo = next(c for c in cp["combinations"] if c["index"] == k)
-    outcomes = {}
-    for name, point in (("level", cp), ("no level", {**cp, "recoveries": [{**rec, "level": None}]})):
-        ctx = C._context(sim, 0, point, opts, camp)
+    combo = next(c for c in cp["combinations"] if c["index"] == rec["combination"])
+    out = []
+    variants = [cp, {**cp, "recoveries": [{**rec, "level": None}]}] if compare else [cp]
+    for variant in variants:
+        ctx = C._context(sim, point, variant, opts, camp)
         trials = {t["kind"]: t for t in C.combination_trials(sim, ctx, combo, camp)}
-        outcomes[name] = trials["recovery"]
-    with_level, without = outcomes["level"], outcomes["no level"]
-    assert with_level["success"] is True
-    assert with_level["observed"]["level"]["tilt"] <= level["tilt"]
-    assert with_level["observed"]["command"]["progress"] >= with_level["observed"]["depth"]
-    assert without["success"] is False and without["observed"]["level"] is None
-    assert without["observed"]["command"]["progress"] < without["observed"]["depth"]  # wedged
+        out.append(trials["recovery"])
+    return out[0], (out[1] if compare else None)

@@ -650,10 +650,15 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     before, levelled = obs1, None
     if level is not None:
         wl, hold = np.asarray(level["wrench"], dtype=float), (ctx.pose.rotation, float(level["stiffness"]))
+        # The held orientation's time constant c l^2 / k is a tenth of the span (the level has ten
+        # of them to finish): a rotation much faster than that outruns MuJoCo's soft contacts
+        # (on the square peg, held orientations with time constants under about 7 ms levelled
+        # the peg before it sank and sat it on the rim, whatever the stiffness and admittance).
+        spn_level = sim.rotational_length ** 2 * RECOVERY_CHUNKS / (hold[1] * span)
         advanced, l_largest, l_deepest, l_parts = 0.0, 0.0, 0.0, 0
         while l_parts < RECOVERY_CHUNKS:
             tol_l = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * before.penetration)
-            before = run_trial(sim, before.end_pose, wl, [], ctx.insertion, speed_per_newton=spn2, realise_tol=tol_l,
+            before = run_trial(sim, before.end_pose, wl, [], ctx.insertion, speed_per_newton=spn_level, realise_tol=tol_l,
                                duration=span / RECOVERY_CHUNKS, hold=hold)
             if not before.realised:
                 return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
@@ -687,6 +692,8 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     if cl2["outcome"] == "not meaningful":
         observed["outcome"] = "not meaningful"
     ok = None if observed["outcome"] == "not meaningful" else observed["outcome"] == "in"
+    if level is not None:
+        observed["level"]["speed_per_newton"] = spn_level
     return {"observed": observed, "success": ok, "speed_per_newton": spn, "command_speed_per_newton": spn2,
             "progress_threshold": depth}
 
