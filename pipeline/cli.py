@@ -550,8 +550,9 @@ def _print_schedule(config, scheduled, out) -> None:
                 state += (f"; {len(m['blocked'])} BLOCKED short of the goal (the insertor rests on something ahead "
                           f"of it, as the face beside the opening: the command holds it there)")
                 slid = sum(r.wrench is not None for r in m.get("recoveries", ()))
+                level = any(r.wrench is not None and r.level for r in m.get("recoveries", ()))
                 if slid:
-                    state += f", {slid} with a recovery (slide back, then the command)"
+                    state += f", {slid} with a recovery (slide back, {'level, ' if level else ''}then the command)"
             shares = m.get("share_summary")
             if shares and m.get("uncovered"):
                 state += (f"; covers the states of {shares['covered']:.0%} of the perturbations, "

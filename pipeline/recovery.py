@@ -47,11 +47,12 @@ about a contact at the rim, at most ``p a``, then tilts it by at most ``p a / k`
 ``theta_w = c / (max(mu, 0.1) a)``. The level ends when the orientation is within
 ``LEVEL_FRACTION theta_w`` of the nominal and the insertor has advanced; then the command. It
 needs the clearance (:attr:`pipeline.schedule.ScheduleOptions.clearance`, which the CLI sets);
-without it there is no level step. Measured on the paper's square peg (1 um clearance, MuJoCo):
-stiffnesses from about 20 to 400 N m / rad level the hanging peg and let it in at presses of 2 to
-40 N (at 20 it stays tilted by 2 mrad under 40 N and wedges, as ``p a / k`` says; at 600 and
-more it levels before it has sunk into the opening and sits on the rim); the rule gives 25 to 50
-there.
+without it there is no level step. Measured on the paper's square peg (1 um clearance, MuJoCo,
+the held orientation's time constant 27 ms): stiffnesses from about 20 to 400 N m / rad level
+the hanging peg and let it in at presses of 2 to 40 N (at 20 it stays tilted by 2 mrad under 40
+N and wedges, as ``p a / k`` says); the rule gives 50 there (40 with mu = 0.1). Stiffer holds
+failed only when the rotation's time constant fell below about 7 ms, which is the simulation's
+soft contacts, not the rule (the sequence trials run the level slower, docs/simulation.md).
 
 The signature. What a wrist force/torque sensor reads in the state, per newton of contact
 force: the unit wrench of the contacts' normal forces on the insertor (their mean row

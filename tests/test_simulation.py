@@ -471,6 +471,8 @@ def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(s
     k = rec["combination"]
     assert kinds[kinds.index(("recovery", k)) + 1] == ("level", k)
     assert cp["sequence"][kinds.index(("level", k))]["then"] == "command"
+    page = (square_simulation / "report.html").read_text()  # the report's recoveries table shows it
+    assert f"<td>{press:.3g}, {level['stiffness']:.3g}, {level['tilt'] * 1e3:.3g}</td>" in page
     with_level, without = _sequences_with_and_without_level(sched, ROOT / "configs" / "square_peg.yaml")
     assert with_level["success"] is True
     assert with_level["observed"]["level"]["tilt"] <= level["tilt"]

@@ -601,9 +601,10 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     recovery's level step), its press with the nominal orientation held at its stiffness
     (``run_trial(hold=...)``) until the orientation is within the level's ``tilt`` of the
     nominal and the insertor has advanced by the depth below (checked :data:`RECOVERY_CHUNKS`
-    times over at most a span); then, from where that ends, the point's command for a span;
-    the level and the command at the admittance that would move the free insertor by the
-    slide's size under the command in a span.
+    times over at most a span, at the admittance that gives the held orientation a time
+    constant of a tenth of the span); then, from where that ends, the point's command for a
+    span, at the admittance that would move the free insertor by the slide's size under the
+    command in a span.
 
     Success: at the end, the state's contacts have left the face they rested on
     (:func:`_left_face`, by ``depth = max(1 um, 2 x the point's resolution)``: the insertor has
