@@ -66,7 +66,12 @@ of the reference point is a seating state."""
 STATIC_SPEED = 1e-6
 """A contact whose point moves tangentially at less than this fraction of the compatible
 motion's speed (``|v| + l |w|``) is static."""
-
+SETTLE_ITERATIONS = 12
+"""At most this many fixed-point steps find a seating state's sliding directions
+(:meth:`StatePredictor._settling`)."""
+SETTLE_TURN = 1e-4
+"""Radians: the fixed point is reached when no sliding direction turns by more than this in a
+step."""
 
 
 def _cross3(a, b) -> np.ndarray:
@@ -224,20 +229,10 @@ class AdmittanceSolution:
     stable: bool = True
 
 
-def admittance_solution(points, normals, slidings, reference, length: float, mu: float) -> AdmittanceSolution:
-    """Solve the admittance model of a state for a unit wrench basis (the maps are linear).
-
-    Parameters
-    ----------
-    points, normals : array-like, shape (k, 3)
-        Insertor frame.
-    slidings : sequence of (3,) or None
-        Sliding directions; None: static.
-    reference : array-like, shape (3,)
-    length : float
-        Metres (``C = diag(I, length^2 I)``).
-    mu : float
-    """
+def _system(points, normals, slidings, reference, length: float, mu: float):
+    """The admittance model's matrices (:func:`admittance_solution`): ``K`` (velocity rows),
+    ``B`` (wrenches of unit multipliers), ``S`` (stiffness per row), ``Ci``, the static contacts
+    and the reduced system ``A``."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)
     normals = np.asarray(normals, dtype=float).reshape(-1, 3)
     k = points.shape[0]
@@ -256,9 +251,27 @@ def admittance_solution(points, normals, slidings, reference, length: float, mu:
     K = _rows(points[where], rows, reference)        # (q, 6) velocity rows
     B = _rows(points[where], forces, reference).T    # (6, q) wrenches of unit multipliers
     S = 1.0 / np.maximum(np.einsum("ij,ij->i", K * Ci, K), 1e-300)  # elastic stiffness per row
-    # phi = S K dq;  t = C^-1 (W + B phi);  K t = 0  =>  (K C^-1 B S K) dq = -K C^-1 W.
     KC = K * Ci
-    A = KC @ B @ (S[:, None] * K)
+    return K, B, S, Ci, KC, KC @ B @ (S[:, None] * K), static
+
+
+def admittance_solution(points, normals, slidings, reference, length: float, mu: float) -> AdmittanceSolution:
+    """Solve the admittance model of a state for a unit wrench basis (the maps are linear).
+
+    Parameters
+    ----------
+    points, normals : array-like, shape (k, 3)
+        Insertor frame.
+    slidings : sequence of (3,) or None
+        Sliding directions; None: static.
+    reference : array-like, shape (3,)
+    length : float
+        Metres (``C = diag(I, length^2 I)``).
+    mu : float
+    """
+    k = np.asarray(points, dtype=float).reshape(-1, 3).shape[0]
+    # phi = S K dq;  t = C^-1 (W + B phi);  K t = 0  =>  (K C^-1 B S K) dq = -K C^-1 W.
+    K, B, S, Ci, KC, A, static = _system(points, normals, slidings, reference, length, mu)
     P = np.linalg.pinv(A, rcond=1e-10)
     Phi = -(S[:, None] * K) @ P @ KC  # (q, 6): phi = Phi W
     T = Ci[:, None] * (np.eye(6) + B @ Phi)
@@ -440,6 +453,8 @@ class StatePredictor:
         self._cache = {}
         self._turned = {}
         self._subsets = {}  # (keys, wrench direction) -> the closed subset (positively homogeneous in W)
+        self._slipped = {}  # the same -> (closed subset, its contacts' slidings) found by :meth:`_settling`
+        self._settle_hints = {}  # keys -> (closed subset, sliding contacts, slidings) last found by :meth:`_settling`
 
     def _mode(self, keys, points, normals):
         key = tuple(keys)
@@ -483,6 +498,9 @@ class StatePredictor:
         # are linear in it, the tests homogeneous): pushes of several sizes share the search.
         size_w = float(np.linalg.norm(W))
         memo = (tuple(keys), tuple(np.round(W / size_w, 12).tolist())) if size_w > 0 else None
+        slipped = self._slipped.get(memo) if memo is not None else None
+        if slipped is not None:
+            return self._settled(slipped[0], slipped[1], points, normals, W, keys)
         A = self._subsets.get(memo) if memo is not None else None
         if A is not None:
             if A:
@@ -515,7 +533,120 @@ class StatePredictor:
                     self._subsets[memo] = A
                 return self._judge(A, motion, sol if A else None, lam, t, points, normals, W,
                                    tuple(keys[i] for i in A))
+        found = self._settling(points, normals, W, J, tuple(keys))
+        if found is not None:
+            if memo is not None:
+                self._slipped[memo] = found
+            return self._settled(found[0], found[1], points, normals, W, keys)
         return Outcome(False, (), "free", (), "no consistent set of closed contacts")
+
+    def _settled(self, A, slidings, points, normals, W, keys) -> Outcome:
+        """The outcome of a seating subset ``A`` with some contacts sliding (``slidings``, from
+        :meth:`_settling`)."""
+        motion = state_motion(points[A], normals[A], self.nominal, self.reference, self.length)
+        motion = StateMotion(motion.twist, motion.progress, motion.mode, tuple(slidings))
+        sol = admittance_solution(points[A], normals[A], slidings, self.reference, self.length, self.mu)
+        key = ("settling", tuple(keys[i] for i in A),
+               tuple(None if m is None else tuple(np.round(m, 9).tolist()) for m in slidings))
+        return self._judge(A, motion, sol, sol.L @ W, sol.T @ W, points, normals, W, key)
+
+    def _settling(self, points, normals, W, J, keys=None):
+        """A seating subset of closed contacts with some of them sliding, consistent under ``W``.
+
+        A seating state's contacts are all static in its mode (:func:`state_motion`: it permits
+        no further insertion). With friction that can leave no consistent subset: the contacts
+        that stick pull (a negative normal force), and releasing one lets the insertor turn into
+        it (the chamfered peg tipping about its rim on the floor, its side against the bore).
+        The contact then slides, its friction ``mu`` times its normal force against its motion:
+        per seating subset (largest first) and set of sliding contacts (smallest first), the
+        sliding directions are found by fixed-point iteration (from the frictionless motion,
+        each contact's tangential velocity under the last solution, at most
+        :data:`SETTLE_ITERATIONS` times, until they turn by less than :data:`SETTLE_TURN`), and the
+        subset is consistent when its normal forces press, the released contacts stay open and
+        each sliding contact moves along its direction. Returns ``(subset, slidings)`` or None.
+        The mode found for a state (its ``keys``) is tried first for the next wrench (the
+        candidates of a command differ a little).
+        """
+        import itertools
+
+        k = points.shape[0]
+
+        def modes():
+            hint = self._settle_hints.get(keys)
+            if hint is not None:
+                yield hint  # (A, S, slidings): the last mode found, from its directions
+            for size in range(k, 0, -1):
+                for A in itertools.combinations(range(k), size):
+                    A = list(A)
+                    motion = state_motion(points[A], normals[A], self.nominal, self.reference, self.length)
+                    if motion.mode != "seating":
+                        continue
+                    for ns in range(1, size + 1):
+                        for S in itertools.combinations(range(size), ns):
+                            yield A, S, None
+
+        for A, S, start in modes():
+            rest = [i for i in range(k) if i not in A]
+            slidings = self._slide_directions(points[A], normals[A], S, W, start)
+            if slidings is None:
+                continue
+            sol = admittance_solution(points[A], normals[A], slidings, self.reference, self.length, self.mu)
+            if not sol.stable:
+                continue
+            lam, t = sol.L @ W, sol.T @ W
+            if lam.min() < 0:
+                continue
+            scale = float(np.linalg.norm(t[:3]) + self.length * np.linalg.norm(t[3:])) or 1.0
+            if rest and (J[rest] @ t).min() < -1e-9 * scale:
+                continue
+            if keys is not None:
+                self._settle_hints[keys] = (A, S, slidings)
+            return A, slidings
+        return None
+
+    def _slide_directions(self, points, normals, S, W, start=None):
+        """Fixed-point sliding directions of the contacts ``S`` of a subset (the others static)
+        under ``W`` (:meth:`_settling`), from ``start`` (slidings, or None: the frictionless
+        motion's), or None when they do not settle or a contact does not move."""
+        k = points.shape[0]
+        slidings = [None] * k
+        for j in S:
+            slidings[j] = _tangents(normals[j], None)[0]  # any tangent: without friction it is not used
+        # Only the sliding contacts' friction columns of B change from step to step.
+        K, B0, Sk, Ci, KC, _, _ = _system(points, normals, slidings, self.reference, self.length, 0.0)
+        SK = Sk[:, None] * K
+        cols = list(S)
+
+        def solve(dirs, mu):
+            B = B0.copy()
+            if mu:
+                B[:, cols] -= mu * _rows(points[cols], np.array([dirs[j] for j in cols]), self.reference).T
+            phi = -SK @ (np.linalg.pinv(KC @ B @ SK, rcond=1e-10) @ (KC @ W))
+            t = Ci * (W + B @ phi)
+            out = list(dirs)
+            scale = float(np.linalg.norm(t[:3]) + self.length * np.linalg.norm(t[3:])) or 1.0
+            for j in S:
+                v = t[:3] + _cross3(t[3:], points[j] - self.reference)
+                tang = v - (v @ normals[j]) * normals[j]
+                norm = float(np.linalg.norm(tang))
+                if norm <= STATIC_SPEED * scale:
+                    return out, False
+                out[j] = tang / norm
+            return out, True
+
+        if start is not None:
+            slidings, moving = list(start), True
+        else:
+            slidings, moving = solve(slidings, 0.0)
+        for _ in range(SETTLE_ITERATIONS):
+            if not moving:
+                return None
+            new, moving = solve(slidings, self.mu)
+            turn = max(float(np.linalg.norm(np.asarray(new[j]) - np.asarray(slidings[j]))) for j in S)
+            slidings = new
+            if turn < SETTLE_TURN and moving:
+                return tuple(slidings)
+        return None
 
     def _judge(self, A, motion, sol, lam, t, points, normals, W, key=()) -> Outcome:
         forces = tuple(float(x) for x in lam)

@@ -129,3 +129,65 @@ def test_the_predictor_shares_the_closed_subset_among_pushes_of_one_direction():
             assert a == b
             verdicts.add((a.ok, a.reason is not None and "f_max" in a.reason))
     assert (False, True) in verdicts and (True, False) in verdicts  # some sizes exceed f_max, some pass
+
+
+def test_a_seating_state_whose_contacts_cannot_all_stick_settles_with_one_sliding():
+    """A chamfered round peg (5 mm radius, 0.4 mm chamfer) tilted in a blind hole: its bottom rim
+    on the floor at x = 4.6 mm, its side against the bore beside it, pushed down with 20 N at its
+    bottom centre, mu = 0.25. Every subset with its contacts static is inconsistent (both: the
+    bore contact would pull; the floor alone: the peg turns into the bore), which the predictor
+    used to report as "no consistent set of closed contacts". The peg tips about its rim, the
+    bore contact sliding: the predictor finds that, and its normal forces solve the rigid
+    quasi-static equations (least squares: the admittance C t = W + contact wrenches, the floor
+    contact fixed, the bore contact's normal velocity zero, its friction mu lambda against its
+    own tangential velocity), with both forces pressing."""
+    x = np.array([[4.6e-3, 0.0, 0.0], [-0.9755e-3, 4.9039e-3, 0.4e-3]])
+    n = np.array([[0.0, 0.0, 1.0], [0.195, -0.981, 0.0]])
+    n[1] /= np.linalg.norm(n[1])
+    ref, L, mu = np.zeros(3), 0.0206, 0.25
+    W = np.array([0.0, 0.0, -20.0, 0.0, 0.0, 0.0])
+    nominal = np.array([0.0, 0.0, -0.01, 0.0, 0.0, 0.0])
+    assert state_motion(x, n, nominal, ref, L).mode == "seating"
+    for A in ([0, 1], [0], [1]):  # the all-static (or, alone, the wall's sliding) subsets fail
+        m = state_motion(x[A], n[A], nominal, ref, L)
+        sol = admittance_solution(x[A], n[A], m.slidings, ref, L, mu)
+        t = sol.T @ W
+        rest = [i for i in range(2) if i not in A]
+        rows = np.c_[n, np.cross(x - ref, n)]
+        assert (sol.L @ W).min() < 0 or (rows[rest] @ t).min() < -1e-12
+    out = StatePredictor(nominal, ref, L, mu=mu, f_min=1.0, f_max=50.0, slip_angle=math.radians(10)).outcome(
+        [0, 1], x, n, W)
+    assert out.ok and out.mode == "seating" and min(out.forces) > 0
+    # Rigid quasi-static solution of that mode, by least squares, iterating the bore contact's
+    # sliding direction to its velocity's: unknowns t (6), floor force (normal + 2 tangential),
+    # bore normal force.
+    C = np.diag([1, 1, 1, L ** 2, L ** 2, L ** 2])
+    a = np.cross(n[0], [1.0, 0, 0]); a /= np.linalg.norm(a)
+    b = np.cross(n[0], a)
+
+    def row(p, d):
+        return np.r_[d, np.cross(p - ref, d)]
+
+    m1 = np.cross(n[1], [0, 0, 1.0]); m1 /= np.linalg.norm(m1)
+    for _ in range(50):
+        M = np.zeros((10, 10))
+        rhs = np.zeros(10)
+        M[:6, :6] = C
+        M[:6, 6] = -row(x[0], n[0])
+        M[:6, 7] = -row(x[0], a)
+        M[:6, 8] = -row(x[0], b)
+        M[:6, 9] = -row(x[1], n[1] - mu * m1)
+        rhs[:6] = W
+        M[6, :6], M[7, :6], M[8, :6] = row(x[0], n[0]), row(x[0], a), row(x[0], b)  # floor point fixed
+        M[9, :6] = row(x[1], n[1])  # the bore contact stays closed
+        z = np.linalg.lstsq(M, rhs, rcond=None)[0]
+        t = z[:6]
+        v = t[:3] + np.cross(t[3:], x[1] - ref)
+        v -= (v @ n[1]) * n[1]
+        new = v / np.linalg.norm(v)
+        if np.linalg.norm(new - m1) < 1e-12:
+            break
+        m1 = new
+    assert np.linalg.norm(M @ z - rhs) < 1e-9 * np.linalg.norm(rhs)
+    assert z[6] > 0 and z[9] > 0
+    assert out.forces == pytest.approx([z[6], z[9]], rel=1e-3)
