@@ -655,17 +655,24 @@ it (:func:`horizon_choice`): errors up to the clearance itself beyond it are pla
 _CLEARANCES: dict = {}  # (id(insertor), id(container), id(trajectory)) -> (the three, Clearance)
 
 
+def _measured_clearance(insertor: Part, container: Part, trajectory):
+    """The parts' clearance if :func:`_clearance` has measured it, else None."""
+    hit = _CLEARANCES.get((id(insertor), id(container), id(trajectory)))
+    if hit is None or hit[0] is not insertor or hit[1] is not container or hit[2] is not trajectory:
+        return None
+    return hit[3]
+
+
 def _clearance(insertor: Part, container: Part, trajectory):
     from .criticalpoints import nominal_clearance
 
-    key = (id(insertor), id(container), id(trajectory))
-    hit = _CLEARANCES.get(key)
-    if hit is None or hit[0] is not insertor or hit[1] is not container or hit[2] is not trajectory:
+    c = _measured_clearance(insertor, container, trajectory)
+    if c is None:
         if len(_CLEARANCES) > 8:
             _CLEARANCES.clear()
-        hit = _CLEARANCES[key] = (insertor, container, trajectory,
-                                  nominal_clearance(insertor, container, trajectory, contact=1e-6 * _size(container)))
-    return hit[3]
+        c = nominal_clearance(insertor, container, trajectory, contact=1e-6 * _size(container))
+        _CLEARANCES[(id(insertor), id(container), id(trajectory))] = (insertor, container, trajectory, c)
+    return c
 
 
 def horizon_choice(config: Config, container: Part, insertor: Part | None = None, trajectory=None) -> tuple:
@@ -749,7 +756,9 @@ def build_schedule_options(config: Config, insertor: Part, container: Part | Non
         else:
             from .criticalpoints import nominal_clearance
 
-            c = nominal_clearance(insertor, container, trajectory, samples=33, contact=1e-6 * _size(container))
+            c = _measured_clearance(insertor, container, trajectory)  # the horizon's default (129 poses)
+            if c is None:
+                c = nominal_clearance(insertor, container, trajectory, samples=33, contact=1e-6 * _size(container))
             clearance = float(c.distance) if not c.touching and np.isfinite(c.distance) and c.distance > 0 else None
     return config.schedule.for_insertor(insertor, axis=axis, clearance=clearance)
 

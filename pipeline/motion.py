@@ -238,7 +238,7 @@ def _system(points, normals, slidings, reference, length: float, mu: float):
     k = points.shape[0]
     Ci = np.array([1.0, 1.0, 1.0] + [1.0 / length ** 2] * 3)
     rows, forces, static = [], [], []
-    for i, (r, n, m) in enumerate(zip(points, normals, slidings)):
+    for n, m in zip(normals, slidings):
         rows.append(n)
         forces.append(n if m is None else n - mu * np.asarray(m, dtype=float))
     for i, (n, m) in enumerate(zip(normals, slidings)):
@@ -536,16 +536,17 @@ class StatePredictor:
         found = self._settling(points, normals, W, J, tuple(keys))
         if found is not None:
             if memo is not None:
-                self._slipped[memo] = found
-            return self._settled(found[0], found[1], points, normals, W, keys)
+                self._slipped[memo] = found[:2]
+            return self._settled(*found[:2], points, normals, W, keys, sol=found[2])
         return Outcome(False, (), "free", (), "no consistent set of closed contacts")
 
-    def _settled(self, A, slidings, points, normals, W, keys) -> Outcome:
+    def _settled(self, A, slidings, points, normals, W, keys, sol=None) -> Outcome:
         """The outcome of a seating subset ``A`` with some contacts sliding (``slidings``, from
-        :meth:`_settling`)."""
+        :meth:`_settling`; ``sol`` its admittance solution when at hand)."""
         motion = state_motion(points[A], normals[A], self.nominal, self.reference, self.length)
         motion = StateMotion(motion.twist, motion.progress, motion.mode, tuple(slidings))
-        sol = admittance_solution(points[A], normals[A], slidings, self.reference, self.length, self.mu)
+        if sol is None:
+            sol = admittance_solution(points[A], normals[A], slidings, self.reference, self.length, self.mu)
         key = ("settling", tuple(keys[i] for i in A),
                tuple(None if m is None else tuple(np.round(m, 9).tolist()) for m in slidings))
         return self._judge(A, motion, sol, sol.L @ W, sol.T @ W, points, normals, W, key)
@@ -563,7 +564,8 @@ class StatePredictor:
         each contact's tangential velocity under the last solution, at most
         :data:`SETTLE_ITERATIONS` times, until they turn by less than :data:`SETTLE_TURN`), and the
         subset is consistent when its normal forces press, the released contacts stay open and
-        each sliding contact moves along its direction. Returns ``(subset, slidings)`` or None.
+        each sliding contact moves along its direction. Returns ``(subset, slidings, solution)``
+        or None.
         The mode found for a state (its ``keys``) is tried first for the next wrench (the
         candidates of a command differ a little).
         """
@@ -571,8 +573,9 @@ class StatePredictor:
 
         k = points.shape[0]
 
+        hint = self._settle_hints.get(keys)
+
         def modes():
-            hint = self._settle_hints.get(keys)
             if hint is not None:
                 yield hint  # (A, S, slidings): the last mode found, from its directions
             for size in range(k, 0, -1):
@@ -583,7 +586,8 @@ class StatePredictor:
                         continue
                     for ns in range(1, size + 1):
                         for S in itertools.combinations(range(size), ns):
-                            yield A, S, None
+                            if hint is None or (A, S) != (hint[0], hint[1]):
+                                yield A, S, None
 
         for A, S, start in modes():
             rest = [i for i in range(k) if i not in A]
@@ -601,7 +605,7 @@ class StatePredictor:
                 continue
             if keys is not None:
                 self._settle_hints[keys] = (A, S, slidings)
-            return A, slidings
+            return A, slidings, sol
         return None
 
     def _slide_directions(self, points, normals, S, W, start=None):

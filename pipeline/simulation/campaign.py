@@ -589,6 +589,35 @@ def _left_face(sim: SimulationModel, claimed, pose, depth: float, insertion) -> 
     return True, gaps
 
 
+@dataclass
+class _Phase:
+    """What a sequence trial's phase has done so far: progress along the insertion (m), the
+    largest force (N) and penetration (m), and the parts run."""
+
+    moved: float = 0.0
+    largest: float = 0.0
+    deepest: float = 0.0
+    parts: int = 0
+
+
+def _continue_phase(sim, obs, wrench, insertion, spn, duration, parts, phase, done, hold=None):
+    """Run ``wrench`` on from where ``obs`` ended (pressed into its contacts as MuJoCo left it)
+    in parts of ``duration`` seconds until ``phase.parts`` reaches ``parts`` or ``done(obs,
+    phase)``, adding each part to ``phase``; the last observation (not realised: stopped)."""
+    while phase.parts < parts:
+        tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs.penetration)
+        obs = run_trial(sim, obs.end_pose, wrench, [], insertion, speed_per_newton=spn, realise_tol=tol,
+                        duration=duration, hold=hold)
+        if not obs.realised:
+            return obs
+        phase.moved += obs.progress
+        phase.largest, phase.deepest = max(phase.largest, obs.largest_force), max(phase.deepest, obs.penetration)
+        phase.parts += 1
+        if done(obs, phase):
+            break
+    return obs
+
+
 def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
                    realise_tol=None, separate: float = 0.0, groups=None, level: dict | None = None,
                    spans: float = 1.0) -> dict:
@@ -632,22 +661,22 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
                      separate=separate, groups=groups, duration=span / RECOVERY_CHUNKS)
     if not obs1.realised:
         return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
-    moved, largest, deepest, parts = obs1.progress, obs1.largest_force, obs1.penetration, 1
-    left, slide_gaps = _left_face(sim, claimed, obs1.end_pose, depth, ctx.insertion)
-    while parts < chunks and not left:
-        tol1 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs1.penetration)
-        obs1 = run_trial(sim, obs1.end_pose, w, [], ctx.insertion, speed_per_newton=spn, realise_tol=tol1,
-                         duration=span / RECOVERY_CHUNKS)
+    face = {}
+
+    def off_face(obs, phase):
+        face["left"], face["gaps"] = _left_face(sim, claimed, obs.end_pose, depth, ctx.insertion)
+        return face["left"]
+
+    slide = _Phase(obs1.progress, obs1.largest_force, obs1.penetration, 1)
+    if not off_face(obs1, slide):
+        obs1 = _continue_phase(sim, obs1, w, ctx.insertion, spn, span / RECOVERY_CHUNKS, chunks, slide, off_face)
         if not obs1.realised:
             return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
-        moved += obs1.progress
-        largest, deepest, parts = max(largest, obs1.largest_force), max(deepest, obs1.penetration), parts + 1
-        left, slide_gaps = _left_face(sim, claimed, obs1.end_pose, depth, ctx.insertion)
+    slide_gaps = face["gaps"]
     excess1 = ctx.f_max is not None and obs1.settled_force > ctx.f_max * (1.0 + 1e-3)
     # The command then runs as long, at the admittance that would move the free insertor by the
     # slide's size: it must take the insertor deeper by the depth, not only creep.
     spn2 = float(rec["distance"]) / (max(float(np.linalg.norm(ctx.command[:3])), 1e-3) * span)
-    # Each phase starts where the last ended, pressed into its contacts as MuJoCo left it.
     before, levelled = obs1, None
     if level is not None:
         wl, hold = np.asarray(level["wrench"], dtype=float), (ctx.pose.rotation, float(level["stiffness"]))
@@ -656,24 +685,23 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         # (on the square peg, held orientations with time constants under about 7 ms levelled
         # the peg before it sank and sat it on the rim, whatever the stiffness and admittance).
         spn_level = sim.rotational_length ** 2 * RECOVERY_CHUNKS / (hold[1] * span)
-        advanced, l_largest, l_deepest, l_parts = 0.0, 0.0, 0.0, 0
-        while l_parts < RECOVERY_CHUNKS:
-            tol_l = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * before.penetration)
-            before = run_trial(sim, before.end_pose, wl, [], ctx.insertion, speed_per_newton=spn_level, realise_tol=tol_l,
-                               duration=span / RECOVERY_CHUNKS, hold=hold)
-            if not before.realised:
-                return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
-            advanced, l_largest, l_parts = advanced + before.progress, max(l_largest, before.largest_force), l_parts + 1
-            l_deepest = max(l_deepest, before.penetration)
-            tilt = float(np.linalg.norm(Rotation.from_matrix(ctx.pose.rotation.T @ before.end_pose.rotation).as_rotvec()))
-            if tilt <= float(level["tilt"]) and advanced >= depth:
-                break
+        tilt = {}
+
+        def levelled_in(obs, phase):
+            tilt["end"] = float(np.linalg.norm(Rotation.from_matrix(ctx.pose.rotation.T @ obs.end_pose.rotation)
+                                               .as_rotvec()))
+            return tilt["end"] <= float(level["tilt"]) and phase.moved >= depth
+
+        lv = _Phase()
+        before = _continue_phase(sim, before, wl, ctx.insertion, spn_level, span / RECOVERY_CHUNKS, RECOVERY_CHUNKS,
+                                 lv, levelled_in, hold=hold)
+        if not before.realised:
+            return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
         excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
-        levelled = {"progress": advanced, "tilt": tilt, "largest_force": l_largest,
-                    "settled_force": before.settled_force, "penetration": l_deepest, "seconds": l_parts * span / RECOVERY_CHUNKS}
-    tol2 = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * before.penetration)
-    obs2 = run_trial(sim, before.end_pose, ctx.command, [], ctx.insertion, speed_per_newton=spn2, realise_tol=tol2,
-                     duration=span)
+        levelled = {"progress": lv.moved, "tilt": tilt["end"], "largest_force": lv.largest,
+                    "settled_force": before.settled_force, "penetration": lv.deepest,
+                    "seconds": lv.parts * span / RECOVERY_CHUNKS}
+    obs2 = _continue_phase(sim, before, ctx.command, ctx.insertion, spn2, span, 1, _Phase(), lambda o, p: False)
     cl2 = classify(obs2, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
     cl2["advanced"] = obs2.progress >= depth
     # Brought in: off the face at the end (the slide may leave the insertor at the opening's
@@ -682,10 +710,10 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
                 ("excess force" if excess1 or cl2["excess"] else ("on the face" if not off else "stuck")),
                 "off_face": off, "depth": depth, "final_gaps": gaps, "slide_gaps": slide_gaps,
-                "slide": {"progress": moved, "largest_force": largest, "settled_force": obs1.settled_force,
+                "slide": {"progress": slide.moved, "largest_force": slide.largest, "settled_force": obs1.settled_force,
                           "rotation": float(np.linalg.norm(Rotation.from_matrix(
                               obs1.end_pose.rotation @ start.rotation.T).as_rotvec())),
-                          "penetration": deepest, "seconds": parts * span / RECOVERY_CHUNKS},
+                          "penetration": slide.deepest, "seconds": slide.parts * span / RECOVERY_CHUNKS},
                 "level": levelled,
                 "command": {"outcome": cl2["outcome"], "progress": obs2.progress, "speed": obs2.speed,
                             "largest_force": obs2.largest_force, "settled_force": obs2.settled_force,
