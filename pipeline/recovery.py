@@ -48,7 +48,7 @@ about a contact at the rim, at most ``p a``, then tilts it by at most ``p a / k`
 ``LEVEL_FRACTION theta_w`` of the nominal and the insertor has advanced; then the command. It
 needs the clearance (:attr:`pipeline.schedule.ScheduleOptions.clearance`, which the CLI sets);
 without it there is no level step. Measured on the paper's square peg (1 um clearance, MuJoCo,
-the held orientation's time constant 27 ms): stiffnesses from about 20 to 400 N m / rad level
+at the 40 N command's admittance): stiffnesses from about 20 to 400 N m / rad level
 the hanging peg and let it in at presses of 2 to 40 N (at 20 it stays tilted by 2 mrad under 40
 N and wedges, as ``p a / k`` says); the rule gives 50 there (40 with mu = 0.1). Stiffer holds
 failed only when the rotation's time constant fell below about 7 ms, which is the simulation's
