@@ -1200,6 +1200,9 @@ def _sequence(command, merge: dict):
                       "when": "stalled, the reaction wrench along this state's signature",
                       "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
                       "until": "the reaction leaves this signature (the state's contacts have left their faces)",
+                      "limit": {"distance": float(r.distance),
+                                "then": "stop: still on the face after sliding back by the error this state's "
+                                        "witness has, the error is not that one (a search is needed)"},
                       "then": "level" if r.level is not None else "command"})
         if r.level is not None:
             steps.append({"step": "level", "combination": int(r.combination), "wrench": list(r.level["wrench"]),

@@ -217,6 +217,8 @@ def test_a_recovery_brings_a_face_state_in_where_the_push_does_not(sharp):
     assert steps[0]["step"] == "command" and steps[0]["wrench"] == cp["command_wrench"]
     assert [x["combination"] for x in steps[1:]] == point.merge["blocked"]
     assert all(x["then"] == "command" and len(x["signature"]) == 6 for x in steps[1:])
+    distances = {r["combination"]: r["distance"] for r in entry["recoveries"]}
+    assert all(x["limit"]["distance"] == distances[x["combination"]] > 0 for x in steps[1:])
     assert steps[1]["wrench"] == rec["predicted"]["recovery"]["wrench"]
 
 
