@@ -542,7 +542,9 @@ def _print_schedule(config, scheduled, out) -> None:
         m = p.merge
         if "covers" in m:  # the command merge
             n = len(p.regions)
-            state = (f"{len(m['covers'])} of {n} predicted to progress" if n else "no contact state above the resolution")
+            seating = [r.motion is not None and r.motion.mode == "seating" for r in p.regions]
+            verb = "be held" if seating and all(seating) else ("progress or be held" if any(seating) else "progress")
+            state = (f"{len(m['covers'])} of {n} predicted to {verb}" if n else "no contact state above the resolution")
             hopeless = set(m.get("uncoverable", [])) - set(m["covers"])
             if hopeless:
                 state += f" ({len(hopeless)} of the others held by no wrench within the bound)"
