@@ -533,7 +533,7 @@ class StatePredictor:
                     self._subsets[memo] = A
                 return self._judge(A, motion, sol if A else None, lam, t, points, normals, W,
                                    tuple(keys[i] for i in A))
-        found = self._settling(points, normals, W, J, tuple(keys))
+        found = self._settling(points, normals, W, J, list(keys))
         if found is not None:
             if memo is not None:
                 self._slipped[memo] = found[:2]
@@ -543,7 +543,7 @@ class StatePredictor:
     def _settled(self, A, slidings, points, normals, W, keys, sol=None) -> Outcome:
         """The outcome of a seating subset ``A`` with some contacts sliding (``slidings``, from
         :meth:`_settling`; ``sol`` its admittance solution when at hand)."""
-        motion = state_motion(points[A], normals[A], self.nominal, self.reference, self.length)
+        motion = self._mode([keys[i] for i in A], points[A], normals[A])[0]
         motion = StateMotion(motion.twist, motion.progress, motion.mode, tuple(slidings))
         if sol is None:
             sol = admittance_solution(points[A], normals[A], slidings, self.reference, self.length, self.mu)
@@ -551,7 +551,7 @@ class StatePredictor:
                tuple(None if m is None else tuple(np.round(m, 9).tolist()) for m in slidings))
         return self._judge(A, motion, sol, sol.L @ W, sol.T @ W, points, normals, W, key)
 
-    def _settling(self, points, normals, W, J, keys=None):
+    def _settling(self, points, normals, W, J, keys):
         """A seating subset of closed contacts with some of them sliding, consistent under ``W``.
 
         A seating state's contacts are all static in its mode (:func:`state_motion`: it permits
@@ -573,7 +573,7 @@ class StatePredictor:
 
         k = points.shape[0]
 
-        hint = self._settle_hints.get(keys)
+        hint = self._settle_hints.get(tuple(keys))
 
         def modes():
             if hint is not None:
@@ -581,13 +581,14 @@ class StatePredictor:
             for size in range(k, 0, -1):
                 for A in itertools.combinations(range(k), size):
                     A = list(A)
-                    motion = state_motion(points[A], normals[A], self.nominal, self.reference, self.length)
-                    if motion.mode != "seating":
+                    # The subset's mode, as the search before this one cached it.
+                    if self._mode([keys[i] for i in A], points[A], normals[A])[0].mode != "seating":
                         continue
                     for ns in range(1, size + 1):
                         for S in itertools.combinations(range(size), ns):
-                            if hint is None or (A, S) != (hint[0], hint[1]):
-                                yield A, S, None
+                            # The hinted mode too: from the frictionless start it may settle
+                            # where the warm start did not.
+                            yield A, S, None
 
         for A, S, start in modes():
             rest = [i for i in range(k) if i not in A]
@@ -603,8 +604,7 @@ class StatePredictor:
             scale = float(np.linalg.norm(t[:3]) + self.length * np.linalg.norm(t[3:])) or 1.0
             if rest and (J[rest] @ t).min() < -1e-9 * scale:
                 continue
-            if keys is not None:
-                self._settle_hints[keys] = (A, S, slidings)
+            self._settle_hints[tuple(keys)] = (A, S, slidings)
             return A, slidings, sol
         return None
 

@@ -664,8 +664,8 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     face = {}
 
     def off_face(obs, phase):
-        face["left"], face["gaps"] = _left_face(sim, claimed, obs.end_pose, depth, ctx.insertion)
-        return face["left"]
+        left, face["gaps"] = _left_face(sim, claimed, obs.end_pose, depth, ctx.insertion)
+        return left
 
     slide = _Phase(obs1.progress, obs1.largest_force, obs1.penetration, 1)
     if not off_face(obs1, slide):
@@ -700,7 +700,7 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
         levelled = {"progress": lv.moved, "tilt": tilt["end"], "largest_force": lv.largest,
                     "settled_force": before.settled_force, "penetration": lv.deepest,
-                    "seconds": lv.parts * span / RECOVERY_CHUNKS}
+                    "seconds": lv.parts * span / RECOVERY_CHUNKS, "speed_per_newton": spn_level}
     obs2 = _continue_phase(sim, before, ctx.command, ctx.insertion, spn2, span, 1, _Phase(), lambda o, p: False)
     cl2 = classify(obs2, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
     cl2["advanced"] = obs2.progress >= depth
@@ -721,8 +721,6 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     if cl2["outcome"] == "not meaningful":
         observed["outcome"] = "not meaningful"
     ok = None if observed["outcome"] == "not meaningful" else observed["outcome"] == "in"
-    if level is not None:
-        observed["level"]["speed_per_newton"] = spn_level
     return {"observed": observed, "success": ok, "speed_per_newton": spn, "command_speed_per_newton": spn2,
             "progress_threshold": depth}
 
