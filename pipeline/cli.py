@@ -553,8 +553,10 @@ def _print_schedule(config, scheduled, out) -> None:
                           f"of it, as the face beside the opening: the command holds it there)")
                 slid = sum(r.wrench is not None for r in m.get("recoveries", ()))
                 level = any(r.wrench is not None and r.level for r in m.get("recoveries", ()))
+                centre = any(r.wrench is not None and r.centre for r in m.get("recoveries", ()))
+                steps = ("level, " if level else "") + ("centre if it stalls on the rim, " if centre else "")
                 if slid:
-                    state += f", {slid} with a recovery (slide back, {'level, ' if level else ''}then the command)"
+                    state += f", {slid} with a recovery (slide back, {steps}then the command)"
             shares = m.get("share_summary")
             if shares and m.get("uncovered"):
                 state += (f"; covers the states of {shares['covered']:.0%} of the perturbations, "

@@ -54,6 +54,24 @@ N and wedges, as ``p a / k`` says); the rule gives 50 there (40 with mu = 0.1). 
 failed only when the rotation's time constant fell below about 7 ms, which is the simulation's
 soft contacts, not the rule (the sequence trials run the level slower, docs/simulation.md).
 
+The centring. The slide aims at the nominal pose from the state's witness; a real error of the
+same state differs from the witness, and the model places the slide's end within its
+resolution, not within the clearance: on a tight fit the levelled insertor can be left resting on
+the rim, its end a few microns off the opening, and the level ends without advancing. Then the
+sequence centres it: holding the nominal orientation and the level's press, a lateral drive
+``b = CENTRE_RATIO max(mu, 0.1) p`` (twice the friction the press holds back) across the
+insertion, away from the centre of pressure of the reaction (what a wrist force/torque sensor
+reads: the moment about the insertion axis of the reaction over its force gives where the
+insertor rests, and the opening is on the other side), read again each tenth of the way, until
+the insertor advances along the insertion (it has dropped in) or has travelled the step's
+``limit``, ``CENTRE_REACH`` resolutions plus the clearance (the slide's residual error with the
+opening's width); past it the error is not one the state's recovery undoes (a search is needed).
+Measured on the paper's square peg (1 um clearance, MuJoCo): the second entry point's four
+blocked states, left 2 to 10 um off on the rim after the level, all brought in (none before);
+where the support is an L (an error off the opening on two sides, the square at mu = 0.5), the
+simulated reaction's centre of pressure jumps between the support's ends and the drive
+oscillates (docs/simulation.md).
+
 The signature. What a wrist force/torque sensor reads in the state, per newton of contact
 force: the unit wrench of the contacts' normal forces on the insertor (their mean row
 ``[n, (x - c) x n]``, scaled to unit norm in the schedule's metric). Blocked states beside an
@@ -67,8 +85,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Recovery", "recovery", "recoveries", "level_parameters", "PRESSES", "RATIOS", "LEVEL_SAFETY",
-           "LEVEL_FRACTION"]
+__all__ = ["Recovery", "recovery", "recoveries", "level_parameters", "centre_parameters", "PRESSES", "RATIOS",
+           "LEVEL_SAFETY", "LEVEL_FRACTION", "CENTRE_RATIO", "CENTRE_REACH"]
 
 PRESSES = (2.0, 5.0, 10.0, 20.0)
 """Newtons: the candidate presses of a recovery, shared among its contacts (those within
@@ -81,6 +99,11 @@ LEVEL_SAFETY = 20.0
 wedging tilt (module docstring)."""
 LEVEL_FRACTION = 0.25
 """The level ends within this fraction of the wedging tilt of the nominal orientation."""
+CENTRE_RATIO = 2.0
+"""The centring's lateral drive, in multiples of the friction ``max(mu, 0.1) p`` its press holds
+back."""
+CENTRE_REACH = 4.0
+"""The centring travels at most this many of the point's resolutions, plus the clearance."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +134,10 @@ class Recovery:
         point), ``stiffness`` (N m / rad) with which the nominal orientation is held,
         ``wedging_tilt`` and ``tilt`` (radians: the level ends within ``tilt`` of the nominal
         orientation); None without the clearance or without a recovery wrench.
+    centre : dict or None
+        The centring step after a level that ends without advancing (module docstring;
+        :func:`centre_parameters`): ``wrench`` (the level's press), ``drive`` (N), ``stiffness``
+        (the level's), ``limit`` (m); None without a level.
     """
 
     combination: int
@@ -122,6 +149,7 @@ class Recovery:
     note: str | None = None
     drive: float = 0.0
     level: dict | None = None
+    centre: dict | None = None
 
     def to_dict(self) -> dict:
         return {"combination": int(self.combination), "twist": self.twist.tolist(),
@@ -129,7 +157,7 @@ class Recovery:
                 "wrench": None if self.wrench is None else np.asarray(self.wrench, dtype=float).tolist(),
                 "signature": self.signature.tolist(),
                 "outcome": None if self.outcome is None else self.outcome.to_dict(), "note": self.note,
-                "drive": float(self.drive), "level": self.level}
+                "drive": float(self.drive), "level": self.level, "centre": self.centre}
 
 
 def _slide(states, combo, reference, length: float):
@@ -202,6 +230,32 @@ def level_parameters(press: float, axis, options) -> dict | None:
             "wedging_tilt": wedging, "tilt": LEVEL_FRACTION * wedging}
 
 
+def centre_parameters(level: dict | None, options, resolution: float) -> dict | None:
+    """The centring step after ``level`` (module docstring), or None without a level.
+
+    Parameters
+    ----------
+    level : dict or None
+        :func:`level_parameters`' step.
+    options : pipeline.schedule.ScheduleOptions
+    resolution : float
+        Metres: the point's resolution.
+
+    Returns
+    -------
+    dict or None
+        ``wrench`` (list of 6: the level's press, insertor frame, about the reference point),
+        ``drive`` (N, lateral, on top of it), ``stiffness`` (N m / rad, the nominal orientation
+        held), ``limit`` (m of lateral travel).
+    """
+    if level is None:
+        return None
+    press = float(np.linalg.norm(np.asarray(level["wrench"][:3], dtype=float)))
+    return {"wrench": list(level["wrench"]), "drive": CENTRE_RATIO * max(options.forces.mu, 0.1) * press,
+            "stiffness": float(level["stiffness"]),
+            "limit": CENTRE_REACH * float(resolution) + float(options.clearance or 0.0)}
+
+
 def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
     """The recovery of combination ``index`` of ``states`` (a blocked state; module docstring).
 
@@ -260,7 +314,8 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
     twist = getattr(states, "twist", None)
     if twist is not None and np.linalg.norm(twist[:3]) > 0:
         level = level_parameters(best[4], states.pose.rotation.T @ np.asarray(twist[:3], dtype=float), options)
-    return Recovery(index, t, size, best[1], signature, best[2], drive=best[3], level=level)
+    return Recovery(index, t, size, best[1], signature, best[2], drive=best[3], level=level,
+                    centre=centre_parameters(level, options, resolution))
 
 
 def recoveries(states, blocked, options, resolution: float = 0.0) -> tuple:

@@ -114,6 +114,13 @@ def _level_cell(level) -> str:
     return f"{press:.3g}, {level['stiffness']:.3g}, {level['tilt'] * 1e3:.3g}"
 
 
+def _centre_cell(centre) -> str:
+    """The centring step of a recovery, one cell: lateral drive, travel limit."""
+    if not centre:
+        return "none"
+    return f"{centre['drive']:.3g}, {centre['limit'] * 1e6:.3g}"
+
+
 def _vector(v, scale: float = 1.0, fmt: str = ".3g") -> str:
     return "[" + ", ".join(format(float(x) * scale + 0.0, fmt) for x in v) + "]"
 
@@ -587,15 +594,19 @@ class Report:
                            f"<td>{_vector(r['twist'][:3])}</td><td>{_vector(r['twist'][3:])}</td>"
                            f"<td>{_vector(r['wrench'][:3])}</td><td>{_vector(r['wrench'][3:], 1e3)}</td>"
                            f"<td>{_vector(r['signature'][:3], fmt='.2f')} / {_vector(r['signature'][3:], 1e3, fmt='.2f')}"
-                           f"</td><td>{_level_cell(r.get('level'))}</td></tr>" for r in recs)
+                           f"</td><td>{_level_cell(r.get('level'))}</td><td>{_centre_cell(r.get('centre'))}</td></tr>"
+                           for r in recs)
             levelled = any(r.get("level") for r in recs)
             parts.append(f"<details><summary>Command sequence: {len(recs)} blocked state(s) with a recovery (slide "
                          "back towards the nominal pose, pressing on the face, "
                          + ("then level it, holding the nominal orientation while pressing, " if levelled else "")
+                         + ("and if it stalls on the rim centre it, sliding away from the reaction's centre of "
+                            "pressure, " if any(r.get("centre") for r in recs) else "")
                          + "then the command)</summary>"
                          "<table><tr><th>state</th><th>slide (um)</th><th>slide direction v</th><th>w (per m)</th>"
                          "<th>force (N)</th><th>torque (N mm)</th><th>reaction signature: force / torque (mm), per newton</th>"
-                         "<th>level: press (N), stiffness (N m/rad), until within (mrad)</th></tr>"
+                         "<th>level: press (N), stiffness (N m/rad), until within (mrad)</th>"
+                         "<th>centre: lateral drive (N), up to (um)</th></tr>"
                          f"{rows}</table></details>")
         parts.append("<div class='figure parts'>" + figures.parts_svg(cp, self.insertor) + "</div>")
         if wrench is not None and n:

@@ -52,7 +52,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states"]
 
-SCHEMA_VERSION = "2.6"
+SCHEMA_VERSION = "2.7"
 
 
 @dataclass(frozen=True)
@@ -1210,7 +1210,22 @@ def _sequence(command, merge: dict):
                           "hold": "the nominal orientation, with this rotational stiffness (N m / rad) about "
                                   "the reference point, compliant in translation",
                           "until": f"within {r.level['tilt']:.3g} rad of the nominal orientation, and advanced "
-                                   f"along the insertion", "then": "command"})
+                                   f"along the insertion",
+                          "then": "centre, if it ends without advancing; else command" if r.centre is not None
+                          else "command"})
+        if r.centre is not None:
+            steps.append({"step": "centre", "combination": int(r.combination), "wrench": list(r.centre["wrench"]),
+                          "drive": float(r.centre["drive"]), "stiffness": float(r.centre["stiffness"]),
+                          "when": "the level ends without advancing (resting on the rim beside the opening)",
+                          "hold": "the nominal orientation, with this rotational stiffness (N m / rad), and the "
+                                  "press",
+                          "direction": "across the insertion, away from the reaction's centre of pressure (the "
+                                       "wrist sensor's moment over its force), read again each tenth of the limit",
+                          "until": "advanced along the insertion (dropped into the opening)",
+                          "limit": {"distance": float(r.centre["limit"]),
+                                    "then": "stop: the opening is not within the model's resolution of the "
+                                            "slide's end (a search is needed)"},
+                          "then": "command"})
     return steps
 
 

@@ -190,7 +190,7 @@ def square_simulation(tmp_path_factory):
 def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
     sim = json.loads((square_simulation / "simulation.json").read_text())
     sched = json.loads((square_simulation / "schedule.json").read_text())
-    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.3"
+    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.4"
     assert len(sim["critical_points"]) == len(sched["critical_points"]) == 3
     for p in sim["critical_points"]:
         summary = p["summary"]
@@ -470,7 +470,7 @@ def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(s
     kinds = [(x["step"], x.get("combination")) for x in cp["sequence"]]
     k = rec["combination"]
     assert kinds[kinds.index(("recovery", k)) + 1] == ("level", k)
-    assert cp["sequence"][kinds.index(("level", k))]["then"] == "command"
+    assert cp["sequence"][kinds.index(("level", k))]["then"].startswith("centre")
     page = (square_simulation / "report.html").read_text()  # the report's recoveries table shows it
     assert f"<td>{press:.3g}, {level['stiffness']:.3g}, {level['tilt'] * 1e3:.3g}</td>" in page
     with_level, without = _sequences_with_and_without_level(sched, ROOT / "configs" / "square_peg.yaml")
@@ -479,6 +479,39 @@ def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(s
     assert with_level["observed"]["command"]["progress"] >= with_level["observed"]["depth"]
     assert without["success"] is False and without["observed"]["level"] is None
     assert without["observed"]["command"]["progress"] < without["observed"]["depth"]  # wedged
+
+
+def test_the_centring_step_lets_the_square_peg_in_where_the_level_leaves_it_on_the_rim(square_simulation):
+    """The square peg's second entry point: a blocked state's slide and level leave the peg's end
+    a few microns off the opening, resting on the rim (the level ends without advancing) and the
+    command wedges it; the centring step (the press and the nominal orientation held, a lateral
+    drive away from the reaction's centre of pressure) lets it in. Its parameters: twice the
+    friction the level's press holds back, travel up to four resolutions plus the clearance;
+    schedule.json's sequence puts it after the level, and the report's table shows it."""
+    from pipeline.recovery import CENTRE_REACH, CENTRE_RATIO
+
+    sched = json.loads((square_simulation / "schedule.json").read_text())
+    cp = sched["critical_points"][1]
+    rec = cp["recoveries"][0]
+    centre, level = rec["centre"], rec["level"]
+    press = float(np.linalg.norm(level["wrench"][:3]))
+    assert centre["wrench"] == level["wrench"] and centre["stiffness"] == level["stiffness"]
+    assert centre["drive"] == pytest.approx(CENTRE_RATIO * 0.25 * press)
+    assert centre["limit"] == pytest.approx(CENTRE_REACH * cp["resolution"]["resolution"] + 1e-6)
+    kinds = [(x["step"], x.get("combination")) for x in cp["sequence"]]
+    k = rec["combination"]
+    assert kinds[kinds.index(("level", k)) + 1] == ("centre", k)
+    assert cp["sequence"][kinds.index(("centre", k))]["limit"]["distance"] == centre["limit"]
+    page = (square_simulation / "report.html").read_text()
+    assert f"<td>{centre['drive']:.3g}, {centre['limit'] * 1e6:.3g}</td>" in page
+    with_centre, without = _sequences_with_and_without_level(sched, ROOT / "configs" / "square_peg.yaml", point=1,
+                                                             step="centre")
+    depth = with_centre["observed"]["depth"]
+    assert without["success"] is False and without["observed"]["centre"] is None
+    assert without["observed"]["level"]["progress"] < depth  # the level left it on the rim
+    assert with_centre["success"] is True, with_centre["observed"]
+    assert with_centre["observed"]["centre"]["ended"] == "advanced"
+    assert 0 < with_centre["observed"]["centre"]["travel"] <= centre["limit"] * 1.2
 
 
 def test_the_level_step_is_slow_enough_for_the_contacts_when_the_command_is_small(tmp_path):
@@ -503,9 +536,9 @@ def test_the_level_step_is_slow_enough_for_the_contacts_when_the_command_is_smal
         assert sched["options"]["torque_scale"] ** 2 / (stiffness * spn) == pytest.approx(0.1)
 
 
-def _sequences_with_and_without_level(sched, config, point=0, compare=True):
+def _sequences_with_and_without_level(sched, config, point=0, compare=True, step="level"):
     """The first recovery's sequence trial at ``point`` of ``sched``, as the schedule has it and
-    with its level removed (None when ``compare`` is false)."""
+    with its ``step`` (``"level"`` or ``"centre"``) removed (None when ``compare`` is false)."""
     from pipeline.config import build_parts, build_trajectory, load_config
     from pipeline.contacts import enlarge_cavity
     from pipeline.simulation import campaign as C
@@ -526,7 +559,7 @@ def _sequences_with_and_without_level(sched, config, point=0, compare=True):
     camp = C.CampaignOptions(samples=0, seed=0)
     combo = next(c for c in cp["combinations"] if c["index"] == rec["combination"])
     out = []
-    variants = [cp, {**cp, "recoveries": [{**rec, "level": None}]}] if compare else [cp]
+    variants = [cp, {**cp, "recoveries": [{**rec, step: None}]}] if compare else [cp]
     for variant in variants:
         ctx = C._context(sim, point, variant, opts, camp)
         trials = {t["kind"]: t for t in C.combination_trials(sim, ctx, combo, camp)}

@@ -69,7 +69,7 @@ from .trial import classify, run_trial
 __all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point", "versus",
            "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
 
-SIMULATION_SCHEMA_VERSION = "1.3"
+SIMULATION_SCHEMA_VERSION = "1.4"
 
 
 @dataclass(frozen=True)
@@ -544,10 +544,12 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             else:
                 # The recovery's level step (when it has one) after its slide; the push gets the
                 # level's time on top of the slide's instead.
-                level = rec.get("level")
+                level, centre = rec.get("level"), rec.get("centre") if rec.get("level") else None
                 entry.update(sequence_trial(sim, ctx, start, claimed, first, rec, realise_tol=tol, separate=overlap,
                                             groups=groups, level=level if kind == "recovery" else None,
-                                            spans=1.0 if kind == "recovery" or level is None else 2.0))
+                                            centre=centre if kind == "recovery" else None,
+                                            spans=1.0 if kind == "recovery" else
+                                            1.0 + (level is not None) + (centre is not None)))
             trials.append(entry)
             if progress is not None:
                 progress()
@@ -618,9 +620,63 @@ def _continue_phase(sim, obs, wrench, insertion, spn, duration, parts, phase, do
     return obs
 
 
+def _centre_of_pressure(obs, reference, axis):
+    """Where the reaction's normal forces at the end of ``obs`` meet the plane across ``axis``
+    through ``reference`` (insertor frame, metres, relative to the reference): what a wrist
+    force/torque sensor's moment over its force gives. None without force."""
+    load = [c for c in obs.final_contacts if c["force"] > 1e-4]
+    if not load:
+        return None
+    x = np.array([c["point"] for c in load], dtype=float)
+    f = np.array([c["force"] for c in load], dtype=float)
+    r = (f[:, None] * x).sum(axis=0) / f.sum() - np.asarray(reference, dtype=float)
+    return r - (r @ axis) * axis
+
+
+def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
+    """The centring step (:mod:`pipeline.recovery`) from where ``obs`` ended: the press and the
+    nominal orientation held, and a lateral drive away from the reaction's centre of pressure,
+    read again after each of :data:`RECOVERY_CHUNKS` parts of a span, at the admittance that moves
+    the insertor by the step's limit in a span under the drive less the friction it overcomes
+    (half the drive); until it advances by ``depth`` or the limit's travel. Returns (the last
+    observation, the step's record)."""
+    press = np.asarray(centre["wrench"], dtype=float)
+    hold = (ctx.pose.rotation, float(centre["stiffness"]))
+    b, limit = float(centre["drive"]), float(centre["limit"])
+    u = ctx.pose.rotation.T @ (np.asarray(ctx.insertion, dtype=float) / np.linalg.norm(ctx.insertion))
+    spn = limit / (0.5 * b * span)
+    phase, travel, ended = _Phase(), 0.0, "limit"
+    while phase.parts < RECOVERY_CHUNKS:
+        cop = _centre_of_pressure(obs, sim.reference, u)
+        if cop is None or np.linalg.norm(cop) < 1e-9:
+            ended = "no reaction"
+            break
+        w = press.copy()
+        w[:3] -= b * cop / np.linalg.norm(cop)
+        tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs.penetration)
+        p0 = obs.end_pose.translation
+        obs = run_trial(sim, obs.end_pose, w, [], ctx.insertion, speed_per_newton=spn, realise_tol=tol,
+                        duration=span / RECOVERY_CHUNKS, hold=hold)
+        if not obs.realised:
+            return obs, None
+        step = obs.end_pose.translation - p0
+        travel += float(np.linalg.norm(step - (step @ ctx.insertion) * ctx.insertion / (ctx.insertion @ ctx.insertion)))
+        phase.moved += obs.progress
+        phase.largest, phase.deepest = max(phase.largest, obs.largest_force), max(phase.deepest, obs.penetration)
+        phase.parts += 1
+        if phase.moved >= depth:
+            ended = "advanced"
+            break
+        if travel >= limit:
+            break
+    return obs, {"progress": phase.moved, "travel": travel, "ended": ended, "largest_force": phase.largest,
+                 "settled_force": obs.settled_force, "penetration": phase.deepest,
+                 "seconds": phase.parts * span / RECOVERY_CHUNKS, "speed_per_newton": spn}
+
+
 def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
                    realise_tol=None, separate: float = 0.0, groups=None, level: dict | None = None,
-                   spans: float = 1.0) -> dict:
+                   centre: dict | None = None, spans: float = 1.0) -> dict:
     """A blocked state's command sequence (:mod:`pipeline.recovery`) from its witness pose
     ``start``: ``first`` (its recovery wrench, or for comparison the baseline push) until the
     state's contacts have left their faces (:func:`_left_face`, checked :data:`RECOVERY_CHUNKS`
@@ -631,9 +687,10 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     (``run_trial(hold=...)``) until the orientation is within the level's ``tilt`` of the
     nominal and the insertor has advanced by the depth below (checked :data:`RECOVERY_CHUNKS`
     times over at most a span, at the admittance that gives the held orientation a time
-    constant of a tenth of the span); then, from where that ends, the point's command for a
-    span, at the admittance that would move the free insertor by the slide's size under the
-    command in a span.
+    constant of a tenth of the span); with ``centre`` (the recovery's centring step), when the
+    level ends without advancing by the depth below, the centring (:func:`_centring`); then, from
+    where that ends, the point's command for a span, at the admittance that would move the free
+    insertor by the slide's size under the command in a span.
 
     Success: at the end, the state's contacts have left the face they rested on
     (:func:`_left_face`, by ``depth = max(1 um, 2 x the point's resolution)``: the insertor has
@@ -701,6 +758,12 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         levelled = {"progress": lv.moved, "tilt": tilt["end"], "largest_force": lv.largest,
                     "settled_force": before.settled_force, "penetration": lv.deepest,
                     "seconds": lv.parts * span / RECOVERY_CHUNKS, "speed_per_newton": spn_level}
+    centred = None
+    if centre is not None and levelled is not None and levelled["progress"] < depth:
+        before, centred = _centring(sim, ctx, before, centre, span, depth)
+        if not before.realised:
+            return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
+        excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
     obs2 = _continue_phase(sim, before, ctx.command, ctx.insertion, spn2, span, 1, _Phase(), lambda o, p: False)
     cl2 = classify(obs2, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
     cl2["advanced"] = obs2.progress >= depth
@@ -714,7 +777,7 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
                           "rotation": float(np.linalg.norm(Rotation.from_matrix(
                               obs1.end_pose.rotation @ start.rotation.T).as_rotvec())),
                           "penetration": slide.deepest, "seconds": slide.parts * span / RECOVERY_CHUNKS},
-                "level": levelled,
+                "level": levelled, "centre": centred,
                 "command": {"outcome": cl2["outcome"], "progress": obs2.progress, "speed": obs2.speed,
                             "largest_force": obs2.largest_force, "settled_force": obs2.settled_force,
                             "penetration": obs2.penetration, "note": obs2.note}}
