@@ -127,8 +127,12 @@ def test_shares_at_the_sharp_entry(sharp):
     ones within the clearance laterally, up to the model's resolution (a rim within it of the top
     face's edge counts as on it): between pi (c - resolution)^2 / (2 E)^2 and pi c^2 / (2 E)^2 of
     the box (4.5 % and 7.1 %), within three standard errors; errors whose rim is carried into the
-    top face off the face states (the peg tilted into the hole, its rim on the hole's rim) are not
-    free (they were: 58 %)."""
+    top face off the face states are not free (they were: 58 %). An error carried through the top
+    face between the rim's samples (the end face lower over the opening, its rim meeting the face
+    where the rims cross) tips onto the face under the push: it is the face state (in MuJoCo, 32
+    of 40 random errors of the generated sharp pair's entry ended resting on the face, 8 went in,
+    none hung on the rim), so the face states take most of the errors beyond the clearance (41 %
+    of the box here when those were counted as other, 51 % other), and no more than them."""
     from pipeline.contacts.shares import state_shares
     from pipeline.schedule import ScheduleOptions
 
@@ -140,7 +144,10 @@ def test_shares_at_the_sharp_entry(sharp):
     se = np.sqrt(high * (1 - high) / sh.samples)
     assert low - 3 * se < sh.free < high + 3 * se
     faces = [k for k, combo in enumerate(st.combinations) if is_face_combination(st.contacts_of(combo))]
-    assert sum(sh.shares[k] for k in faces) > 0.2
+    on_face = sum(sh.shares[k] for k in faces)
+    beyond = 1.0 - np.pi * (c + res) ** 2 / (2 * E) ** 2  # laterally beyond the clearance and the resolution
+    assert 0.6 < on_face < beyond + 3 * np.sqrt(beyond * (1 - beyond) / sh.samples)
+    assert sh.other < 0.25
 
 
 def test_face_states_get_recoveries_that_slide_them_back(sharp):
