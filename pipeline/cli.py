@@ -682,7 +682,7 @@ def _cmd_simulate(args) -> int:
 
     require_mujoco()
     campaign = CampaignOptions(samples=args.samples, seed=args.seed, combinations=args.combinations,
-                               sequences=not args.no_sequences)
+                               sequences=not args.no_sequences, errors=args.errors)
     source = Path(args.input) if args.input else None
     if source is not None and source.suffix.lower() == ".json":
         schedule = _load_schedule(source)
@@ -765,6 +765,16 @@ def _print_simulation(config, result: dict, out: Path) -> None:
     t = result["summary"]
     per = t["seconds_per_trial"]
     print(f"  {t['trials']} trials, {per * 1e3:.1f} ms each" if per else "  no trials")
+    if t.get("errors"):
+        print("  random errors of the box, played out as a robot following the schedule would (in: past the "
+              "point, or at the goal):")
+        for p in result["critical_points"]:
+            e = (p.get("errors") or {}).get("summary")
+            if e is None:
+                continue
+            print(f"  {p['s']:9.6f}  {e['meaningful']} of {e['errors']} meaningful: in {e['in']} (the command "
+                  f"{e['command']}, the sequence {e['sequence']} of {e['sequence_run']} run); for as long, the "
+                  f"command alone {e['command_long']}, the push {e['push']}")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -831,6 +841,11 @@ def _parser() -> argparse.ArgumentParser:
     pm.add_argument("--no-sequences", action="store_true",
                     help="skip the blocked states' sequence trials (their recoveries, then the command; two long "
                          "runs each)")
+    pm.add_argument("--errors", type=_nonnegative_int, default=0, metavar="N",
+                    help="also draw N random configuration errors per critical point (before the goal) and play "
+                         "each out as a robot following the schedule would: the command, and at a stall the "
+                         "recovery whose signature is nearest; against the push and the command alone for as "
+                         "long (docs/simulation.md; default 0)")
     pm.add_argument("--tessellation", type=_positive_float, default=None, metavar="METRES",
                     help="STEP parts: simulate meshes tessellated at this linear deflection instead of the "
                          "configuration's (a finer referee for curved parts; docs/simulation.md)")

@@ -106,7 +106,8 @@ def test_version():
 
 @pytest.mark.parametrize("args, flag", [(["run", "--time-limit", "-1"], "--time-limit"),
                                         (["run", "--max-size", "0"], "--max-size"),
-                                        (["simulate", "--samples", "-3"], "--samples")])
+                                        (["simulate", "--samples", "-3"], "--samples"),
+                                        (["simulate", "--errors", "-1"], "--errors")])
 def test_bad_flag_values_refused_before_any_work(tmp_path, args, flag):
     t0 = time.perf_counter()
     r = cli(*args, "-o", str(tmp_path / "o"))

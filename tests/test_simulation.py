@@ -565,3 +565,45 @@ def _sequences_with_and_without_level(sched, config, point=0, compare=True, step
         trials = {t["kind"]: t for t in C.combination_trials(sim, ctx, combo, camp)}
         out.append(trials["recovery"])
     return out[0], (out[1] if compare else None)
+
+
+def test_random_errors_are_played_out_as_a_robot_following_the_schedule(square_simulation):
+    """``pipeline simulate --errors``: an error is played out from a start that touches nothing.
+    With no error the square peg (1 um clearance) goes in under the command alone; 50 um to the
+    side, level, its end lands on the top face beside the opening: neither the command nor the
+    10 N push gets it in, the stall's reaction identifies one of the point's blocked states, whose
+    sequence is then run; the summary counts them."""
+    from pipeline.config import build_parts, build_trajectory, load_config
+    from pipeline.contacts import enlarge_cavity
+    from pipeline.simulation import campaign as C
+    from pipeline.simulation.errors import error_trial, summarise_errors
+
+    sched = json.loads((square_simulation / "schedule.json").read_text())
+    opts = sched["options"]
+    cp = sched["critical_points"][0]
+    cfg = load_config(ROOT / "configs" / "square_peg.yaml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ins, con = build_parts(cfg)
+        fc = extract_features(con)
+    traj = build_trajectory(cfg, ins, con)
+    wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
+    sim = build_model(ins, wide, mu=opts["mu"], reference=sched["conventions"]["reference"],
+                      torque_scale=opts["torque_scale"], insertor_features=extract_features(ins),
+                      container_features=extract_features(wide))
+    ctx = C._context(sim, 0, cp, opts, C.CampaignOptions(samples=0))
+    goal = float((np.asarray(sched["critical_points"][-1]["pose"]["translation"]) - ctx.pose.translation)
+                 @ ctx.insertion)
+    assert goal == pytest.approx(3e-3, rel=1e-3)  # the peg's base 3 mm down to the floor
+    straight = error_trial(sim, ctx, cp, goal, np.zeros(6))
+    assert straight["note"] is None and straight["command"] is True and straight["sequence"] is None
+    assert straight["depth"] > 1e-4
+    aside = error_trial(sim, ctx, cp, goal, [5e-5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert aside["note"] is None and aside["command"] is False and aside["push"] is False
+    assert aside["depth"] < 0.1 * straight["depth"]  # resting on the rim beside the opening, not in
+    point, combination = aside["identified"]
+    assert point == 0 and combination in cp["blocked"] and aside["sequence"] is not None
+    assert aside["seconds"] > straight["seconds"]
+    out = summarise_errors([straight, aside])
+    assert out["meaningful"] == 2 and out["command"] == 1 and out["sequence_run"] == 1
+    assert out["in"] == 1 + int(aside["sequence"]) and out["push"] == int(straight["push"])

@@ -100,6 +100,9 @@ class CampaignOptions:
     sequences : bool
         Whether blocked states with a recovery get their sequence trials (default True; each is
         two long MuJoCo runs).
+    errors : int
+        Random configuration errors per critical point before the last, each played out as a
+        robot following the schedule would (:mod:`.errors`; default 0: none).
     """
 
     samples: int = 4
@@ -110,8 +113,11 @@ class CampaignOptions:
     progress_force: float | None = None
     regions: str = "command"
     sequences: bool = True
+    errors: int = 0
 
     def __post_init__(self):
+        if isinstance(self.errors, bool) or not isinstance(self.errors, int) or self.errors < 0:
+            raise InputError(f"errors must be a nonnegative integer; got {self.errors!r}")
         if self.regions not in ("command", "necessary"):
             raise InputError(f"regions must be 'command' or 'necessary'; got {self.regions!r}")
         if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 0:
@@ -975,6 +981,20 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
                              [t for c in _chosen(p, k, campaign) for t in results[(k, c)]], seconds[k])
                for k, p in enumerate(points)]
     every = [t for r in records for t in r["trials"]]
+    error_summary = None
+    if campaign.errors:
+        from .errors import error_trials, summarise_errors
+
+        last = np.asarray(points[-1]["pose"]["translation"], dtype=float)
+        every_error = []
+        for k, (p, record) in enumerate(zip(points[:-1], records[:-1])):
+            ctx = contexts[k]
+            goal = float((last - ctx.pose.translation) @ ctx.insertion)
+            trials = error_trials(sim, ctx, p, goal, errors=campaign.errors, seed=campaign.seed, push=campaign.push,
+                                  index=k, others=[(contexts[j], points[j]) for j in range(len(points) - 1) if j != k])
+            record["errors"] = {"summary": summarise_errors(trials), "trials": trials}
+            every_error += trials
+        error_summary = summarise_errors(every_error)
     return {"schema": "pipeline.simulation", "version": SIMULATION_SCHEMA_VERSION,
             "schedule": {"config": schedule.get("config"), "version": schedule.get("version"),
                          "parts": schedule.get("parts")},
@@ -982,9 +1002,10 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
             "campaign": {"samples": campaign.samples, "seed": campaign.seed, "band": campaign.band,
                          "push": campaign.push, "combinations": campaign.combinations,
                          "progress_force": campaign.progress_force, "regions": campaign.regions,
-                         "sequences": campaign.sequences},
+                         "sequences": campaign.sequences, "errors": campaign.errors},
             "critical_points": records,
-            "summary": _overall(records, every, sum(seconds), time.perf_counter() - t0)}
+            "summary": {**_overall(records, every, sum(seconds), time.perf_counter() - t0),
+                        "errors": error_summary}}
 
 
 def _overall(records, every, seconds: float, wall: float) -> dict:
