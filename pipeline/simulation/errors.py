@@ -179,7 +179,8 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
     dict
         ``dq``, ``command`` (in under the command alone), ``sequence`` (None when not run;
         else whether it got in), ``identified`` (the recovery's critical point and combination),
-        ``in`` (either),
+        ``sequence_outcome`` (the sequence trial's ``outcome``), ``centre`` (how its centring
+        ended, None when not run), ``in`` (either),
         ``push`` (in under the push for as long), ``command_long`` (in under the command alone
         for as long), ``seconds`` (the robot's time), ``depth`` (m, under the command, from the
         nominal pose along the insertion), ``note`` (why the error is not meaningful, or None).
@@ -187,8 +188,9 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
     from .campaign import RECOVERY_SPAN, sequence_trial
 
     dq = np.asarray(dq, dtype=float).reshape(6)
-    entry = {"dq": dq.tolist(), "command": None, "sequence": None, "identified": None, "in": None,
-             "push": None, "command_long": None, "seconds": None, "depth": None, "note": None}
+    entry = {"dq": dq.tolist(), "command": None, "sequence": None, "identified": None, "sequence_outcome": None,
+             "centre": None, "in": None, "push": None, "command_long": None, "seconds": None, "depth": None,
+             "note": None}
     u = ctx.insertion
     R0 = ctx.pose.rotation
     force = float((R0 @ ctx.command[:3]) @ u) if ctx.command is not None else 0.0
@@ -222,6 +224,8 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
                                  centre=rec.get("centre") if rec.get("level") else None)
             entry["sequence"] = bool(seq.get("success"))
             o = seq.get("observed") or {}
+            entry["sequence_outcome"] = o.get("outcome")
+            entry["centre"] = (o.get("centre") or {}).get("ended")
             entry["seconds"] = T + RECOVERY_SPAN * T + sum(
                 float((o.get(phase) or {}).get("seconds") or 0.0) for phase in ("slide", "level", "centre"))
     entry["in"] = bool(entry["command"] or entry["sequence"])
