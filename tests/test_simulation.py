@@ -536,16 +536,13 @@ def test_the_level_step_is_slow_enough_for_the_contacts_when_the_command_is_smal
         assert sched["options"]["torque_scale"] ** 2 / (stiffness * spn) == pytest.approx(0.1)
 
 
-def _sequences_with_and_without_level(sched, config, point=0, compare=True, step="level"):
-    """The first recovery's sequence trial at ``point`` of ``sched``, as the schedule has it and
-    with its ``step`` (``"level"`` or ``"centre"``) removed (None when ``compare`` is false)."""
+def _schedule_model(sched, config):
+    """The MuJoCo model of a schedule's parts (the container widened by the clearance), as
+    ``pipeline simulate`` builds it."""
     from pipeline.config import build_parts, build_trajectory, load_config
     from pipeline.contacts import enlarge_cavity
-    from pipeline.simulation import campaign as C
 
     opts = sched["options"]
-    cp = sched["critical_points"][point]
-    rec = cp["recoveries"][0]
     cfg = load_config(config)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -553,9 +550,20 @@ def _sequences_with_and_without_level(sched, config, point=0, compare=True, step
         fc = extract_features(con)
     traj = build_trajectory(cfg, ins, con)
     wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
-    sim = build_model(ins, wide, mu=opts["mu"], reference=sched["conventions"]["reference"],
-                      torque_scale=opts["torque_scale"], insertor_features=extract_features(ins),
-                      container_features=extract_features(wide))
+    return build_model(ins, wide, mu=opts["mu"], reference=sched["conventions"]["reference"],
+                       torque_scale=opts["torque_scale"], insertor_features=extract_features(ins),
+                       container_features=extract_features(wide))
+
+
+def _sequences_with_and_without_level(sched, config, point=0, compare=True, step="level"):
+    """The first recovery's sequence trial at ``point`` of ``sched``, as the schedule has it and
+    with its ``step`` (``"level"`` or ``"centre"``) removed (None when ``compare`` is false)."""
+    from pipeline.simulation import campaign as C
+
+    opts = sched["options"]
+    cp = sched["critical_points"][point]
+    rec = cp["recoveries"][0]
+    sim = _schedule_model(sched, config)
     camp = C.CampaignOptions(samples=0, seed=0)
     combo = next(c for c in cp["combinations"] if c["index"] == rec["combination"])
     out = []
@@ -573,24 +581,13 @@ def test_random_errors_are_played_out_as_a_robot_following_the_schedule(square_s
     side, level, its end lands on the top face beside the opening: neither the command nor the
     10 N push gets it in, the stall's reaction identifies one of the point's blocked states, whose
     sequence is then run; the summary counts them."""
-    from pipeline.config import build_parts, build_trajectory, load_config
-    from pipeline.contacts import enlarge_cavity
     from pipeline.simulation import campaign as C
     from pipeline.simulation.errors import error_trial, summarise_errors
 
     sched = json.loads((square_simulation / "schedule.json").read_text())
     opts = sched["options"]
     cp = sched["critical_points"][0]
-    cfg = load_config(ROOT / "configs" / "square_peg.yaml")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ins, con = build_parts(cfg)
-        fc = extract_features(con)
-    traj = build_trajectory(cfg, ins, con)
-    wide, _ = enlarge_cavity(con, fc, traj.twist()[:3], cfg.contacts.clearance)
-    sim = build_model(ins, wide, mu=opts["mu"], reference=sched["conventions"]["reference"],
-                      torque_scale=opts["torque_scale"], insertor_features=extract_features(ins),
-                      container_features=extract_features(wide))
+    sim = _schedule_model(sched, ROOT / "configs" / "square_peg.yaml")
     ctx = C._context(sim, 0, cp, opts, C.CampaignOptions(samples=0))
     goal = float((np.asarray(sched["critical_points"][-1]["pose"]["translation"]) - ctx.pose.translation)
                  @ ctx.insertion)
