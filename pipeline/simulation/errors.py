@@ -7,15 +7,17 @@ played out in MuJoCo as a robot following the schedule would:
 
 1. *Approach.* The insertor at the nominal pose perturbed by ``dq``, moved back along the
    insertion until it touches nothing (and :data:`STANDOFF` resolutions further), under the
-   point's command wrench for one trial duration, at the admittance that moves the free
-   insertor by :data:`TRAVEL` times the box's translational bound (plus the standoff) in that
-   time.
+   point's command wrench for :data:`APPROACH` trial durations, at the admittance that moves
+   the free insertor by :data:`TRAVEL` times the box's translational bound (plus the standoff)
+   in one (a peg that meets a chamfer halfway slides down it in the second).
 2. *In* when it ends past the point: deeper than the nominal pose by the distance to the
    schedule's last critical point (the goal), less the resolution; or moving on along the
    insertion (at least a tenth of its free speed over the second half) with the reaction
-   against the insertion (contacts whose normal opposes it) below a fifth of the command's push
-   (sliding down the walls of the opening, not resting on something ahead); with no contact
-   force above ``f_max``.
+   against the insertion (contacts whose normal opposes it by more than 60 degrees from square)
+   below half the command's push (sliding down the walls of the opening or a chamfer, whose
+   normal is that far against the insertion: a 45 degree chamfer with mu = 0.25 takes a fifth
+   of a 5 N push; not resting on something ahead, which takes all of it, nor tipping about it,
+   which creeps at a hundredth of the free speed); with no contact force above ``f_max``.
 3. *Sequence.* Otherwise, when it has stalled on something ahead and the point has recoveries:
    the robot reads the reaction (the unit wrench of MuJoCo's normal contact forces on the
    insertor, in the schedule's metric), takes the recovery whose signature is nearest (largest
@@ -49,13 +51,15 @@ from ..realisation import ContactSpec
 from ..trajectory import Pose
 from .trial import run_trial
 
-__all__ = ["error_trials", "error_trial", "summarise_errors", "STANDOFF", "TRAVEL"]
+__all__ = ["error_trials", "error_trial", "summarise_errors", "STANDOFF", "TRAVEL", "APPROACH"]
 
 STANDOFF = 5.0
 """The approach starts this many resolutions (at least 1 um) short of the first touch."""
 TRAVEL = 4.0
-"""The approach's free travel, in multiples of the box's translational bound along the
-insertion (plus the standoff)."""
+"""The approach's free travel per trial duration, in multiples of the box's translational bound
+along the insertion (plus the standoff)."""
+APPROACH = 2
+"""Trial durations of the approach."""
 
 
 def _reaction(obs, reference, scaling) -> np.ndarray | None:
@@ -101,7 +105,7 @@ def _is_in(obs, ctx, goal: float, free_speed: float, force: float) -> bool:
     depth = float((obs.end_pose.translation - ctx.pose.translation) @ u)
     if depth >= goal - max(ctx.resolution, 1e-6):
         return True
-    return obs.speed >= 0.1 * free_speed and obs.blocked < 0.2 * force
+    return obs.speed >= 0.1 * free_speed and obs.blocked < 0.5 * force
 
 
 def _start(sim, ctx, dq, standoff: float):
@@ -208,8 +212,8 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
     if start is None:
         entry["note"] = "the start overlaps the container after the back-off"
         return entry
-    entry["seconds"] = T
-    obs = run_trial(sim, start, ctx.command, [], u, speed_per_newton=spn, realise_tol=1.0, duration=T)
+    entry["seconds"] = APPROACH * T
+    obs = run_trial(sim, start, ctx.command, [], u, speed_per_newton=spn, realise_tol=1.0, duration=APPROACH * T)
     entry["depth"] = float((obs.end_pose.translation - ctx.pose.translation) @ u)
     entry["command"] = _is_in(obs, ctx, goal, spn * force, force)
     if not entry["command"] and obs.blocked > 0.5 * force:
@@ -226,7 +230,7 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
             o = seq.get("observed") or {}
             entry["sequence_outcome"] = o.get("outcome")
             entry["centre"] = (o.get("centre") or {}).get("ended")
-            entry["seconds"] = T + RECOVERY_SPAN * T + sum(
+            entry["seconds"] = APPROACH * T + RECOVERY_SPAN * T + sum(
                 float((o.get(phase) or {}).get("seconds") or 0.0) for phase in ("slide", "level", "centre"))
     entry["in"] = bool(entry["command"] or entry["sequence"])
     p_obs = run_trial(sim, start, np.r_[push * (R0.T @ u), np.zeros(3)], [], u,
