@@ -611,10 +611,15 @@ class _Phase:
 def _continue_phase(sim, obs, wrench, insertion, spn, duration, parts, phase, done, hold=None):
     """Run ``wrench`` on from where ``obs`` ended (pressed into its contacts as MuJoCo left it)
     in parts of ``duration`` seconds until ``phase.parts`` reaches ``parts`` or ``done(obs,
-    phase)``, adding each part to ``phase``; the last observation (not realised: stopped)."""
+    phase)``, adding each part to ``phase``; the last observation (not realised: stopped).
+    ``wrench``: an array (6,), or a callable giving each part's wrench from the observation
+    before it (None: stop there)."""
     while phase.parts < parts:
+        w = wrench(obs) if callable(wrench) else wrench
+        if w is None:
+            break
         tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs.penetration)
-        obs = run_trial(sim, obs.end_pose, wrench, [], insertion, speed_per_newton=spn, realise_tol=tol,
+        obs = run_trial(sim, obs.end_pose, w, [], insertion, speed_per_newton=spn, realise_tol=tol,
                         duration=duration, hold=hold)
         if not obs.realised:
             return obs
@@ -650,32 +655,33 @@ def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
     hold = (ctx.pose.rotation, float(centre["stiffness"]))
     b, limit = float(centre["drive"]), float(centre["limit"])
     u = ctx.pose.rotation.T @ (np.asarray(ctx.insertion, dtype=float) / np.linalg.norm(ctx.insertion))
+    along = np.asarray(ctx.insertion, dtype=float) / np.linalg.norm(ctx.insertion)
     spn = limit / (0.5 * b * span)
-    phase, travel, ended = _Phase(), 0.0, "limit"
-    while phase.parts < RECOVERY_CHUNKS:
-        cop = _centre_of_pressure(obs, sim.reference, u)
+    state = {"ended": "limit", "travel": 0.0, "at": obs.end_pose.translation}
+
+    def drive(o):
+        cop = _centre_of_pressure(o, sim.reference, u)
         if cop is None or np.linalg.norm(cop) < 1e-9:
-            ended = "no reaction"
-            break
+            state["ended"] = "no reaction"
+            return None
         w = press.copy()
         w[:3] -= b * cop / np.linalg.norm(cop)
-        tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs.penetration)
-        p0 = obs.end_pose.translation
-        obs = run_trial(sim, obs.end_pose, w, [], ctx.insertion, speed_per_newton=spn, realise_tol=tol,
-                        duration=span / RECOVERY_CHUNKS, hold=hold)
-        if not obs.realised:
-            return obs, None
-        step = obs.end_pose.translation - p0
-        travel += float(np.linalg.norm(step - (step @ ctx.insertion) * ctx.insertion / (ctx.insertion @ ctx.insertion)))
-        phase.moved += obs.progress
-        phase.largest, phase.deepest = max(phase.largest, obs.largest_force), max(phase.deepest, obs.penetration)
-        phase.parts += 1
+        return w
+
+    def done(o, phase):
+        step = o.end_pose.translation - state["at"]
+        state["at"] = o.end_pose.translation
+        state["travel"] += float(np.linalg.norm(step - (step @ along) * along))
         if phase.moved >= depth:
-            ended = "advanced"
-            break
-        if travel >= limit:
-            break
-    return obs, {"progress": phase.moved, "travel": travel, "ended": ended, "largest_force": phase.largest,
+            state["ended"] = "advanced"
+        return phase.moved >= depth or state["travel"] >= limit
+
+    phase = _Phase()
+    obs = _continue_phase(sim, obs, drive, ctx.insertion, spn, span / RECOVERY_CHUNKS, RECOVERY_CHUNKS, phase, done,
+                          hold=hold)
+    if not obs.realised:
+        return obs, None
+    return obs, {"progress": phase.moved, "travel": state["travel"], "ended": state["ended"], "largest_force": phase.largest,
                  "settled_force": obs.settled_force, "penetration": phase.deepest,
                  "seconds": phase.parts * span / RECOVERY_CHUNKS, "speed_per_newton": spn}
 
