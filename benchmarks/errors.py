@@ -12,12 +12,10 @@ for as long, the command alone and the plain 10 N push (docs/simulation.md, "Ran
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
+
+from _timing import simulate  # benchmarks/ is on sys.path when run as a script
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -37,16 +35,11 @@ def main() -> int:
           "where run | for as long: the command alone | for as long: the 10 N push | wall |")
     print("|---|---|---|---|---|---|---|---|---|")
     for cfg in configs:
-        with tempfile.TemporaryDirectory() as out:
-            cmd = [sys.executable, "-m", "pipeline.cli", "simulate", str(cfg), "-o", out, "-q", "--samples", "0",
-                   "--combinations", "1", "--no-sequences", "--errors", str(args.errors), "--seed", str(args.seed)]
-            t0 = time.perf_counter()
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            if proc.returncode != 0:
-                print(f"| {cfg.stem} | failed: {proc.stderr.strip().splitlines()[-1]} |")
-                continue
-            sim = json.loads((Path(out) / "simulation.json").read_text())
+        sim, wall, why = simulate(cfg, "--samples", 0, "--combinations", 1, "--no-sequences", "--errors", args.errors,
+                                  "--seed", args.seed)
+        if sim is None:
+            print(f"| {cfg.stem} | failed: {why} |")
+            continue
         rows = [(f"{p['s']:.6f}", p["errors"]["summary"]) for p in sim["critical_points"] if p.get("errors")]
         if sim["summary"].get("errors"):
             rows.append(("all", sim["summary"]["errors"]))

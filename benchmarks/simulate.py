@@ -12,12 +12,10 @@ outside, the trials that were not meaningful, and the time per trial and in all.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
+
+from _timing import simulate  # benchmarks/ is on sys.path when run as a script
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -49,20 +47,15 @@ def main() -> int:
           "| all states, strict: command (sequence where blocked) / push | ms per trial | wall (schedule + trials) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for cfg in configs:
-        with tempfile.TemporaryDirectory() as out:
-            cmd = [sys.executable, "-m", "pipeline.cli", "simulate", str(cfg), "-o", out, "-q",
-                   "--samples", str(args.samples)]
-            if args.combinations:
-                cmd += ["--combinations", str(args.combinations)]
-            if args.workers:
-                cmd += ["--workers", str(args.workers)]
-            t0 = time.perf_counter()
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            if proc.returncode != 0:
-                print(f"| {cfg.stem} | failed: {proc.stderr.strip().splitlines()[-1]} |")
-                continue
-            sim = json.loads((Path(out) / "simulation.json").read_text())
+        flags = ["--samples", args.samples]
+        if args.combinations:
+            flags += ["--combinations", args.combinations]
+        if args.workers:
+            flags += ["--workers", args.workers]
+        sim, wall, why = simulate(cfg, *flags)
+        if sim is None:
+            print(f"| {cfg.stem} | failed: {why} |")
+            continue
         rows = [(f"{p['s']:.6f}", len(p["simulated_combinations"]), p["summary"]) for p in sim["critical_points"]]
         rows.append(("all", sum(r[1] for r in rows), sim["summary"]))
         for s, n, summary in rows:
