@@ -950,7 +950,7 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
     points = schedule["critical_points"]
     jobs = [(k, c) for k, p in enumerate(points) for c in _chosen(p, k, campaign)]
     if progress is not None:
-        progress(total=len(jobs) * (3 + 2 * campaign.samples))
+        progress(total=len(jobs) * (3 + 2 * campaign.samples) + campaign.errors * max(len(points) - 1, 0))
     t0 = time.perf_counter()
     contexts = [_context(sim, k, p, options, campaign) for k, p in enumerate(points)]
     results = {}
@@ -997,7 +997,8 @@ def simulate_schedule(schedule: dict, sim: SimulationModel, campaign: CampaignOp
             ctx = contexts[k]
             goal = float((last - ctx.pose.translation) @ ctx.insertion)
             trials = error_trials(sim, ctx, p, goal, errors=campaign.errors, seed=campaign.seed, push=campaign.push,
-                                  index=k, others=[(contexts[j], points[j]) for j in range(len(points) - 1) if j != k])
+                                  index=k, others=[(contexts[j], points[j]) for j in range(len(points) - 1) if j != k],
+                                  progress=progress)
             record["errors"] = {"summary": summarise_errors(trials), "trials": trials}
             every_error += trials
         error_summary = summarise_errors(every_error)

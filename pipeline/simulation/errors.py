@@ -66,17 +66,14 @@ def _reaction(obs, reference, scaling) -> np.ndarray | None:
     """The unit wrench of the normal contact forces on the insertor at the end of ``obs``
     (insertor frame, about ``reference``, unit norm in the metric ``scaling``); None without
     force."""
-    R = obs.end_pose.rotation
-    rows = []
-    for c in obs.final_contacts:
-        if c["force"] <= 1e-4:
-            continue
-        x = np.asarray(c["point"], dtype=float)
-        n = R.T @ np.asarray(c["normal"], dtype=float)
-        rows.append(c["force"] * np.r_[n, np.cross(x - reference, n)])
-    if not rows:
+    from ..motion import _rows
+
+    load = [c for c in obs.final_contacts if c["force"] > 1e-4]
+    if not load:
         return None
-    w = np.sum(rows, axis=0)
+    x = np.array([c["point"] for c in load], dtype=float)
+    n = np.array([c["normal"] for c in load], dtype=float) @ obs.end_pose.rotation  # rows: R^T n
+    w = np.array([c["force"] for c in load], dtype=float) @ _rows(x, n, reference)
     size = float(np.linalg.norm(scaling * w))
     return w / size if size > 0 else None
 
