@@ -561,6 +561,25 @@ class Report:
                             f"<td>{_num(o.get('largest_force'))}</td>"
                             f"<td>{esc(', '.join(map(str, lost))) if lost else 'none'}</td></tr>")
             rows.append("</table></details>")
+        errors = [(p["s"], p["errors"]["summary"]) for p in result["critical_points"] if p.get("errors")]
+        if errors:
+            def of(k, n):
+                return "&ndash;" if not n else f"{100 * k / n:.0f}% ({k} of {n})"
+
+            rows.append("<h3>Random errors</h3><p class='note'>Errors drawn uniformly from each critical point's box, "
+                        "each played out as a robot following the schedule would: the command from a start that "
+                        "touches nothing; at a stall on something ahead, the recovery whose signature is nearest the "
+                        "reaction, and its sequence. Compared from the same start for as long: the command alone and "
+                        f"the {result['campaign']['push']:g} N push (docs/simulation.md).</p>"
+                        "<table class='simulation'><tr><th>s</th><th>errors (meaningful)</th><th>in under the "
+                        "schedule</th><th>the command alone</th><th>the sequence, where run</th><th>for as long: the "
+                        "command alone</th><th>for as long: the push</th></tr>")
+            for s_, e in errors:
+                m = e["meaningful"]
+                rows.append(f"<tr><td>{s_:.6f}</td><td>{e['errors']} ({m})</td><td>{of(e['in'], m)}</td>"
+                            f"<td>{of(e['command'], m)}</td><td>{of(e['sequence'], e['sequence_run'])}</td>"
+                            f"<td>{of(e['command_long'], m)}</td><td>{of(e['push'], m)}</td></tr>")
+            rows.append("</table>")
         rows.append("</section>")
         self.simulated = rows
 

@@ -604,3 +604,25 @@ def test_random_errors_are_played_out_as_a_robot_following_the_schedule(square_s
     out = summarise_errors([straight, aside])
     assert out["meaningful"] == 2 and out["command"] == 1 and out["sequence_run"] == 1
     assert out["in"] == 1 + int(aside["sequence"]) and out["push"] == int(straight["push"])
+
+
+def test_pipeline_simulate_errors_writes_them_per_point_and_in_the_report(square_simulation, tmp_path):
+    """``pipeline simulate SCHEDULE --errors 1``: every critical point before the goal gets its
+    random errors (none at the goal), the summary sums them, and the report's table shows each
+    point's counts."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["simulate", str(square_simulation / "schedule.json"), "-o", str(tmp_path), "--samples", "0",
+                     "--combinations", "1", "--no-sequences", "--errors", "1", "-q", "--workers", "1"]) == 0
+    sim = json.loads((tmp_path / "simulation.json").read_text())
+    points = sim["critical_points"]
+    assert sim["campaign"]["errors"] == 1 and "errors" not in points[-1]
+    summaries = [p["errors"]["summary"] for p in points[:-1]]
+    assert all(len(p["errors"]["trials"]) == e["errors"] == 1 for p, e in zip(points[:-1], summaries))
+    total = sim["summary"]["errors"]
+    for key in ("errors", "meaningful", "in", "push", "command", "sequence_run", "command_long"):
+        assert total[key] == sum(e[key] for e in summaries)
+    page = (tmp_path / "report.html").read_text()
+    for p, e in zip(points[:-1], summaries):
+        m = e["meaningful"]
+        assert f"<tr><td>{p['s']:.6f}</td><td>1 ({m})</td>" in page
