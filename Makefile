@@ -29,6 +29,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/revolution.py
 	$(BIN)/python benchmarks/schedule.py
 	$(BIN)/python benchmarks/simulate.py
+	$(BIN)/python benchmarks/errors.py
 	$(BIN)/python benchmarks/report.py
 
 clean:
