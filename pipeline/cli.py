@@ -550,7 +550,7 @@ def _print_schedule(config, scheduled, out) -> None:
                 state += f" ({len(hopeless)} of the others held by no wrench within the bound)"
             if m.get("blocked"):
                 state += (f"; {len(m['blocked'])} BLOCKED short of the goal (the insertor rests on something ahead "
-                          f"of it, as the face beside the opening: the command holds it there)")
+                          f"of it, as the face beside the opening: in the model the command holds it there)")
                 slid = sum(r.wrench is not None for r in m.get("recoveries", ()))
                 level = any(r.wrench is not None and r.level for r in m.get("recoveries", ()))
                 centre = any(r.wrench is not None and r.centre for r in m.get("recoveries", ()))

@@ -226,8 +226,11 @@ def _why(cp: dict) -> list[str]:
         out.append(f"BLOCKED: {_states_words(len(blocked))} rest on a face ahead of the insertor short of the goal"
                    + (f" ({face} of them its end face on the face beside the opening, after a lateral error above "
                       f"the clearance)" if face else "")
-                   + ": the command holds them within f_max; no force command brings the part in from there. To "
-                     "change: a chamfer on the insertor or the opening, or errors within the clearance.")
+                   + ": in the model the command holds them within f_max and no force command brings the part in "
+                     "from there (the model counts the insertor pivoting about its support as bounded; where the "
+                     "clearance lets it tip into the opening, as a sharp round peg beside its hole does in "
+                     "simulation, it may go in: pipeline simulate --errors plays such errors out). To change: a "
+                     "chamfer on the insertor or the opening, or errors within the clearance.")
     shares = cp.get("shares")
     if shares:
         out.append(f"Weighed by how often the robot meets them (errors drawn uniformly in the perturbation box and "
