@@ -61,8 +61,8 @@ the rim, its end a few microns off the opening, and the level ends without advan
 sequence centres it: holding the nominal orientation and the level's press, a lateral drive
 ``b = CENTRE_RATIO max(mu, 0.1) p`` (twice the friction the press holds back) across the
 insertion, away from the centre of pressure of the reaction (what a wrist force/torque sensor
-reads: the moment about the insertion axis of the reaction over its force gives where the
-insertor rests, and the opening is on the other side), read again each tenth of the way, until
+reads: the reaction's moment about the reference point over its force gives where the insertor
+rests, and the opening is on the other side), read again each tenth of the way, until
 the insertor advances along the insertion (it has dropped in) or has travelled the step's
 ``limit``, ``CENTRE_REACH`` resolutions plus the clearance (the slide's residual error with the
 opening's width); past it the error is not one the state's recovery undoes (a search is needed).

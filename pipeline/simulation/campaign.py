@@ -550,7 +550,7 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             else:
                 # The recovery's level step (when it has one) after its slide; the push gets the
                 # level's time on top of the slide's instead.
-                level, centre = rec.get("level"), rec.get("centre") if rec.get("level") else None
+                level, centre = rec.get("level"), rec.get("centre")  # a centre exists only with a level
                 entry.update(sequence_trial(sim, ctx, start, claimed, first, rec, realise_tol=tol, separate=overlap,
                                             groups=groups, level=level if kind == "recovery" else None,
                                             centre=centre if kind == "recovery" else None,

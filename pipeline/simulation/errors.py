@@ -221,8 +221,7 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
             claimed = [ContactSpec.from_dict(c, owner.pose.rotation) for c in combo["contacts"]]
             entry["identified"] = [int(owner.index), int(rec["combination"])]
             seq = sequence_trial(sim, owner, obs.end_pose, claimed, np.asarray(rec["wrench"], dtype=float), rec,
-                                 realise_tol=1.0, level=rec.get("level"),
-                                 centre=rec.get("centre") if rec.get("level") else None)
+                                 realise_tol=1.0, level=rec.get("level"), centre=rec.get("centre"))
             entry["sequence"] = bool(seq.get("success"))
             o = seq.get("observed") or {}
             entry["sequence_outcome"] = o.get("outcome")
