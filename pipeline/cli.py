@@ -554,7 +554,7 @@ def _print_schedule(config, scheduled, out) -> None:
                 slid = sum(r.wrench is not None for r in m.get("recoveries", ()))
                 level = any(r.wrench is not None and r.level for r in m.get("recoveries", ()))
                 centre = any(r.wrench is not None and r.centre for r in m.get("recoveries", ()))
-                steps = ("level, " if level else "") + ("centre if it stalls on the rim, " if centre else "")
+                steps = ("level, " if level else "") + ("search for the opening if it stalls on the face, " if centre else "")
                 if slid:
                     state += f", {slid} with a recovery (slide back, {steps}then the command)"
             shares = m.get("share_summary")

@@ -55,23 +55,37 @@ failed only when the rotation's time constant fell below about 7 ms, which is th
 soft contacts, not the rule (the sequence trials run the level slower, docs/simulation.md).
 
 The centring. The slide aims at the nominal pose from the state's witness; a real error of the
-same state differs from the witness, and the model places the slide's end within its
-resolution, not within the clearance: on a tight fit the levelled insertor can be left resting on
-the rim, its end a few microns off the opening, and the level ends without advancing. Then the
-sequence centres it: holding the nominal orientation and the level's press, a lateral drive
-``b = CENTRE_RATIO max(mu, 0.1) p`` (twice the friction the press holds back) across the
-insertion, away from the centre of pressure of the reaction (what a wrist force/torque sensor
-reads: the reaction's moment about the reference point over its force gives where the insertor
-rests, and the opening is on the other side), read again each tenth of the way, until
-the insertor advances along the insertion (it has dropped in) or has travelled the step's
-``limit``, ``CENTRE_REACH`` resolutions plus the clearance (the slide's residual error with the
-opening's width); past it the error is not one the state's recovery undoes (a search is needed).
-Measured on the paper's square peg (1 um clearance, MuJoCo): the second entry point's four
-blocked states, left 2 to 10 um off on the rim after the level, all brought in (none before);
-where the support is an L (an error off the opening on two sides, the square at mu = 0.5), the
-simulated reaction's centre of pressure jumps between the support's ends and the drive
-oscillates (docs/simulation.md).
+same state differs from the witness (any error of the box that puts the insertor on that face),
+and the model places the slide's end within its resolution, not within the clearance: on a tight
+fit the levelled insertor can be left resting on the face beside the opening, anywhere within
+the box's lateral reach of it, and the level ends without advancing. Then the sequence searches
+for the opening with the wrist sensor: holding the nominal orientation and the level's press, it
+reads where the insertor rests (the reaction's centre of pressure: its moment about the
+reference point over its force, in the plane across the insertion) and drives across the
+insertion away from it, along each of two lateral axes by that axis's step, then reads again;
+an axis whose direction reverses (the insertor has passed over the opening along it) halves its
+step. A bisection per axis: it ends when the insertor advances along the insertion (it has
+dropped in), when every step is below ``CENTRE_FLOOR`` times the clearance (converged without
+finding the opening), or after a lateral travel of ``limit``. The drive is ``b = CENTRE_RATIO
+max(mu, 0.1) p`` (twice the friction the press holds back); the first step is the box's lateral
+reach over ``CENTRE_STEPS``, the limit ``CENTRE_TRAVEL`` reaches plus the clearance; the reach is
+the largest lateral displacement of the reference point over the box's errors. Two findings in
+MuJoCo on the paper's square peg (1 um clearance), which shaped it:
 
+- The sensor is read with the drive off (the press alone, for a moment before each reading):
+  the lateral drive, applied at the reference point above the insertor's end, leans it onto its
+  leading edge, so a reading under the drive says where the insertor is going, not where it
+  rests, and a drive away from it reverses every step (20 random errors: 5 in with the reading
+  under the drive, 20 with it off).
+- Per axis, not along the one direction away from the centre of pressure: on a corner of the
+  face (an error off the opening on two sides) the insertor rests on an L whose ends are
+  opposite corners of its end face, the press's line passes between them, and the reading
+  rocks from one end to the other; a single step halved at each reversal then stops short
+  (converged 90 to 200 um off), where each axis's sign still points to the opening.
+
+Why the reaction and not the model: every error that leaves the insertor on that face is the same
+state to the model (the same contacts), so it cannot say which way the opening is; the reaction
+can.
 The signature. What a wrist force/torque sensor reads in the state, per newton of contact
 force: the unit wrench of the contacts' normal forces on the insertor (their mean row
 ``[n, (x - c) x n]``, scaled to unit norm in the schedule's metric). Blocked states beside an
@@ -86,7 +100,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Recovery", "recovery", "recoveries", "level_parameters", "centre_parameters", "PRESSES", "RATIOS",
-           "LEVEL_SAFETY", "LEVEL_FRACTION", "CENTRE_RATIO", "CENTRE_REACH"]
+           "LEVEL_SAFETY", "LEVEL_FRACTION", "CENTRE_RATIO", "CENTRE_STEPS",
+           "CENTRE_TRAVEL", "CENTRE_FLOOR", "lateral_reach", "lateral_axes"]
 
 PRESSES = (2.0, 5.0, 10.0, 20.0)
 """Newtons: the candidate presses of a recovery, shared among its contacts (those within
@@ -102,8 +117,13 @@ LEVEL_FRACTION = 0.25
 CENTRE_RATIO = 2.0
 """The centring's lateral drive, in multiples of the friction ``max(mu, 0.1) p`` its press holds
 back."""
-CENTRE_REACH = 4.0
-"""The centring travels at most this many of the point's resolutions, plus the clearance."""
+CENTRE_STEPS = 5.0
+"""The centring's first step along each lateral axis is the box's lateral reach over this."""
+CENTRE_TRAVEL = 3.0
+"""The centring travels at most this many of the box's lateral reaches, plus the clearance (the
+bisection's overshoots included)."""
+CENTRE_FLOOR = 0.1
+"""The centring has converged when every axis's step is below this fraction of the clearance."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,7 +157,7 @@ class Recovery:
     centre : dict or None
         The centring step after a level that ends without advancing (module docstring;
         :func:`centre_parameters`): ``wrench`` (the level's press), ``drive`` (N), ``stiffness``
-        (the level's), ``limit`` (m); None without a level.
+        (the level's), ``axes``, ``step``, ``floor``, ``limit`` (m); None without a level.
     """
 
     combination: int
@@ -230,7 +250,37 @@ def level_parameters(press: float, axis, options) -> dict | None:
             "wedging_tilt": wedging, "tilt": LEVEL_FRACTION * wedging}
 
 
-def centre_parameters(level: dict | None, options, resolution: float) -> dict | None:
+def lateral_axes(axis) -> np.ndarray:
+    """Two orthonormal axes across ``axis`` (shape (2, 3)): the frame's axis least along it,
+    made square to it, and ``axis`` cross that one."""
+    u = np.asarray(axis, dtype=float)
+    u = u / max(float(np.linalg.norm(u)), 1e-300)
+    e1 = np.eye(3)[int(np.argmin(np.abs(u)))]
+    e1 = e1 - (e1 @ u) * u
+    e1 /= np.linalg.norm(e1)
+    return np.array([e1, np.cross(u, e1)]) + 0.0  # no negative zeros
+
+
+def lateral_reach(perturbation, pose, reference, axis) -> float:
+    """Metres: the largest displacement across ``axis`` of the reference point over the errors
+    of ``perturbation``'s box (container frame, about the insertor frame origin; its vertices:
+    the displacement is linear in the error). ``reference``: insertor frame; ``axis``: container
+    frame."""
+    from itertools import product
+
+    lo, hi = np.asarray(perturbation.lower, dtype=float), np.asarray(perturbation.upper, dtype=float)
+    u = np.asarray(axis, dtype=float)
+    u = u / max(float(np.linalg.norm(u)), 1e-300)
+    r = pose.rotation @ np.asarray(reference, dtype=float)
+    best = 0.0
+    for corner in product(*zip(lo, hi)):
+        q = np.asarray(corner)
+        d = q[:3] + np.cross(q[3:], r)
+        best = max(best, float(np.linalg.norm(d - (d @ u) * u)))
+    return best
+
+
+def centre_parameters(level: dict | None, options, reach: float, axis) -> dict | None:
     """The centring step after ``level`` (module docstring), or None without a level.
 
     Parameters
@@ -238,22 +288,28 @@ def centre_parameters(level: dict | None, options, resolution: float) -> dict | 
     level : dict or None
         :func:`level_parameters`' step.
     options : pipeline.schedule.ScheduleOptions
-    resolution : float
-        Metres: the point's resolution.
+    reach : float
+        Metres: the box's lateral reach (:func:`lateral_reach`).
+    axis : array-like, shape (3,)
+        The insertion direction, insertor frame.
 
     Returns
     -------
     dict or None
         ``wrench`` (list of 6: the level's press, insertor frame, about the reference point),
         ``drive`` (N, lateral, on top of it), ``stiffness`` (N m / rad, the nominal orientation
-        held), ``limit`` (m of lateral travel).
+        held), ``axes`` (2 x 3: the lateral axes of the search, insertor frame), ``step`` (m: the
+        first step along each), ``floor`` (m: converged below it) and ``limit`` (m of lateral
+        travel).
     """
     if level is None:
         return None
     press = float(np.linalg.norm(np.asarray(level["wrench"][:3], dtype=float)))
+    c = float(options.clearance or 0.0)
     return {"wrench": list(level["wrench"]), "drive": CENTRE_RATIO * max(options.forces.mu, 0.1) * press,
-            "stiffness": float(level["stiffness"]),
-            "limit": CENTRE_REACH * float(resolution) + float(options.clearance or 0.0)}
+            "stiffness": float(level["stiffness"]), "axes": lateral_axes(axis).tolist(),
+            "step": float(reach) / CENTRE_STEPS, "floor": CENTRE_FLOOR * c,
+            "limit": CENTRE_TRAVEL * float(reach) + c}
 
 
 def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
@@ -310,12 +366,14 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
         why = "no candidate within the bound" if best is None else best[2].reason
         return Recovery(index, t, size, None, signature, None if best is None else best[2],
                         f"no candidate recovery wrench is predicted to slide it: {why}")
-    level = None
+    level = centre = None
     twist = getattr(states, "twist", None)
     if twist is not None and np.linalg.norm(twist[:3]) > 0:
-        level = level_parameters(best[4], states.pose.rotation.T @ np.asarray(twist[:3], dtype=float), options)
-    return Recovery(index, t, size, best[1], signature, best[2], drive=best[3], level=level,
-                    centre=centre_parameters(level, options, resolution))
+        axis = states.pose.rotation.T @ np.asarray(twist[:3], dtype=float)
+        level = level_parameters(best[4], axis, options)
+        centre = centre_parameters(level, options, lateral_reach(states.perturbation, states.pose, ref, twist[:3]),
+                                   axis)
+    return Recovery(index, t, size, best[1], signature, best[2], drive=best[3], level=level, centre=centre)
 
 
 def recoveries(states, blocked, options, resolution: float = 0.0) -> tuple:

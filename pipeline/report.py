@@ -115,10 +115,10 @@ def _level_cell(level) -> str:
 
 
 def _centre_cell(centre) -> str:
-    """The centring step of a recovery, one cell: lateral drive, travel limit."""
+    """The centring step of a recovery, one cell: lateral drive, first step, travel limit."""
     if not centre:
         return "none"
-    return f"{centre['drive']:.3g}, {centre['limit'] * 1e6:.3g}"
+    return f"{centre['drive']:.3g}, {centre['step'] * 1e6:.3g}, {centre['limit'] * 1e6:.3g}"
 
 
 def _vector(v, scale: float = 1.0, fmt: str = ".3g") -> str:
@@ -622,13 +622,14 @@ class Report:
             parts.append(f"<details><summary>Command sequence: {len(recs)} blocked state(s) with a recovery (slide "
                          "back towards the nominal pose, pressing on the face, "
                          + ("then level it, holding the nominal orientation while pressing, " if levelled else "")
-                         + ("and if it stalls on the rim centre it, sliding away from the reaction's centre of "
-                            "pressure, " if any(r.get("centre") for r in recs) else "")
+                         + ("and if it stalls on the face search for the opening, stepping away from the "
+                            "reaction's centre of pressure along two axes (each step halved where it reverses), "
+                            if any(r.get("centre") for r in recs) else "")
                          + "then the command)</summary>"
                          "<table><tr><th>state</th><th>slide (um)</th><th>slide direction v</th><th>w (per m)</th>"
                          "<th>force (N)</th><th>torque (N mm)</th><th>reaction signature: force / torque (mm), per newton</th>"
                          "<th>level: press (N), stiffness (N m/rad), until within (mrad)</th>"
-                         "<th>centre: lateral drive (N), up to (um)</th></tr>"
+                         "<th>search: lateral drive (N), first step (um), up to (um)</th></tr>"
                          f"{rows}</table></details>")
         parts.append("<div class='figure parts'>" + figures.parts_svg(cp, self.insertor) + "</div>")
         if wrench is not None and n:

@@ -52,7 +52,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states"]
 
-SCHEMA_VERSION = "2.7"
+SCHEMA_VERSION = "2.8"
 
 
 @dataclass(frozen=True)
@@ -1216,15 +1216,18 @@ def _sequence(command, merge: dict):
         if r.centre is not None:
             steps.append({"step": "centre", "combination": int(r.combination), "wrench": list(r.centre["wrench"]),
                           "drive": float(r.centre["drive"]), "stiffness": float(r.centre["stiffness"]),
-                          "when": "the level ends without advancing (resting on the rim beside the opening)",
+                          "axes": [list(a) for a in r.centre["axes"]], "first_step": float(r.centre["step"]),
+                          "when": "the level ends without advancing (resting on the face beside the opening)",
                           "hold": "the nominal orientation, with this rotational stiffness (N m / rad), and the "
                                   "press",
-                          "direction": "across the insertion, away from the reaction's centre of pressure (the "
-                                       "wrist sensor's moment over its force), read again each tenth of the limit",
+                          "direction": "read the reaction's centre of pressure (the wrist sensor's moment over its "
+                                       "force) under the press alone, then drive across the insertion away from it "
+                                       "along each axis by that axis's step; an axis whose direction reverses "
+                                       "halves its step",
                           "until": "advanced along the insertion (dropped into the opening)",
-                          "limit": {"distance": float(r.centre["limit"]),
-                                    "then": "stop: the opening is not within the model's resolution of the "
-                                            "slide's end (a search is needed)"},
+                          "limit": {"distance": float(r.centre["limit"]), "floor": float(r.centre["floor"]),
+                                    "then": "stop: no opening within the box's reach (a lateral travel of the "
+                                            "distance, or every step below the floor)"},
                           "then": "command"})
     return steps
 

@@ -190,7 +190,7 @@ def square_simulation(tmp_path_factory):
 def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
     sim = json.loads((square_simulation / "simulation.json").read_text())
     sched = json.loads((square_simulation / "schedule.json").read_text())
-    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.4"
+    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.5"
     assert len(sim["critical_points"]) == len(sched["critical_points"]) == 3
     for p in sim["critical_points"]:
         summary = p["summary"]
@@ -484,26 +484,34 @@ def test_the_level_step_lets_the_square_peg_in_where_the_slide_alone_wedges_it(s
 def test_the_centring_step_lets_the_square_peg_in_where_the_level_leaves_it_on_the_rim(square_simulation):
     """The square peg's second entry point: a blocked state's slide and level leave the peg's end
     a few microns off the opening, resting on the rim (the level ends without advancing) and the
-    command wedges it; the centring step (the press and the nominal orientation held, a lateral
-    drive away from the reaction's centre of pressure) lets it in. Its parameters: twice the
-    friction the level's press holds back, travel up to four resolutions plus the clearance;
-    schedule.json's sequence puts it after the level, and the report's table shows it."""
-    from pipeline.recovery import CENTRE_REACH, CENTRE_RATIO
+    command wedges it; the centring step (the press and the nominal orientation held, lateral
+    steps away from the reaction's centre of pressure along two axes) lets it in. Its parameters:
+    twice the friction the level's press holds back; the first step a fifth of the box's lateral
+    reach (the reference point is the insertor frame's origin, so the reach is the translation
+    bounds' across the insertion: sqrt(2) x 0.1 mm), travel up to three reaches plus the
+    clearance; schedule.json's sequence puts it after the level, and the report's table shows
+    it."""
+    from pipeline.recovery import CENTRE_RATIO
 
     sched = json.loads((square_simulation / "schedule.json").read_text())
     cp = sched["critical_points"][1]
+    assert sched["conventions"]["reference"] == [0.0, 0.0, 0.0]
     rec = cp["recoveries"][0]
     centre, level = rec["centre"], rec["level"]
     press = float(np.linalg.norm(level["wrench"][:3]))
     assert centre["wrench"] == level["wrench"] and centre["stiffness"] == level["stiffness"]
     assert centre["drive"] == pytest.approx(CENTRE_RATIO * 0.25 * press)
-    assert centre["limit"] == pytest.approx(CENTRE_REACH * cp["resolution"]["resolution"] + 1e-6)
+    reach = np.hypot(1e-4, 1e-4)
+    assert centre["step"] == pytest.approx(reach / 5) and centre["limit"] == pytest.approx(3 * reach + 1e-6)
+    assert centre["floor"] == pytest.approx(1e-7)
+    axes = np.asarray(centre["axes"])
+    assert np.allclose(axes @ axes.T, np.eye(2)) and np.allclose(axes @ [0.0, 1.0, 0.0], 0.0)  # across the insertion
     kinds = [(x["step"], x.get("combination")) for x in cp["sequence"]]
     k = rec["combination"]
     assert kinds[kinds.index(("level", k)) + 1] == ("centre", k)
     assert cp["sequence"][kinds.index(("centre", k))]["limit"]["distance"] == centre["limit"]
     page = (square_simulation / "report.html").read_text()
-    assert f"<td>{centre['drive']:.3g}, {centre['limit'] * 1e6:.3g}</td>" in page
+    assert f"<td>{centre['drive']:.3g}, {centre['step'] * 1e6:.3g}, {centre['limit'] * 1e6:.3g}</td>" in page
     with_centre, without = _sequences_with_and_without_level(sched, ROOT / "configs" / "square_peg.yaml", point=1,
                                                              step="centre")
     depth = with_centre["observed"]["depth"]
@@ -512,6 +520,28 @@ def test_the_centring_step_lets_the_square_peg_in_where_the_level_leaves_it_on_t
     assert with_centre["success"] is True, with_centre["observed"]
     assert with_centre["observed"]["centre"]["ended"] == "advanced"
     assert 0 < with_centre["observed"]["centre"]["travel"] <= centre["limit"] * 1.2
+
+
+def test_the_lateral_reach_of_a_box_at_a_reference_above_the_insertor_frame():
+    """The centring's reach: the reference point 10 mm along the insertion (y) from the frame
+    origin; an error (dp, dw) moves it by dp + dw x r, across y (dp_x - L dw_z, dp_z + L dw_x):
+    at most sqrt(2) (a + L b) for translations within a and rotations within b, and no sampled
+    error of the box moves it farther. The axes of the search are square to the insertion."""
+    from pipeline.contacts.states import Perturbation
+    from pipeline.recovery import lateral_axes, lateral_reach
+    from pipeline.trajectory import Pose
+
+    a, b, L = 1e-4, 0.02, 0.01
+    box = Perturbation(np.r_[[-a] * 3, [-b] * 3], np.r_[[a] * 3, [b] * 3])
+    pose = Pose(np.eye(3), np.zeros(3))
+    reach = lateral_reach(box, pose, [0.0, L, 0.0], [0.0, -1.0, 0.0])
+    assert reach == pytest.approx(np.sqrt(2) * (a + L * b))
+    q = np.random.default_rng(3).uniform(box.lower, box.upper, size=(2000, 6))
+    d = q[:, :3] + np.cross(q[:, 3:], [0.0, L, 0.0])
+    assert np.hypot(d[:, 0], d[:, 2]).max() <= reach * (1 + 1e-12)
+    for u in ([0.0, -1.0, 0.0], [0.3, 0.4, -0.5]):
+        E = lateral_axes(u)
+        assert np.allclose(E @ E.T, np.eye(2)) and np.allclose(E @ np.asarray(u), 0.0)
 
 
 def test_the_level_step_is_slow_enough_for_the_contacts_when_the_command_is_small(tmp_path):
@@ -580,7 +610,7 @@ def test_random_errors_are_played_out_as_a_robot_following_the_schedule(square_s
     With no error the square peg (1 um clearance) goes in under the command alone; 50 um to the
     side, level, its end lands on the top face beside the opening: neither the command nor the
     10 N push gets it in, the stall's reaction identifies one of the point's blocked states, whose
-    sequence is then run; the summary counts them."""
+    sequence gets it in (80 um aside, by its search); the summary counts them."""
     from pipeline.simulation import campaign as C
     from pipeline.simulation.errors import error_trial, summarise_errors
 
@@ -600,10 +630,16 @@ def test_random_errors_are_played_out_as_a_robot_following_the_schedule(square_s
     assert aside["depth"] < 0.1 * straight["depth"]  # resting on the rim beside the opening, not in
     point, combination = aside["identified"]
     assert point == 0 and combination in cp["blocked"] and aside["sequence"] is not None
+    assert aside["sequence"] is True and aside["in"] is True
     assert aside["seconds"] > straight["seconds"]
-    out = summarise_errors([straight, aside])
-    assert out["meaningful"] == 2 and out["command"] == 1 and out["sequence_run"] == 1
-    assert out["in"] == 1 + int(aside["sequence"]) and out["push"] == int(straight["push"])
+    # 80 um aside the slide (which aims at the state's witness, not at this error) and the level
+    # leave it on the face; the search finds the opening and the command takes it in.
+    far = error_trial(sim, ctx, cp, goal, [8e-5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert far["command"] is False and far["push"] is False and far["identified"][0] == 0
+    assert far["centre"] == "advanced" and far["sequence"] is True
+    out = summarise_errors([straight, aside, far])
+    assert out["meaningful"] == 3 and out["command"] == 1 and out["sequence_run"] == 2
+    assert out["in"] == 3 and out["push"] == int(straight["push"])
 
 
 def test_pipeline_simulate_errors_writes_them_per_point_and_in_the_report(square_simulation, tmp_path):

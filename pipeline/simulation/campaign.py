@@ -62,6 +62,7 @@ from ..errors import InputError
 from ..polyhedron import Polyhedron
 from ..processes import can_fork, worker_pool
 from ..realisation import ContactSpec, realise_witness
+from ..recovery import CENTRE_STEPS, CENTRE_TRAVEL, lateral_axes
 from ..trajectory import Pose
 from .model import SimulationModel
 from .trial import classify, run_trial
@@ -69,7 +70,7 @@ from .trial import classify, run_trial
 __all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point", "versus",
            "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
 
-SIMULATION_SCHEMA_VERSION = "1.4"
+SIMULATION_SCHEMA_VERSION = "1.5"
 
 
 @dataclass(frozen=True)
@@ -540,6 +541,7 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             entry["sequence_skipped"] = True
     if rec is not None and ctx.command is not None and campaign.sequences:
         push = np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)]
+        taken = 1.0  # spans the recovery's steps before its command may take: the push gets as long
         for kind, first in (("recovery", np.asarray(rec["wrench"], dtype=float)), ("blocked_baseline", push)):
             entry = {"combination": combo["index"], "kind": kind, "blocked": True, "wrench": first.tolist(),
                      "predicted": {"outcome": "in", "recovery": rec}, "agrees": None, "success": None,
@@ -548,14 +550,17 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
                 entry["observed"] = {"outcome": "not meaningful",
                                      "note": f"the witness was not realised (largest gap {residual:.3g} m after Newton steps)"}
             else:
-                # The recovery's level step (when it has one) after its slide; the push gets the
-                # level's time on top of the slide's instead.
+                # The recovery's level and centring steps (when it has them) after its slide; the
+                # push gets their time on top of the slide's instead (at least a span each).
                 level, centre = rec.get("level"), rec.get("centre")  # a centre exists only with a level
                 entry.update(sequence_trial(sim, ctx, start, claimed, first, rec, realise_tol=tol, separate=overlap,
                                             groups=groups, level=level if kind == "recovery" else None,
                                             centre=centre if kind == "recovery" else None,
-                                            spans=1.0 if kind == "recovery" else
-                                            1.0 + (level is not None) + (centre is not None)))
+                                            spans=1.0 if kind == "recovery" else taken))
+                if kind == "recovery":  # a span each for the slide and the level, the centring's time
+                    seconds = float(((entry.get("observed") or {}).get("centre") or {}).get("seconds") or 0.0)
+                    taken = 1.0 + (level is not None) + max(float(centre is not None),
+                                                            seconds / (RECOVERY_SPAN * sim.options.duration))
             trials.append(entry)
             if progress is not None:
                 progress()
@@ -644,46 +649,77 @@ def _centre_of_pressure(obs, reference, axis):
     return r - (r @ axis) * axis
 
 
+CENTRE_SPANS = 4
+"""The centring runs at most this many spans (of :data:`RECOVERY_CHUNKS` steps each)."""
+CENTRE_READ = 0.3
+"""Before each step of the centring, the press alone runs this fraction of a step (the reading)."""
+
+
 def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
     """The centring step (:mod:`pipeline.recovery`) from where ``obs`` ended: the press and the
-    nominal orientation held, and a lateral drive away from the reaction's centre of pressure,
-    read again after each of :data:`RECOVERY_CHUNKS` parts of a span, at the admittance that moves
-    the insertor by the step's limit in a span under the drive less the friction it overcomes
-    (half the drive); until it advances by ``depth`` or the limit's travel. Returns (the last
-    observation, the step's record)."""
+    nominal orientation held; at most :data:`CENTRE_SPANS` x :data:`RECOVERY_CHUNKS` steps of a
+    tenth of a span, each after a reading (the press alone for :data:`CENTRE_READ` of a step,
+    then the reaction's centre of pressure at its end), each a lateral drive away from it along
+    each of the step's axes by that axis's step (halved when its direction reverses), at the
+    admittance that moves the insertor by the steps in a step's time under the drive less the
+    friction it overcomes (half the drive); until it advances by ``depth``, has travelled the
+    limit, or every step is below the floor. Returns (the last observation, the step's record)."""
     press = np.asarray(centre["wrench"], dtype=float)
     hold = (ctx.pose.rotation, float(centre["stiffness"]))
-    b, limit = float(centre["drive"]), float(centre["limit"])
     u = ctx.pose.rotation.T @ (np.asarray(ctx.insertion, dtype=float) / np.linalg.norm(ctx.insertion))
+    b, limit = float(centre["drive"]), float(centre["limit"])
+    # A schedule of 2.7 gave the limit only: the search then spans it (axes across the insertion).
+    axes = np.asarray(centre["axes"] if "axes" in centre else lateral_axes(u), dtype=float)
+    first = float(centre.get("step", limit / (CENTRE_TRAVEL * CENTRE_STEPS)))
+    floor = float(centre.get("floor", first / 100.0))
     along = np.asarray(ctx.insertion, dtype=float) / np.linalg.norm(ctx.insertion)
-    spn = limit / (0.5 * b * span)
-    state = {"ended": "limit", "travel": 0.0, "at": obs.end_pose.translation}
+    part = span / RECOVERY_CHUNKS
+    steps = np.full(2, first)
+    spn = float(np.linalg.norm(steps)) / (0.5 * b * part)
+    ended, travel, seconds, last = "limit", 0.0, 0.0, None
+    total = _Phase()
 
-    def drive(o):
-        cop = _centre_of_pressure(o, sim.reference, u)
+    def run(o, w, duration):
+        nonlocal seconds
+        ph = _Phase()
+        o = _continue_phase(sim, o, w, ctx.insertion, spn, duration, 1, ph, lambda *_: False, hold=hold)
+        total.moved += ph.moved
+        total.largest, total.deepest = max(total.largest, ph.largest), max(total.deepest, ph.deepest)
+        seconds += duration
+        return o
+
+    for _ in range(CENTRE_SPANS * RECOVERY_CHUNKS):
+        obs = run(obs, press, CENTRE_READ * part)  # the reading: the press alone
+        if not obs.realised or total.moved >= depth:
+            break
+        cop = _centre_of_pressure(obs, sim.reference, u)
         if cop is None or np.linalg.norm(cop) < 1e-9:
-            state["ended"] = "no reaction"
-            return None
-        w = press.copy()
-        w[:3] -= b * cop / np.linalg.norm(cop)
-        return w
-
-    def done(o, phase):
-        step = o.end_pose.translation - state["at"]
-        state["at"] = o.end_pose.translation
-        state["travel"] += float(np.linalg.norm(step - (step @ along) * along))
-        if phase.moved >= depth:
-            state["ended"] = "advanced"
-        return phase.moved >= depth or state["travel"] >= limit
-
-    phase = _Phase()
-    obs = _continue_phase(sim, obs, drive, ctx.insertion, spn, span / RECOVERY_CHUNKS, RECOVERY_CHUNKS, phase, done,
-                          hold=hold)
+            ended = "no reaction"
+            break
+        sign = -np.sign(axes @ cop)
+        if last is not None:
+            steps = np.where(sign * last < 0, 0.5 * steps, steps)
+        last = sign
+        v = (sign * steps) @ axes
+        if np.all(steps < floor) or not np.any(v):
+            ended = "converged"
+            break
+        spn = float(np.linalg.norm(v)) / (0.5 * b * part)
+        at = obs.end_pose.translation
+        obs = run(obs, press + np.r_[b * v / np.linalg.norm(v), np.zeros(3)], part)
+        if not obs.realised:
+            break
+        step = obs.end_pose.translation - at
+        travel += float(np.linalg.norm(step - (step @ along) * along))
+        if total.moved >= depth or travel >= limit:
+            break
     if not obs.realised:
         return obs, None
-    return obs, {"progress": phase.moved, "travel": state["travel"], "ended": state["ended"], "largest_force": phase.largest,
-                 "settled_force": obs.settled_force, "penetration": phase.deepest,
-                 "seconds": phase.parts * span / RECOVERY_CHUNKS, "speed_per_newton": spn}
+    if total.moved >= depth:
+        ended = "advanced"
+    return obs, {"progress": total.moved, "travel": travel, "ended": ended, "largest_force": total.largest,
+                 "settled_force": obs.settled_force, "penetration": total.deepest, "seconds": seconds,
+                 "speed_per_newton": spn}
 
 
 def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
