@@ -60,32 +60,39 @@ and the model places the slide's end within its resolution, not within the clear
 fit the levelled insertor can be left resting on the face beside the opening, anywhere within
 the box's lateral reach of it, and the level ends without advancing. Then the sequence searches
 for the opening with the wrist sensor: holding the nominal orientation and the level's press, it
-reads where the insertor rests (the reaction's centre of pressure: its moment about the
-reference point over its force, in the plane across the insertion) and drives across the
-insertion away from it, along each of two lateral axes by that axis's step, then reads again;
-an axis whose direction reverses (the insertor has passed over the opening along it) halves its
-step. A bisection per axis: it ends when the insertor advances along the insertion (it has
-dropped in), when every step is below ``CENTRE_FLOOR`` times the clearance (converged without
-finding the opening), or after a lateral travel of ``limit``. The drive is ``b = CENTRE_RATIO
-max(mu, 0.1) p`` (twice the friction the press holds back); the first step is the box's lateral
-reach over ``CENTRE_STEPS``, the limit ``CENTRE_TRAVEL`` reaches plus the clearance; the reach is
-the largest lateral displacement of the reference point over the box's errors. Two findings in
-MuJoCo on the paper's square peg (1 um clearance), which shaped it:
+reads where the insertor rests (the centre of pressure of the reaction in the plane across the
+insertion: with the orientation held stiffly, the centroid of the support) and drives across
+the insertion away from it, along each of two lateral axes by that axis's step, then reads
+again; an axis whose direction reverses (the insertor has passed over the opening along it)
+halves its step, and an axis whose reading is within ``CENTRE_BAND`` of the insertor's radius
+of the reference point keeps its direction (the reading says nothing about it). A bisection per
+axis: it ends when the insertor advances along the insertion (it has dropped in), when every
+step is below ``CENTRE_FLOOR`` times the clearance (converged without finding the opening), or
+after a lateral travel of ``limit``. The drive is ``b = CENTRE_RATIO max(mu, 0.1) p`` (twice the
+friction the press holds back); the first step is the box's lateral reach over
+``CENTRE_STEPS``, the limit ``CENTRE_TRAVEL`` reaches plus the clearance; the reach is the
+largest lateral displacement of the reference point over the box's errors. What shaped it, in
+MuJoCo (20 random errors of the paper's square peg, 1 um clearance; 20 of the AGH square pair):
 
 - The sensor is read with the drive off (the press alone, for a moment before each reading):
   the lateral drive, applied at the reference point above the insertor's end, leans it onto its
   leading edge, so a reading under the drive says where the insertor is going, not where it
-  rests, and a drive away from it reverses every step (20 random errors: 5 in with the reading
+  rests, and a drive away from it reverses every step (square: 5 of 20 in with the reading
   under the drive, 20 with it off).
-- Per axis, not along the one direction away from the centre of pressure: on a corner of the
-  face (an error off the opening on two sides) the insertor rests on an L whose ends are
-  opposite corners of its end face, the press's line passes between them, and the reading
-  rocks from one end to the other; a single step halved at each reversal then stops short
-  (converged 90 to 200 um off), where each axis's sign still points to the opening.
+- Per axis, not along the one direction away from the reading: on a corner of the face (an
+  error off the opening on two sides) the insertor rests on an L whose ends are opposite
+  corners of its end face and the press's line passes between them; a single step halved at
+  each reversal stopped short (converged 90 to 200 um off).
+- Where it rests, not the force-weighted centre of a compliantly held insertor: under a press
+  through the reference, statics put the reaction's centre near the reference whatever the
+  support, and on an L it rocks between the ends; the simulation's reading is the centroid of
+  the support's contact points (docs/simulation.md), and the band keeps an axis going through
+  the readings near the reference (AGH square: 3 of 3 such failures in).
 
 Why the reaction and not the model: every error that leaves the insertor on that face is the same
 state to the model (the same contacts), so it cannot say which way the opening is; the reaction
 can.
+
 The signature. What a wrist force/torque sensor reads in the state, per newton of contact
 force: the unit wrench of the contacts' normal forces on the insertor (their mean row
 ``[n, (x - c) x n]``, scaled to unit norm in the schedule's metric). Blocked states beside an
@@ -101,7 +108,7 @@ import numpy as np
 
 __all__ = ["Recovery", "recovery", "recoveries", "level_parameters", "centre_parameters", "PRESSES", "RATIOS",
            "LEVEL_SAFETY", "LEVEL_FRACTION", "CENTRE_RATIO", "CENTRE_STEPS",
-           "CENTRE_TRAVEL", "CENTRE_FLOOR", "lateral_reach", "lateral_axes"]
+           "CENTRE_TRAVEL", "CENTRE_FLOOR", "CENTRE_BAND", "lateral_reach", "lateral_axes"]
 
 PRESSES = (2.0, 5.0, 10.0, 20.0)
 """Newtons: the candidate presses of a recovery, shared among its contacts (those within
@@ -124,6 +131,9 @@ CENTRE_TRAVEL = 3.0
 bisection's overshoots included)."""
 CENTRE_FLOOR = 0.1
 """The centring has converged when every axis's step is below this fraction of the clearance."""
+CENTRE_BAND = 0.05
+"""A centring reading within this fraction of the insertor's radius of the reference point, along
+an axis, says nothing about that axis (its direction is kept)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,7 +167,7 @@ class Recovery:
     centre : dict or None
         The centring step after a level that ends without advancing (module docstring;
         :func:`centre_parameters`): ``wrench`` (the level's press), ``drive`` (N), ``stiffness``
-        (the level's), ``axes``, ``step``, ``floor``, ``limit`` (m); None without a level.
+        (the level's), ``axes``, ``step``, ``floor``, ``band``, ``limit`` (m); None without a level.
     """
 
     combination: int
@@ -299,8 +309,9 @@ def centre_parameters(level: dict | None, options, reach: float, axis) -> dict |
         ``wrench`` (list of 6: the level's press, insertor frame, about the reference point),
         ``drive`` (N, lateral, on top of it), ``stiffness`` (N m / rad, the nominal orientation
         held), ``axes`` (2 x 3: the lateral axes of the search, insertor frame), ``step`` (m: the
-        first step along each), ``floor`` (m: converged below it) and ``limit`` (m of lateral
-        travel).
+        first step along each), ``floor`` (m: converged below it), ``band`` (m: a reading within
+        it of the reference along an axis says nothing about that axis) and ``limit`` (m of
+        lateral travel).
     """
     if level is None:
         return None
@@ -309,6 +320,7 @@ def centre_parameters(level: dict | None, options, reach: float, axis) -> dict |
     return {"wrench": list(level["wrench"]), "drive": CENTRE_RATIO * max(options.forces.mu, 0.1) * press,
             "stiffness": float(level["stiffness"]), "axes": lateral_axes(axis).tolist(),
             "step": float(reach) / CENTRE_STEPS, "floor": CENTRE_FLOOR * c,
+            "band": CENTRE_BAND * float(options.insertor_radius or 0.0),
             "limit": CENTRE_TRAVEL * float(reach) + c}
 
 

@@ -1217,13 +1217,15 @@ def _sequence(command, merge: dict):
             steps.append({"step": "centre", "combination": int(r.combination), "wrench": list(r.centre["wrench"]),
                           "drive": float(r.centre["drive"]), "stiffness": float(r.centre["stiffness"]),
                           "axes": [list(a) for a in r.centre["axes"]], "first_step": float(r.centre["step"]),
+                          "band": float(r.centre["band"]),
                           "when": "the level ends without advancing (resting on the face beside the opening)",
                           "hold": "the nominal orientation, with this rotational stiffness (N m / rad), and the "
                                   "press",
-                          "direction": "read the reaction's centre of pressure (the wrist sensor's moment over its "
-                                       "force) under the press alone, then drive across the insertion away from it "
-                                       "along each axis by that axis's step; an axis whose direction reverses "
-                                       "halves its step",
+                          "direction": "read where it rests (the wrist sensor's moment over its force, the "
+                                       "orientation held) under the press alone, then drive across the insertion "
+                                       "away from it along each axis by that axis's step; an axis whose direction "
+                                       "reverses halves its step, one whose reading is within the band of the "
+                                       "reference point keeps its direction",
                           "until": "advanced along the insertion (dropped into the opening)",
                           "limit": {"distance": float(r.centre["limit"]), "floor": float(r.centre["floor"]),
                                     "then": "stop: no opening within the box's reach (a lateral travel of the "

@@ -504,6 +504,8 @@ def test_the_centring_step_lets_the_square_peg_in_where_the_level_leaves_it_on_t
     reach = np.hypot(1e-4, 1e-4)
     assert centre["step"] == pytest.approx(reach / 5) and centre["limit"] == pytest.approx(3 * reach + 1e-6)
     assert centre["floor"] == pytest.approx(1e-7)
+    assert centre["band"] == pytest.approx(0.05 * sched["options"]["insertor_radius"])
+    assert sched["options"]["insertor_radius"] == pytest.approx(np.sqrt(2) * 1e-3, rel=1e-6)  # the 2 mm square's
     axes = np.asarray(centre["axes"])
     assert np.allclose(axes @ axes.T, np.eye(2)) and np.allclose(axes @ [0.0, 1.0, 0.0], 0.0)  # across the insertion
     kinds = [(x["step"], x.get("combination")) for x in cp["sequence"]]

@@ -636,16 +636,21 @@ def _continue_phase(sim, obs, wrench, insertion, spn, duration, parts, phase, do
     return obs
 
 
-def _centre_of_pressure(obs, reference, axis):
-    """Where the reaction's normal forces at the end of ``obs`` meet the plane across ``axis``
-    through ``reference`` (insertor frame, metres, relative to the reference): what a wrist
-    force/torque sensor's moment over its force gives. None without force."""
+def _support_centroid(obs, reference, axis):
+    """Where the insertor rests at the end of ``obs``: the centroid of MuJoCo's contact points
+    that carry force, each place once (rounded to a nanometre), in the plane across ``axis``
+    through ``reference`` (insertor frame, metres, relative to the reference); None without
+    force. It stands for what a wrist force/torque sensor's moment over its force gives when the
+    robot holds the orientation stiffly on rigid parts (the pressure spread evenly over the
+    support): the force-weighted centre of MuJoCo's few soft contacts, under a press through
+    the reference and a compliant hold, sits near the reference whatever the support (statics:
+    the reaction balances the press) and jumps between the ends of an L-shaped support as the
+    insertor rocks on it."""
     load = [c for c in obs.final_contacts if c["force"] > 1e-4]
     if not load:
         return None
-    x = np.array([c["point"] for c in load], dtype=float)
-    f = np.array([c["force"] for c in load], dtype=float)
-    r = (f[:, None] * x).sum(axis=0) / f.sum() - np.asarray(reference, dtype=float)
+    x = np.unique(np.round(np.array([c["point"] for c in load], dtype=float), 9), axis=0)
+    r = x.mean(axis=0) - np.asarray(reference, dtype=float)
     return r - (r @ axis) * axis
 
 
@@ -659,11 +664,13 @@ def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
     """The centring step (:mod:`pipeline.recovery`) from where ``obs`` ended: the press and the
     nominal orientation held; at most :data:`CENTRE_SPANS` x :data:`RECOVERY_CHUNKS` steps of a
     tenth of a span, each after a reading (the press alone for :data:`CENTRE_READ` of a step,
-    then the reaction's centre of pressure at its end), each a lateral drive away from it along
-    each of the step's axes by that axis's step (halved when its direction reverses), at the
-    admittance that moves the insertor by the steps in a step's time under the drive less the
-    friction it overcomes (half the drive); until it advances by ``depth``, has travelled the
-    limit, or every step is below the floor. Returns (the last observation, the step's record)."""
+    then where the insertor rests at its end, :func:`_support_centroid`), each a lateral drive
+    away from it along each of the step's axes by that axis's step (halved when its direction
+    reverses; an axis whose reading is within the step's ``band`` of the reference keeps its
+    direction), at the admittance that moves the insertor by the steps in a step's time under the
+    drive less the friction it overcomes (half the drive); until it advances by ``depth``, has
+    travelled the limit, or every step is below the floor. Returns (the last observation, the
+    step's record)."""
     press = np.asarray(centre["wrench"], dtype=float)
     hold = (ctx.pose.rotation, float(centre["stiffness"]))
     u = ctx.pose.rotation.T @ (np.asarray(ctx.insertion, dtype=float) / np.linalg.norm(ctx.insertion))
@@ -672,6 +679,7 @@ def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
     axes = np.asarray(centre["axes"] if "axes" in centre else lateral_axes(u), dtype=float)
     first = float(centre.get("step", limit / (CENTRE_TRAVEL * CENTRE_STEPS)))
     floor = float(centre.get("floor", first / 100.0))
+    band = float(centre.get("band", 0.0))
     along = np.asarray(ctx.insertion, dtype=float) / np.linalg.norm(ctx.insertion)
     part = span / RECOVERY_CHUNKS
     steps = np.full(2, first)
@@ -692,11 +700,12 @@ def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
         obs = run(obs, press, CENTRE_READ * part)  # the reading: the press alone
         if not obs.realised or total.moved >= depth:
             break
-        cop = _centre_of_pressure(obs, sim.reference, u)
-        if cop is None or np.linalg.norm(cop) < 1e-9:
+        rest = _support_centroid(obs, sim.reference, u)
+        if rest is None:
             ended = "no reaction"
             break
-        sign = -np.sign(axes @ cop)
+        x = axes @ rest
+        sign = np.where(np.abs(x) > band, -np.sign(x), 0.0 if last is None else last)
         if last is not None:
             steps = np.where(sign * last < 0, 0.5 * steps, steps)
         last = sign
