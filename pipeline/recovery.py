@@ -58,7 +58,8 @@ The centring. The slide aims at the nominal pose from the state's witness; a rea
 same state differs from the witness (any error of the box that puts the insertor on that face),
 and the model places the slide's end within its resolution, not within the clearance: on a tight
 fit the levelled insertor can be left resting on the face beside the opening, anywhere within
-the box's lateral reach of it, and the level ends without advancing. Then the sequence searches
+the box's lateral reach of it, and the level ends without advancing (or it advances, tipping
+part way into the opening, and the command after it stalls). Then the sequence searches
 for the opening with the wrist sensor: holding the nominal orientation and the level's press, it
 reads where the insertor rests (the centre of pressure of the reaction in the plane across the
 insertion: with the orientation held stiffly, the centroid of the support) and drives across

@@ -1211,14 +1211,15 @@ def _sequence(command, merge: dict):
                                   "the reference point, compliant in translation",
                           "until": f"within {r.level['tilt']:.3g} rad of the nominal orientation, and advanced "
                                    f"along the insertion",
-                          "then": "centre, if it ends without advancing; else command" if r.centre is not None
-                          else "command"})
+                          "then": "centre, if it ends without advancing; else command, and centre if that "
+                                  "stalls" if r.centre is not None else "command"})
         if r.centre is not None:
             steps.append({"step": "centre", "combination": int(r.combination), "wrench": list(r.centre["wrench"]),
                           "drive": float(r.centre["drive"]), "stiffness": float(r.centre["stiffness"]),
                           "axes": [list(a) for a in r.centre["axes"]], "first_step": float(r.centre["step"]),
                           "band": float(r.centre["band"]),
-                          "when": "the level ends without advancing (resting on the face beside the opening)",
+                          "when": "the level ends without advancing, or the command after it stalls (resting "
+                                  "on the face beside the opening)",
                           "hold": "the nominal orientation, with this rotational stiffness (N m / rad), and the "
                                   "press",
                           "direction": "read where it rests (the wrist sensor's moment over its force, the "

@@ -558,9 +558,11 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
                                             centre=centre if kind == "recovery" else None,
                                             spans=1.0 if kind == "recovery" else taken))
                 if kind == "recovery":  # a span each for the slide and the level, the centring's time
-                    seconds = float(((entry.get("observed") or {}).get("centre") or {}).get("seconds") or 0.0)
+                    centred = (entry.get("observed") or {}).get("centre") or {}
                     taken = 1.0 + (level is not None) + max(float(centre is not None),
-                                                            seconds / (RECOVERY_SPAN * sim.options.duration))
+                                                            float(centred.get("seconds") or 0.0)
+                                                            / (RECOVERY_SPAN * sim.options.duration))
+                    taken += centred.get("after") == "command"  # and the command's span before it
             trials.append(entry)
             if progress is not None:
                 progress()
@@ -733,7 +735,7 @@ def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
 
 def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, first, rec: dict, *,
                    realise_tol=None, separate: float = 0.0, groups=None, level: dict | None = None,
-                   centre: dict | None = None, spans: float = 1.0) -> dict:
+                   centre: dict | None = None, spans: float = 1.0, end_pose: bool = False) -> dict:
     """A blocked state's command sequence (:mod:`pipeline.recovery`) from its witness pose
     ``start``: ``first`` (its recovery wrench, or for comparison the baseline push) until the
     state's contacts have left their faces (:func:`_left_face`, checked :data:`RECOVERY_CHUNKS`
@@ -757,7 +759,9 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     Returns
     -------
     dict with ``observed`` (``outcome``, ``slide``: the first phase's observation, ``command``:
-    the second's, ``off_face`` and the depths), ``success`` and the phases' admittances.
+    the second's, ``off_face`` and the depths), ``success`` and the phases' admittances; with
+    ``end_pose``, also ``end_pose`` (the insertor's pose at the end, a Pose; None when the trial
+    was not meaningful before the command).
     """
     from scipy.spatial.transform import Rotation
 
@@ -815,18 +819,34 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         levelled = {"progress": lv.moved, "tilt": tilt["end"], "largest_force": lv.largest,
                     "settled_force": before.settled_force, "penetration": lv.deepest,
                     "seconds": lv.parts * span / RECOVERY_CHUNKS, "speed_per_newton": spn_level}
+    def command_phase(o):
+        o = _continue_phase(sim, o, ctx.command, ctx.insertion, spn2, span, 1, _Phase(), lambda *_: False)
+        c = classify(o, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
+        c["advanced"] = o.progress >= depth
+        # Brought in: off the face at the end (the slide may leave the insertor at the opening's
+        # brink, from where the command takes it in), and deeper by the depth under the command.
+        return o, c, _left_face(sim, claimed, o.end_pose, depth, ctx.insertion)
+
     centred = None
     if centre is not None and levelled is not None and levelled["progress"] < depth:
         before, centred = _centring(sim, ctx, before, centre, span, depth)
         if not before.realised:
             return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
+        centred["after"] = "level"
         excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
-    obs2 = _continue_phase(sim, before, ctx.command, ctx.insertion, spn2, span, 1, _Phase(), lambda o, p: False)
-    cl2 = classify(obs2, f_max=ctx.f_max, progress_threshold=depth, rotation_limit=np.inf, duration=span)
-    cl2["advanced"] = obs2.progress >= depth
-    # Brought in: off the face at the end (the slide may leave the insertor at the opening's
-    # brink, from where the command takes it in), and deeper by the depth under the command.
-    off, gaps = _left_face(sim, claimed, obs2.end_pose, depth, ctx.insertion)
+    obs2, cl2, (off, gaps) = command_phase(before)
+    if (centre is not None and levelled is not None and centred is None and obs2.realised
+            and cl2["outcome"] != "not meaningful" and not (off and cl2["advanced"])):
+        # The level advanced (the insertor tipped part way into the opening) but the command
+        # stalls: still resting on the face beside it, off by more than the clearance. Centre
+        # from there, then the command again.
+        excess1 = excess1 or bool(cl2["excess"])
+        before, centred = _centring(sim, ctx, obs2, centre, span, depth)
+        if not before.realised:
+            return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
+        centred["after"] = "command"
+        excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
+        obs2, cl2, (off, gaps) = command_phase(before)
     observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
                 ("excess force" if excess1 or cl2["excess"] else ("on the face" if not off else "stuck")),
                 "off_face": off, "depth": depth, "final_gaps": gaps, "slide_gaps": slide_gaps,
@@ -841,8 +861,11 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     if cl2["outcome"] == "not meaningful":
         observed["outcome"] = "not meaningful"
     ok = None if observed["outcome"] == "not meaningful" else observed["outcome"] == "in"
-    return {"observed": observed, "success": ok, "speed_per_newton": spn, "command_speed_per_newton": spn2,
-            "progress_threshold": depth}
+    out = {"observed": observed, "success": ok, "speed_per_newton": spn, "command_speed_per_newton": spn2,
+           "progress_threshold": depth}
+    if end_pose:
+        out["end_pose"] = obs2.end_pose if obs2.realised else None
+    return out
 
 
 def _chosen(point: dict, k: int, campaign: CampaignOptions) -> list:

@@ -221,13 +221,23 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
             claimed = [ContactSpec.from_dict(c, owner.pose.rotation) for c in combo["contacts"]]
             entry["identified"] = [int(owner.index), int(rec["combination"])]
             seq = sequence_trial(sim, owner, obs.end_pose, claimed, np.asarray(rec["wrench"], dtype=float), rec,
-                                 realise_tol=1.0, level=rec.get("level"), centre=rec.get("centre"))
+                                 realise_tol=1.0, level=rec.get("level"), centre=rec.get("centre"), end_pose=True)
             entry["sequence"] = bool(seq.get("success"))
             o = seq.get("observed") or {}
             entry["sequence_outcome"] = o.get("outcome")
             entry["centre"] = (o.get("centre") or {}).get("ended")
-            entry["seconds"] = APPROACH * T + RECOVERY_SPAN * T + sum(
+            commands = 1 + ((o.get("centre") or {}).get("after") == "command")  # spans of the command
+            entry["seconds"] = APPROACH * T + commands * RECOVERY_SPAN * T + sum(
                 float((o.get(phase) or {}).get("seconds") or 0.0) for phase in ("slide", "level", "centre"))
+            end = seq.get("end_pose")
+            if not entry["sequence"] and end is not None:
+                # Not in by the sequence trial's own test (its state's contacts off their faces
+                # and deeper by its depth under the command, at the slide's admittance): the
+                # robot goes on under the command, as after the approach, and is judged as there.
+                fin = run_trial(sim, end, ctx.command, [], u, speed_per_newton=spn, realise_tol=1.0,
+                                duration=APPROACH * T)
+                entry["sequence"] = _is_in(fin, ctx, goal, spn * force, force)
+                entry["seconds"] += APPROACH * T
     entry["in"] = bool(entry["command"] or entry["sequence"])
     p_obs = run_trial(sim, start, np.r_[push * (R0.T @ u), np.zeros(3)], [], u,
                       speed_per_newton=travel / (push * T), realise_tol=1.0, duration=entry["seconds"])
