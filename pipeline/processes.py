@@ -12,7 +12,10 @@ The parent's handlers (:func:`install_handlers`, called first thing by the CLI) 
 SIGTERM into :class:`Interrupted`, and remember that they fired: an import that swallows the
 ``KeyboardInterrupt`` (some optional-dependency probes catch every exception) cannot make the
 run go on to write its outputs, because :func:`check_interrupted` (called by
-:mod:`pipeline.output` before it replaces a file) raises again.
+:mod:`pipeline.output` before it replaces a file) raises again. A signal that arrives while a
+module is being imported is raised a moment after the import (a timer, SIGALRM): an exception
+raised inside the import machinery could leave an extension module half initialised, and the
+interpreter then crashed (SIGSEGV, nothing printed) on about one Ctrl-C in a hundred.
 """
 
 from __future__ import annotations
@@ -40,21 +43,49 @@ _FIRED: list[int] = []  # the signals received by this process (the parent), in 
 _KILLED: list[bool] = []  # a pool whose workers were killed: its manager thread must not be joined at exit
 
 
+DEFER_SECONDS = 0.02
+"""A signal that arrives during an import is raised this long after, once the import is over."""
+
+
+def _importing(frame) -> bool:
+    """Whether ``frame`` or one of its callers is the import machinery's: an exception raised
+    there can leave an extension module half initialised, and the interpreter then crashed
+    (SIGSEGV, nothing printed) on about one Ctrl-C in a hundred during the CLI's imports."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _handler(signum, frame):
-    _FIRED.append(signum)
-    raise Interrupted(signum)
+    if signum != signal.SIGALRM:
+        _FIRED.append(signum)
+    if not _FIRED:
+        return
+    if _importing(frame):  # raise once the import is over
+        signal.setitimer(signal.ITIMER_REAL, DEFER_SECONDS)
+        return
+    _raise()
+
+
+def _raise():
+    signal.setitimer(signal.ITIMER_REAL, 0.0)  # a deferred raise still pending: this is it
+    raise Interrupted(_FIRED[0])
 
 
 def install_handlers() -> None:
-    """Turn SIGINT and SIGTERM into :class:`Interrupted` in this (the main) process."""
+    """Turn SIGINT and SIGTERM into :class:`Interrupted` in this (the main) process (deferred
+    while an import is under way, :func:`_importing`)."""
     signal.signal(signal.SIGINT, _handler)
     signal.signal(signal.SIGTERM, _handler)
+    signal.signal(signal.SIGALRM, _handler)
 
 
 def check_interrupted() -> None:
     """Raise :class:`Interrupted` again if a signal arrived, even if its exception was swallowed."""
     if _FIRED:
-        raise Interrupted(_FIRED[0])
+        _raise()
 
 
 def exit_now(code: int) -> None:

@@ -252,6 +252,36 @@ def test_ctrl_c_is_one_line_and_writes_nothing(tmp_path, delay):
     assert (out / "schedule.json").read_text() == "previous" and not (out / "report.html").exists()
 
 
+def test_an_interrupt_during_an_import_is_raised_once_the_import_is_over(monkeypatch):
+    """Ctrl-C while a module is being imported is recorded and raised by a timer after the import
+    (an exception raised inside the import machinery crashed the interpreter now and then);
+    outside an import it is raised at once, and the pending timer is cancelled."""
+    from pipeline import processes
+
+    monkeypatch.setattr(processes, "_FIRED", [])
+    armed = []
+    monkeypatch.setattr(signal, "setitimer", lambda which, seconds: armed.append(seconds))
+
+    class Code:
+        def __init__(self, name):
+            self.co_filename = name
+
+    class Frame:
+        def __init__(self, name, back=None):
+            self.f_code, self.f_back = Code(name), back
+
+    inside = Frame("numpy/__init__.py", Frame("<frozen importlib._bootstrap>", Frame("pipeline/cli.py")))
+    processes._handler(signal.SIGINT, inside)  # no exception: deferred
+    assert processes._FIRED == [signal.SIGINT] and armed == [processes.DEFER_SECONDS]
+    processes._handler(signal.SIGALRM, inside)  # the timer, the import still under way: again
+    assert armed == [processes.DEFER_SECONDS] * 2
+    with pytest.raises(processes.Interrupted) as info:
+        processes._handler(signal.SIGALRM, Frame("pipeline/cli.py"))  # the import is over
+    assert info.value.signum == signal.SIGINT and armed[-1] == 0.0
+    monkeypatch.setattr(processes, "_FIRED", [])
+    processes._handler(signal.SIGALRM, Frame("pipeline/cli.py"))  # a stray alarm: nothing
+
+
 def test_backend_failure_of_project_names_the_file(tmp_path, monkeypatch, capsys):
     """A cddlib failure (its 'numerical inconsistency') reaches the user with the problem file's name."""
     import pipeline.cli as cli_module
