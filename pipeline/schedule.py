@@ -1201,7 +1201,10 @@ def _sequence(command, merge: dict):
                       "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
                       "until": "the reaction leaves this signature (the state's contacts have left their faces)",
                       "limit": {"distance": float(r.distance),
-                                "then": "stop: still on the face after sliding back by the error this state's "
+                                "then": "level: still on the face after sliding back by the error this state's "
+                                        "witness has, the error is not that one (the centring searches for the "
+                                        "opening)" if r.centre is not None else
+                                        "stop: still on the face after sliding back by the error this state's "
                                         "witness has, the error is not that one (a search is needed)"},
                       "then": "level" if r.level is not None else "command"})
         if r.level is not None:
