@@ -827,24 +827,27 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         # brink, from where the command takes it in), and deeper by the depth under the command.
         return o, c, _left_face(sim, claimed, o.end_pose, depth, ctx.insertion)
 
+    def centre_from(o, after):
+        o, record = _centring(sim, ctx, o, centre, span, depth)
+        if record is not None:
+            record["after"] = after
+        return o, record
+
     centred = None
-    if centre is not None and levelled is not None and levelled["progress"] < depth:
-        before, centred = _centring(sim, ctx, before, centre, span, depth)
+    searching = centre is not None and levelled is not None
+    if searching and levelled["progress"] < depth:
+        before, centred = centre_from(before, "level")
+    else:
+        obs2, cl2, (off, gaps) = command_phase(before)
+        if searching and obs2.realised and cl2["outcome"] != "not meaningful" and not (off and cl2["advanced"]):
+            # The level advanced (the insertor tipped part way into the opening) but the
+            # command stalls: still resting on the face beside it, off by more than the
+            # clearance. Centre from there, then the command again.
+            excess1 = excess1 or bool(cl2["excess"])
+            before, centred = centre_from(obs2, "command")
+    if centred is not None or not before.realised:
         if not before.realised:
             return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
-        centred["after"] = "level"
-        excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
-    obs2, cl2, (off, gaps) = command_phase(before)
-    if (centre is not None and levelled is not None and centred is None and obs2.realised
-            and cl2["outcome"] != "not meaningful" and not (off and cl2["advanced"])):
-        # The level advanced (the insertor tipped part way into the opening) but the command
-        # stalls: still resting on the face beside it, off by more than the clearance. Centre
-        # from there, then the command again.
-        excess1 = excess1 or bool(cl2["excess"])
-        before, centred = _centring(sim, ctx, obs2, centre, span, depth)
-        if not before.realised:
-            return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
-        centred["after"] = "command"
         excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
         obs2, cl2, (off, gaps) = command_phase(before)
     observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
