@@ -166,7 +166,8 @@ class Recovery:
         ``wedging_tilt`` and ``tilt`` (radians: the level ends within ``tilt`` of the nominal
         orientation); None without the clearance or without a recovery wrench.
     centre : dict or None
-        The centring step after a level that ends without advancing (module docstring;
+        The centring step after a level that ends without advancing, or whose command then
+        stalls (module docstring;
         :func:`centre_parameters`): ``wrench`` (the level's press), ``drive`` (N), ``stiffness``
         (the level's), ``axes``, ``step``, ``floor``, ``band``, ``limit`` (m); None without a level.
     """

@@ -622,8 +622,9 @@ class Report:
             parts.append(f"<details><summary>Command sequence: {len(recs)} blocked state(s) with a recovery (slide "
                          "back towards the nominal pose, pressing on the face, "
                          + ("then level it, holding the nominal orientation while pressing, " if levelled else "")
-                         + ("and if it stalls on the face search for the opening, stepping away from the "
-                            "reaction's centre of pressure along two axes (each step halved where it reverses), "
+                         + ("and if it stalls on the face search for the opening, stepping away from where "
+                            "it rests (the reaction's centre of pressure) along two axes, each step halved "
+                            "where it reverses, "
                             if any(r.get("centre") for r in recs) else "")
                          + "then the command)</summary>"
                          "<table><tr><th>state</th><th>slide (um)</th><th>slide direction v</th><th>w (per m)</th>"
