@@ -78,8 +78,8 @@ MuJoCo (20 random errors of the paper's square peg, 1 um clearance; 20 of the AG
 - The sensor is read with the drive off (the press alone, for a moment before each reading):
   the lateral drive, applied at the reference point above the insertor's end, leans it onto its
   leading edge, so a reading under the drive says where the insertor is going, not where it
-  rests, and a drive away from it reverses every step (square: 5 of 20 in with the reading
-  under the drive, 20 with it off).
+  rests, and a drive away from it reverses every step (square: 11 of 20 in with the per-axis
+  search read under the drive, 20 of 20 with it off).
 - Per axis, not along the one direction away from the reading: on a corner of the face (an
   error off the opening on two sides) the insertor rests on an L whose ends are opposite
   corners of its end face and the press's line passes between them; a single step halved at
