@@ -83,7 +83,7 @@ MuJoCo (20 random errors of the paper's square peg, 1 um clearance; 20 of the AG
 - Per axis, not along the one direction away from the reading: on a corner of the face (an
   error off the opening on two sides) the insertor rests on an L whose ends are opposite
   corners of its end face and the press's line passes between them; a single step halved at
-  each reversal stopped short (converged 90 to 200 um off).
+  each reversal stopped short (7 of 10 at the first entry point; one traced 137 um off).
 - Where it rests, not the force-weighted centre of a compliantly held insertor: under a press
   through the reference, statics put the reaction's centre near the reference whatever the
   support, and on an L it rocks between the ends; the simulation's reading is the centroid of
