@@ -618,15 +618,10 @@ class _Phase:
 def _continue_phase(sim, obs, wrench, insertion, spn, duration, parts, phase, done, hold=None):
     """Run ``wrench`` on from where ``obs`` ended (pressed into its contacts as MuJoCo left it)
     in parts of ``duration`` seconds until ``phase.parts`` reaches ``parts`` or ``done(obs,
-    phase)``, adding each part to ``phase``; the last observation (not realised: stopped).
-    ``wrench``: an array (6,), or a callable giving each part's wrench from the observation
-    before it (None: stop there)."""
+    phase)``, adding each part to ``phase``; the last observation (not realised: stopped)."""
     while phase.parts < parts:
-        w = wrench(obs) if callable(wrench) else wrench
-        if w is None:
-            break
         tol = max(sim.options.start_tolerance, 2.0 * sim.surface_error, 2.0 * obs.penetration)
-        obs = run_trial(sim, obs.end_pose, w, [], insertion, speed_per_newton=spn, realise_tol=tol,
+        obs = run_trial(sim, obs.end_pose, wrench, [], insertion, speed_per_newton=spn, realise_tol=tol,
                         duration=duration, hold=hold)
         if not obs.realised:
             return obs
@@ -689,14 +684,11 @@ def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
     ended, travel, seconds, last = "limit", 0.0, 0.0, None
     total = _Phase()
 
-    def run(o, w, duration):
+    def run(o, w, duration):  # one part, added to the total
         nonlocal seconds
-        ph = _Phase()
-        o = _continue_phase(sim, o, w, ctx.insertion, spn, duration, 1, ph, lambda *_: False, hold=hold)
-        total.moved += ph.moved
-        total.largest, total.deepest = max(total.largest, ph.largest), max(total.deepest, ph.deepest)
         seconds += duration
-        return o
+        return _continue_phase(sim, o, w, ctx.insertion, spn, duration, total.parts + 1, total, lambda *_: False,
+                               hold=hold)
 
     for _ in range(CENTRE_SPANS * RECOVERY_CHUNKS):
         obs = run(obs, press, CENTRE_READ * part)  # the reading: the press alone
@@ -760,8 +752,8 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     -------
     dict with ``observed`` (``outcome``, ``slide``: the first phase's observation, ``command``:
     the second's, ``off_face`` and the depths), ``success`` and the phases' admittances; with
-    ``end_pose``, also ``end_pose`` (the insertor's pose at the end, a Pose; None when the trial
-    was not meaningful before the command).
+    ``end_pose``, also ``end_pose`` (the insertor's pose at the end, a Pose; None when the
+    command's part was not realised; absent when the trial was not meaningful before it).
     """
     from scipy.spatial.transform import Rotation
 
