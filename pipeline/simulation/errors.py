@@ -26,12 +26,15 @@ played out in MuJoCo as a robot following the schedule would:
    face beside the opening; the back-off from an error that overlaps the container can bring it
    back to an earlier one's), and runs that state's sequence, with its point's command, from
    where it stalled
-   (:func:`.campaign.sequence_trial`: the slide, the level, the centring where the level
-   stalls, the command), with the identified state's contacts as the ones to leave (the robot's
-   belief; a wrong identification plays out as it would). In when the sequence brings it in.
+   (:func:`.campaign.sequence_trial`: the slide, the level, the search for the opening where
+   the level or the command after it stalls, the command), with the identified state's
+   contacts as the ones to leave (the robot's belief; a wrong identification plays out as it
+   would). In when the sequence brings it in, or when the command, run on from where the
+   sequence ended for :data:`APPROACH` durations at the approach's admittance, gets it in by
+   step 2.
 
 Against it, from the same start and for as long as the robot took (the approach, plus the
-sequence's phases where it ran), judged by step 2: the plain push (``push`` newtons along the
+sequence's phases and the command run on where they ran), judged by step 2: the plain push (``push`` newtons along the
 insertion, no torque) at the admittance that gives it the approach's free travel per unit time,
 and the command alone (``command_long``: whether the sequence was needed, or time alone would
 have done).
