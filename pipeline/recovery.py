@@ -72,7 +72,11 @@ step is below ``CENTRE_FLOOR`` times the clearance (converged without finding th
 after a lateral travel of ``limit``. The drive is ``b = CENTRE_RATIO max(mu, 0.1) p`` (twice the
 friction the press holds back); the first step is the box's lateral reach over
 ``CENTRE_STEPS``, the limit ``CENTRE_TRAVEL`` reaches plus the clearance; the reach is the
-largest lateral displacement of the reference point over the box's errors. What shaped it, in
+largest lateral displacement of the reference point over the box's errors. A search that ends
+by tipping the insertor part way into the opening can leave it beside it, so the command after
+it stalls: the search then runs again from there, at most ``CENTRE_SEARCHES`` times in all
+(the one Factory rectangular miss of 200 random errors with a single search got in with two).
+What shaped it, in
 MuJoCo (20 random errors of the paper's square peg, 1 um clearance; 20 of the AGH square pair):
 
 - The sensor is read with the drive off (the press alone, for a moment before each reading):
@@ -109,7 +113,7 @@ import numpy as np
 
 __all__ = ["Recovery", "recovery", "recoveries", "level_parameters", "centre_parameters", "PRESSES", "RATIOS",
            "LEVEL_SAFETY", "LEVEL_FRACTION", "CENTRE_RATIO", "CENTRE_STEPS",
-           "CENTRE_TRAVEL", "CENTRE_FLOOR", "CENTRE_BAND", "lateral_reach", "lateral_axes"]
+           "CENTRE_TRAVEL", "CENTRE_FLOOR", "CENTRE_BAND", "CENTRE_SEARCHES", "lateral_reach", "lateral_axes"]
 
 PRESSES = (2.0, 5.0, 10.0, 20.0)
 """Newtons: the candidate presses of a recovery, shared among its contacts (those within
@@ -135,6 +139,9 @@ CENTRE_FLOOR = 0.1
 CENTRE_BAND = 0.05
 """A centring reading within this fraction of the insertor's radius of the reference point, along
 an axis, says nothing about that axis (its direction is kept)."""
+CENTRE_SEARCHES = 2
+"""The search runs at most this many times in a sequence: again from where the command after it
+stalls (a search that tipped the insertor part way into the opening and left it beside it)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -312,8 +319,9 @@ def centre_parameters(level: dict | None, options, reach: float, axis) -> dict |
         ``drive`` (N, lateral, on top of it), ``stiffness`` (N m / rad, the nominal orientation
         held), ``axes`` (2 x 3: the lateral axes of the search, insertor frame), ``step`` (m: the
         first step along each), ``floor`` (m: converged below it), ``band`` (m: a reading within
-        it of the reference along an axis says nothing about that axis) and ``limit`` (m of
-        lateral travel).
+        it of the reference along an axis says nothing about that axis), ``limit`` (m of
+        lateral travel) and ``searches`` (how many times it may run: again after a command that
+        stalls, :data:`CENTRE_SEARCHES`).
     """
     if level is None:
         return None
@@ -323,7 +331,7 @@ def centre_parameters(level: dict | None, options, reach: float, axis) -> dict |
             "stiffness": float(level["stiffness"]), "axes": lateral_axes(axis).tolist(),
             "step": float(reach) / CENTRE_STEPS, "floor": CENTRE_FLOOR * c,
             "band": CENTRE_BAND * float(options.insertor_radius or 0.0),
-            "limit": CENTRE_TRAVEL * float(reach) + c}
+            "limit": CENTRE_TRAVEL * float(reach) + c, "searches": CENTRE_SEARCHES}
 
 
 def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:

@@ -52,7 +52,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states"]
 
-SCHEMA_VERSION = "2.8"
+SCHEMA_VERSION = "2.9"
 
 
 @dataclass(frozen=True)
@@ -1234,7 +1234,9 @@ def _sequence(command, merge: dict):
                           "limit": {"distance": float(r.centre["limit"]), "floor": float(r.centre["floor"]),
                                     "then": "stop: no opening within the box's reach (a lateral travel of the "
                                             "distance, or every step below the floor)"},
-                          "then": "command"})
+                          "searches": int(r.centre.get("searches", 1)),
+                          "then": "command, and search again from where it stalls if that stalls (at most "
+                                  "'searches' searches in all)" if r.centre.get("searches", 1) > 1 else "command"})
     return steps
 
 

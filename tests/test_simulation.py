@@ -190,7 +190,7 @@ def square_simulation(tmp_path_factory):
 def test_pipeline_simulate_writes_the_documented_summary(square_simulation):
     sim = json.loads((square_simulation / "simulation.json").read_text())
     sched = json.loads((square_simulation / "schedule.json").read_text())
-    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.5"
+    assert sim["schema"] == "pipeline.simulation" and sim["version"] == "1.6"
     assert len(sim["critical_points"]) == len(sched["critical_points"]) == 3
     for p in sim["critical_points"]:
         summary = p["summary"]
@@ -642,6 +642,43 @@ def test_random_errors_are_played_out_as_a_robot_following_the_schedule(square_s
     out = summarise_errors([straight, aside, far])
     assert out["meaningful"] == 3 and out["command"] == 1 and out["sequence_run"] == 2
     assert out["in"] == 3 and out["push"] == int(straight["push"])
+
+
+def test_a_second_search_follows_a_command_that_stalls_after_the_first(tmp_path):
+    """A Factory rectangular error at its second entry point (dq = -180, 168, 164 um, 3.2, -0.8,
+    -2.4 mrad): the stall identifies a blocked state, whose slide and level leave the peg on
+    the face; the search ends by tipping it part way into the opening (``advanced``), but beside
+    it, and the command then stalls. With one search (schedule 2.8) it stays out; with the
+    schedule's two the search runs again from the stall and the command takes it in."""
+    from pipeline.simulation import campaign as C
+    from pipeline.simulation.errors import error_trial
+
+    cfg = ROOT / "configs" / "factory_rectangular.yaml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(["run", str(cfg), "-o", str(tmp_path), "-q", "--workers", "2"]) == 0
+    sched = json.loads((tmp_path / "schedule.json").read_text())
+    pts = sched["critical_points"]
+    centres = [r["centre"] for p in pts for r in p["recoveries"] or () if r.get("centre")]
+    assert centres and all(c["searches"] == 2 for c in centres)
+    step = next(x for x in pts[1]["sequence"] if x["step"] == "centre")
+    assert step["searches"] == 2 and "search again" in step["then"]
+    sim = _schedule_model(sched, cfg)
+    camp = C.CampaignOptions(samples=0, seed=0)
+    dq = [-180e-6, 168e-6, 164e-6, 3.2e-3, -0.8e-3, -2.4e-3]
+    out = {}
+    for searches in (1, 2):
+        for c in centres:
+            c["searches"] = searches
+        ctx = C._context(sim, 1, pts[1], sched["options"], camp)
+        others = [(C._context(sim, 0, pts[0], sched["options"], camp), pts[0])]
+        goal = float((np.asarray(pts[-1]["pose"]["translation"]) - ctx.pose.translation) @ ctx.insertion)
+        out[searches] = error_trial(sim, ctx, pts[1], goal, dq, others=others)
+    one, two = out[1], out[2]
+    assert one["command"] is False and one["identified"] == two["identified"] is not None
+    assert one["centre"] == "advanced" and one["sequence"] is False and one["in"] is False
+    assert two["sequence"] is True and two["in"] is True
+    assert two["seconds"] > one["seconds"]  # the second search and the command's span before it
 
 
 def test_pipeline_simulate_errors_writes_them_per_point_and_in_the_report(square_simulation, tmp_path):

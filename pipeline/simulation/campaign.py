@@ -70,7 +70,7 @@ from .trial import classify, run_trial
 __all__ = ["CampaignOptions", "SIMULATION_SCHEMA_VERSION", "simulate_schedule", "simulate_point", "versus",
            "combination_trials", "sample_inside", "facet_trials", "facet_constraints", "summarise"]
 
-SIMULATION_SCHEMA_VERSION = "1.5"
+SIMULATION_SCHEMA_VERSION = "1.6"
 
 
 @dataclass(frozen=True)
@@ -562,7 +562,7 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
                     taken = 1.0 + (level is not None) + max(float(centre is not None),
                                                             float(centred.get("seconds") or 0.0)
                                                             / (RECOVERY_SPAN * sim.options.duration))
-                    taken += centred.get("after") == "command"  # and the command's span before it
+                    taken += int(centred.get("commands", centred.get("after") == "command"))  # command spans before
             trials.append(entry)
             if progress is not None:
                 progress()
@@ -655,6 +655,23 @@ CENTRE_SPANS = 4
 """The centring runs at most this many spans (of :data:`RECOVERY_CHUNKS` steps each)."""
 CENTRE_READ = 0.3
 """Before each step of the centring, the press alone runs this fraction of a step (the reading)."""
+
+
+def _searches(rounds: list):
+    """The sequence trial's ``centre`` record from its searches' records (in order): the last's,
+    with ``after`` the first's, ``searches`` their count, ``commands`` how many command spans
+    ran before the last search's command, and ``seconds``, ``travel`` and ``progress`` summed
+    (None without a search)."""
+    if not rounds:
+        return None
+    out = dict(rounds[-1])
+    out.update({"after": rounds[0]["after"], "searches": len(rounds),
+                "commands": sum(r["after"] == "command" for r in rounds),
+                "seconds": sum(r["seconds"] for r in rounds), "travel": sum(r["travel"] for r in rounds),
+                "progress": sum(r["progress"] for r in rounds),
+                "largest_force": max(r["largest_force"] for r in rounds),
+                "penetration": max(r["penetration"] for r in rounds)})
+    return out
 
 
 def _centring(sim, ctx, obs, centre: dict, span: float, depth: float):
@@ -825,23 +842,30 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
             record["after"] = after
         return o, record
 
-    centred = None
+    # The search runs after a level that did not advance, and again (from where it stops) after
+    # each command that stalls, at most the centring's ``searches`` times in all.
     searching = centre is not None and levelled is not None
+    rounds, searches = [], int(centre.get("searches", 1)) if searching else 0
     if searching and levelled["progress"] < depth:
         before, centred = centre_from(before, "level")
-    else:
-        obs2, cl2, (off, gaps) = command_phase(before)
-        if searching and obs2.realised and cl2["outcome"] != "not meaningful" and not (off and cl2["advanced"]):
-            # The level advanced (the insertor tipped part way into the opening) but the
-            # command stalls: still resting on the face beside it, off by more than the
-            # clearance. Centre from there, then the command again.
-            excess1 = excess1 or bool(cl2["excess"])
-            before, centred = centre_from(obs2, "command")
-    if centred is not None or not before.realised:
+        rounds.append(centred)
+        if not before.realised:
+            return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
+        excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
+    obs2, cl2, (off, gaps) = command_phase(before)
+    while (len(rounds) < searches and obs2.realised and cl2["outcome"] != "not meaningful"
+           and not (off and cl2["advanced"])):
+        # The command stalls: still resting on the face beside the opening (the level or the
+        # last search left the insertor tipped part way into it, off by more than the
+        # clearance). Search from there, then the command again.
+        excess1 = excess1 or bool(cl2["excess"])
+        before, centred = centre_from(obs2, "command")
+        rounds.append(centred)
         if not before.realised:
             return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
         excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
         obs2, cl2, (off, gaps) = command_phase(before)
+    centred = _searches(rounds)
     observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
                 ("excess force" if excess1 or cl2["excess"] else ("on the face" if not off else "stuck")),
                 "off_face": off, "depth": depth, "final_gaps": gaps, "slide_gaps": slide_gaps,

@@ -229,7 +229,8 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
             o = seq.get("observed") or {}
             entry["sequence_outcome"] = o.get("outcome")
             entry["centre"] = (o.get("centre") or {}).get("ended")
-            commands = 1 + ((o.get("centre") or {}).get("after") == "command")  # spans of the command
+            centred = o.get("centre") or {}
+            commands = 1 + int(centred.get("commands", centred.get("after") == "command"))  # spans of the command
             entry["seconds"] = APPROACH * T + commands * RECOVERY_SPAN * T + sum(
                 float((o.get(phase) or {}).get("seconds") or 0.0) for phase in ("slide", "level", "centre"))
             end = seq.get("end_pose")
