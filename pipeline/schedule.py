@@ -647,8 +647,9 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
     conflict."""
     missing = incompleteness(getattr(states, "stats", {}))
     if options.merge == "command":
-        merge = merge_command_regions(regions, options, tol)
-        wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol)
+        shared = {}  # the coverable regions, predictor and judged candidates, for the weighted calls below
+        merge = merge_command_regions(regions, options, tol, shared=shared)
+        wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol, shared=shared)
         shares = weights = None
         if wrench is not None and not all(o.ok for o in outcomes.values()) and getattr(states, "candidates", ()):
             # No candidate covers every state: weigh them by how often the robot meets them
@@ -658,8 +659,9 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
 
             shares = state_shares(states, length=options.torque_scale)
             weights = {r.index: shares.shares.get(r.index, 0.0) for r in regions}
-            merge = merge_command_regions(regions, options, tol, weights=weights)
-            wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol, weights=weights)
+            merge = merge_command_regions(regions, options, tol, weights=weights, shared=shared)
+            wrench, radius, note, outcomes = select_command(states, regions, merge, options, tol, weights=weights,
+                                                            shared=shared)
         # "merged": the states whose command regions the merged region intersects; "covers": the
         # states the chosen command is predicted to move on (or hold), whichever candidate it was.
         merge["covers"] = [r.index for r in regions if wrench is not None and outcomes[r.index].ok]
@@ -693,7 +695,7 @@ def schedule_regions(states, regions, event: str = "", options: ScheduleOptions 
 
 
 def merge_command_regions(regions, options: ScheduleOptions = ScheduleOptions(), tol: Tolerances = DEFAULT,
-                          weights: dict | None = None) -> dict:
+                          weights: dict | None = None, shared: dict | None = None) -> dict:
     """Intersect the combinations' command regions inside the wrench bound.
 
     A combination whose command region does not meet the bound cannot be held by any wrench
@@ -702,7 +704,9 @@ def merge_command_regions(regions, options: ScheduleOptions = ScheduleOptions(),
     kept while the kept ones' regions and the bound still intersect: when they all do, the
     command covers every anticipated state; otherwise it covers those kept, and the first one
     left out conflicts with them: a smallest conflicting set (deletion filter) and the
-    constraints that clash (:func:`explain_conflict`) are reported.
+    constraints that clash (:func:`explain_conflict`) are reported. ``shared``: a dict kept
+    between calls for the same regions and options, which then decide each region's
+    coverability once.
 
     Returns
     -------
@@ -715,12 +719,23 @@ def merge_command_regions(regions, options: ScheduleOptions = ScheduleOptions(),
     s = wrench_scaling(options)
     bound = unscale_region(_bound(options), 1.0 / s)
     local = {r.index: unscale_region(r.command, 1.0 / s) for r in regions if r.command is not None}
-    coverable, uncoverable = [], []
+    known = {} if shared is None else shared.setdefault("coverable", {})  # index -> a point inside with the bound
+    coverable, uncoverable, found = [], [], []
     for r in regions:
-        if r.index in local and not local[r.index].empty and intersect_regions([local[r.index], bound]).witness(tol) is not None:
-            coverable.append(r)
-        else:
-            uncoverable.append(r.index)
+        if r.index not in known:
+            here = local.get(r.index)
+            if here is None or here.empty:
+                known[r.index] = None
+            else:
+                # A point found inside an earlier region and the bound (the programs' maximisers of
+                # the least slack) often lies in this one too: then it meets the bound, no program.
+                p = next((q for q in found[-8:] if here.holds_at(q, tol)), None)
+                if p is None:
+                    p = intersect_regions([here, bound]).witness(tol)
+                    if p is not None:
+                        found.append(p)
+                known[r.index] = p
+        (coverable.append(r) if known[r.index] is not None else uncoverable.append(r.index))
     w = weights or {}
     order = sorted(coverable, key=lambda r: -w.get(r.index, 1.0))
     kept, first = _greedy_consistent(order, local, tol, within=bound)
@@ -793,43 +808,11 @@ def explain_conflict(conflict, local: dict, bound: Polyhedron) -> list:
     return out
 
 
-def select_command(states, regions, merge: dict, options: ScheduleOptions = ScheduleOptions(),
-                   tol: Tolerances = DEFAULT, weights: dict | None = None):
-    """The command wrench of a critical point under the ``"command"`` merge.
-
-    Candidates: the smallest wrench with the schedule's margin inside the merged command
-    region (every state it covers held as it is), the same inside each seating state's command
-    region and the largest states', and plain pushes along the insertion direction (1, 2, 5, 10,
-    20 and 40 N, those within ``force_bound``; or ``nominal_force``). Each is judged on every anticipated state by the admittance
-    model, contacts allowed to release (:class:`pipeline.motion.StatePredictor`); the candidate
-    under which most states progress (seating ones: are held) within ``f_max`` is chosen; among
-    equals, the one whose worst covered prediction is furthest from failing (up to the
-    schedule's margin: :attr:`pipeline.motion.Outcome.margin`), then the smallest. The
-    robustness returned is that worst margin. With ``weights`` (combination index -> its share
-    of the perturbation box, :mod:`pipeline.contacts.shares`), the largest covered share comes
-    first, then the count.
-
-    Returns
-    -------
-    (wrench (6,) or None, robustness (N), note or None, dict of combination index -> Outcome)
-    """
-    from .motion import StatePredictor
-
+def command_candidates(states, regions, merge: dict, options: ScheduleOptions = ScheduleOptions(),
+                       tol: Tolerances = DEFAULT, weights: dict | None = None) -> list:
+    """:func:`select_command`'s candidates, as ``(wrench (6,), robustness, note, preference)``
+    (preference 0: the merged region's, 1: a state's own, 2: a push)."""
     nominal = _nominal_twist(states, options)
-    if not regions:
-        # Nothing distinct to hold or to steer: the insertor passes this point touching no
-        # contact state the model resolves (all are degenerate, or none is reachable).
-        v = nominal[:3] / np.linalg.norm(nominal[:3]) if np.linalg.norm(nominal[:3]) > 0 else np.zeros(3)
-        force = options.nominal_force or 10.0
-        return (np.r_[force * v, np.zeros(3)], 0.0,
-                f"no contact state above the resolution here: a plain push of {force:g} N along the insertion", {})
-    f = options.forces
-    predictor = StatePredictor(nominal, options.reference, options.torque_scale, mu=f.mu, f_min=f.f_min,
-                               f_max=f.f_max, slip_angle=options.slip_angle)
-    data = {}
-    for r, combo in zip(regions, states.combinations):
-        cs = states.contacts_of(combo)
-        data[r.index] = (combo.contacts, [c.point_insertor for c in cs], [c.normal_insertor for c in cs])
     candidates = []  # (wrench, robustness, note, preference)
     if merge["merged"] and not merge["region"].empty:
         w, rob, note = choose_command(merge["region"], options, nominal, tol, merge.get("row_kinds"))
@@ -855,10 +838,74 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
     forces = [f for f in forces if f <= options.force_bound] or [options.force_bound]
     for force in forces:
         candidates.append((np.r_[force * v, np.zeros(3)], 0.0, None, 2))
+    return candidates
+
+
+def select_command(states, regions, merge: dict, options: ScheduleOptions = ScheduleOptions(),
+                   tol: Tolerances = DEFAULT, weights: dict | None = None, shared: dict | None = None):
+    """The command wrench of a critical point under the ``"command"`` merge.
+
+    Candidates: the smallest wrench with the schedule's margin inside the merged command
+    region (every state it covers held as it is), the same inside each seating state's command
+    region and the largest states', and plain pushes along the insertion direction (1, 2, 5, 10,
+    20 and 40 N, those within ``force_bound``; or ``nominal_force``). Each is judged on every anticipated state by the admittance
+    model, contacts allowed to release (:class:`pipeline.motion.StatePredictor`); the candidate
+    under which most states progress (seating ones: are held) within ``f_max`` is chosen; among
+    equals, the one whose worst covered prediction is furthest from failing (up to the
+    schedule's margin: :attr:`pipeline.motion.Outcome.margin`), then the smallest. The
+    robustness returned is that worst margin. With ``weights`` (combination index -> its share
+    of the perturbation box, :mod:`pipeline.contacts.shares`), the largest covered share comes
+    first, then the count. A candidate is dropped once it fails more states (or a larger share)
+    than the best so far: it could not be chosen. ``shared``: a dict kept between calls for the
+    same point and options (``schedule_regions`` calls this again with weights): the predictor
+    and each fully judged candidate's outcomes, reused rather than judged again.
+
+    Returns
+    -------
+    (wrench (6,) or None, robustness (N), note or None, dict of combination index -> Outcome)
+    """
+    from .motion import StatePredictor
+
+    nominal = _nominal_twist(states, options)
+    if not regions:
+        # Nothing distinct to hold or to steer: the insertor passes this point touching no
+        # contact state the model resolves (all are degenerate, or none is reachable).
+        v = nominal[:3] / np.linalg.norm(nominal[:3]) if np.linalg.norm(nominal[:3]) > 0 else np.zeros(3)
+        force = options.nominal_force or 10.0
+        return (np.r_[force * v, np.zeros(3)], 0.0,
+                f"no contact state above the resolution here: a plain push of {force:g} N along the insertion", {})
+    f = options.forces
+    shared = {} if shared is None else shared
+    predictor = shared.get("predictor")
+    if predictor is None:
+        predictor = shared["predictor"] = StatePredictor(nominal, options.reference, options.torque_scale, mu=f.mu,
+                                                         f_min=f.f_min, f_max=f.f_max, slip_angle=options.slip_angle)
+    memo = shared.setdefault("outcomes", {})  # wrench bytes -> outcomes of every state
+    data = {}
+    for r, combo in zip(regions, states.combinations):
+        cs = states.contacts_of(combo)
+        data[r.index] = (combo.contacts, [c.point_insertor for c in cs], [c.normal_insertor for c in cs])
+    candidates = command_candidates(states, regions, merge, options, tol, weights)
+    s = wrench_scaling(options)
     best = None
     want = options.robustness
-    for w, rob, note, pref in candidates:
-        outcomes = {i: predictor.outcome(*data[i], w) for i in data}
+    # The merged region's candidate, then the pushes, then the states' own (the order most
+    # likely to meet the winner early). A candidate is dropped as soon as the states it fails
+    # are more than the best one's (with weights: weigh more), since it can then not be chosen.
+    floor = None  # the best candidate's failures (or their weight)
+    for w, rob, note, pref in sorted(candidates, key=lambda c: (0, 2, 1)[c[3]]):
+        known = memo.get(np.asarray(w, dtype=float).tobytes())
+        outcomes, failed = {}, 0.0
+        for i in data:
+            o = outcomes[i] = known[i] if known is not None else predictor.outcome(*data[i], w)
+            if not o.ok:
+                failed += weights.get(i, 0.0) if weights else 1.0
+                if floor is not None and failed > floor + (1e-12 if weights else 0.0):
+                    break
+        else:
+            memo[np.asarray(w, dtype=float).tobytes()] = outcomes
+        if len(outcomes) < len(data):
+            continue
         covered = [o for o in outcomes.values() if o.ok]
         worst = min((o.margin for o in covered), default=0.0)
         # Most states covered; then a prediction at least the margin away from failing in each of
@@ -867,6 +914,7 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
         key = (-share, -len(covered), -min(worst, want), float(np.linalg.norm(s * w)), pref)
         if best is None or key < best[0]:
             best = (key, w, min(worst, rob) if pref == 0 else worst, note, outcomes)
+            floor = failed
     _, w, rob, note, outcomes = best
     if not any(o.ok for o in outcomes.values()):
         return None, 0.0, "no candidate wrench makes any anticipated state progress (or hold) within f_max", outcomes

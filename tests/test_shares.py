@@ -221,3 +221,45 @@ def test_contacts_cli_prints_the_shares(capsys):
         assert all(abs(v * n - round(v * n)) < 1e-6 for v in sh["combinations"])  # whole samples
     assert main(["contacts", str(small), "--max-size", "2", "--shares"]) == 0
     assert "shares of the box (2000 errors)" in capsys.readouterr().out
+
+
+def test_the_command_is_the_one_every_candidate_judged_in_full_would_give(seated):
+    """select_command drops a candidate once it fails more states (or a larger share) than the
+    best so far, and reuses the candidates judged by an earlier call (``shared``): its choice is
+    the one judging every candidate on every state with a fresh predictor and taking the
+    documented order (largest share, most states, margin up to the schedule's, smallest wrench,
+    preference) gives, with and without weights. Under a small f_max the candidates conflict,
+    so the dropping is exercised."""
+    from pipeline.motion import StatePredictor
+    from pipeline.schedule import (_nominal_twist, combination_regions, command_candidates, merge_command_regions,
+                                   select_command, wrench_scaling)
+
+    p, states = seated
+    base = p.cfg.schedule.for_insertor(p.ins)
+    opts = dataclasses.replace(base, force_bound=5.0, forces=dataclasses.replace(base.forces, f_max=0.5, f_min=0.25))
+    regions = combination_regions(states, opts)
+    s = wrench_scaling(opts)
+    data = {r.index: (c.contacts, [x.point_insertor for x in states.contacts_of(c)],
+                      [x.normal_insertor for x in states.contacts_of(c)]) for r, c in zip(regions, states.combinations)}
+    rng = np.random.default_rng(3)
+    weighted = {r.index: float(v) for r, v in zip(regions, rng.dirichlet(np.ones(len(regions))))}
+    shared = {}
+    for weights in (None, weighted):
+        merge = merge_command_regions(regions, opts, weights=weights, shared=shared)
+        f = opts.forces
+        best = None
+        for w, rob, note, pref in command_candidates(states, regions, merge, opts, weights=weights):
+            fresh = StatePredictor(_nominal_twist(states, opts), opts.reference, opts.torque_scale, mu=f.mu,
+                                   f_min=f.f_min, f_max=f.f_max, slip_angle=opts.slip_angle)
+            ok = {i for i in data if fresh.outcome(*data[i], w).ok}
+            margins = [fresh.outcome(*data[i], w).margin for i in ok]
+            share = sum(weights[i] for i in ok) if weights else 0.0
+            key = (-share, -len(ok), -min(min(margins, default=0.0), opts.robustness), float(np.linalg.norm(s * w)),
+                   pref)
+            if best is None or key < best[0]:
+                best = (key, w, ok)
+        assert 0 < len(best[2]) < len(data)  # the candidates conflict
+        w, _, _, outcomes = select_command(states, regions, merge, opts, weights=weights, shared=shared)
+        assert np.allclose(w, best[1]) and {i for i, o in outcomes.items() if o.ok} == best[2]
+        assert set(outcomes) == set(data)
+    assert shared["outcomes"]  # the weighted call met the first call's judged candidates
