@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .distance import point_triangle_distance, segment_segment_distance
+from .distance import point_mesh_distance, point_triangle_distance, segment_segment_distance
 from .errors import InputError
 from .parts import Features, Part, extract_features
 from .trajectory import Pose, Trajectory
@@ -222,15 +222,9 @@ def _point_depths(points: np.ndarray, part: Part) -> np.ndarray:
         return out
     mesh = _cached_mesh(part)
     tri = np.asarray(mesh.triangles, dtype=float)
-    chunk = max(1, 2_000_000 // len(tri))
 
     def distances(k):
-        d = np.empty(k.size)
-        for i in range(0, k.size, chunk):
-            j = k[i:i + chunk]
-            d[i:i + chunk] = point_triangle_distance(points[j, None, :], tri[None, :, 0], tri[None, :, 1],
-                                                     tri[None, :, 2]).min(axis=1)
-        return d
+        return point_mesh_distance(points[k], tri)
 
     candidates = np.arange(len(points))
     if len(points) * len(tri) <= _DISTANCE_FIRST:

@@ -2,14 +2,16 @@
 
 All functions broadcast over a leading batch axis and return distances in the input's units. The
 closest-point formulas are Ericson's ("Real-Time Collision Detection", 5.1.5 and 5.1.9), written
-for numpy arrays; ``tests/test_distance.py`` checks them against python-fcl.
+for numpy arrays; the contact tests check what they give against python-fcl, and
+``tests/test_distance.py`` checks :func:`point_mesh_distance` against the minimum over every
+triangle.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["point_triangle_distance", "segment_segment_distance"]
+__all__ = ["point_triangle_distance", "segment_segment_distance", "point_mesh_distance"]
 
 
 def _dot(a, b):
@@ -106,3 +108,41 @@ def segment_segment_distance(p1, q1, p2, q2) -> np.ndarray:
     c1 = p1 + d1 * s[..., None]
     c2 = p2 + d2 * t[..., None]
     return np.linalg.norm(c1 - c2, axis=-1)
+
+
+def point_mesh_distance(points, triangles, *, chunk: int = 2_000_000) -> np.ndarray:
+    """Exact distance from each point to the nearest of ``triangles``, shape (n,).
+
+    Each triangle's axis-aligned box bounds its distance from below: the exact distance
+    (:func:`point_triangle_distance`) is taken to the few triangles whose boxes are nearest,
+    which bounds the answer from above, and then to every triangle whose box is nearer than
+    that bound; the others cannot be nearer. The same minimum as over all triangles, in a
+    fraction of the time when the triangles are many.
+
+    Parameters
+    ----------
+    points : array-like, shape (n, 3)
+    triangles : array-like, shape (m, 3, 3)
+        Corners.
+    chunk : int
+        Point-triangle pairs per step (memory).
+    """
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    T = np.asarray(triangles, dtype=float).reshape(-1, 3, 3)
+    out = np.full(P.shape[0], np.inf)
+    if P.shape[0] == 0 or T.shape[0] == 0:
+        return out
+    lo, hi = T.min(axis=1), T.max(axis=1)
+    near = min(4, T.shape[0])
+    step = max(1, chunk // T.shape[0])
+    for i in range(0, P.shape[0], step):
+        p = P[i:i + step]
+        gap = np.linalg.norm(p[:, None, :] - np.clip(p[:, None, :], lo[None], hi[None]), axis=-1)  # (k, m)
+        first = np.argpartition(gap, near - 1, axis=1)[:, :near]
+        ub = point_triangle_distance(p[:, None, :], T[first, 0], T[first, 1], T[first, 2]).min(axis=1)
+        rows, cols = np.nonzero(gap <= ub[:, None])
+        d = point_triangle_distance(p[rows], T[cols, 0], T[cols, 1], T[cols, 2])
+        np.minimum.at(ub, rows, d)
+        out[i:i + step] = ub
+    return out
+
