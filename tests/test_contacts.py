@@ -715,3 +715,54 @@ def test_cross_helper_is_numpys_cross():
     z = a + 1e-20j * b
     np.testing.assert_allclose(_cross(z, b).imag, 1e-20 * np.cross(b, b), atol=1e-35)
     np.testing.assert_allclose(_cross(z, a).imag, 1e-20 * np.cross(b, a), rtol=1e-12)
+
+
+def test_features_behind_a_face_beside_a_corner_are_no_obstacles_of_it(tmp_path):
+    """A triangular peg (5 mm circumradius, 30 um clearance) seated in a blind hole: the hole's
+    rim runs past each of the peg's corners, so points of it lie within reach of a peg face,
+    over the face and behind its plane, yet outside the peg (the corner's other face is between
+    them). Read as obstacles of that face they penetrated it by about 0.1 mm at the nominal
+    pose and left the seated point no contact state at all (0 combinations). They are excluded
+    (each one checked outside the peg by its distance to the mesh and the ray test), and the
+    seated peg's states on the floor are found."""
+    import trimesh
+
+    from pipeline.distance import point_mesh_distance
+
+    peg = trimesh.creation.cylinder(5.0, 20.0, sections=3)
+    peg.apply_translation([0, 0, 10.0])
+    hole = trimesh.creation.cylinder(5.06, 10.01, sections=3)
+    hole.apply_translation([0, 0, 10.005])
+    block = trimesh.creation.box([30, 30, 15])
+    block.apply_translation([0, 0, 7.5])
+    block = block.difference(hole)
+    peg.export(tmp_path / "peg.stl")
+    block.export(tmp_path / "block.stl")
+    cfg = tmp_path / "tri.yaml"
+    cfg.write_text(f"name: triangular peg\ninsertor: {{mesh: {(tmp_path / 'peg.stl').as_posix()}, unit: mm}}\n"
+                   f"container: {{mesh: {(tmp_path / 'block.stl').as_posix()}, unit: mm}}\ntrajectory: {{mode: auto}}\n")
+    s = configured_pair(cfg)
+    cp = s.cps[-1]
+    assert cp.pose.translation[2] == pytest.approx(5.05e-3, abs=5e-6)  # the floor within the horizon
+    states = contact_states(s.ins, s.wide, cp, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                            horizon=contact_horizon(s.cfg, s.con))
+    assert len(states.combinations) > 0 and states.stats["complete"]
+    floor = [c for c in states.candidates if c.kind == "vertex-face" and abs(c.normal[2]) > 0.99]
+    on_floor = {k for k, c in enumerate(states.candidates) if c in floor}
+    assert floor and any(set(combo.contacts) <= on_floor for combo in states.combinations)
+    # The exclusion, as the reachable obstacles see it: every feature point left out for lying
+    # behind a face is outside the peg at the pose (not a penetration the pose has).
+    from pipeline.contacts import reachable_obstacles
+
+    kept = reachable_obstacles(s.ins, s.wide, cp, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                               behind=None)
+    cut = reachable_obstacles(s.ins, s.wide, cp, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                              behind=states.stats["geometric_tolerance"])
+    left = {(c.pair, tuple(np.round(c.point, 12))) for c in cut}
+    behind = [c for c in kept if (c.pair, tuple(np.round(c.point, 12))) not in left]
+    assert behind and len(cut) == len(kept) - len(behind)
+    assert all(c.gap < -1e-5 for c in behind)  # read as penetrating by more than 10 um
+    points = np.array([cp.pose.rotation.T @ (c.point - cp.pose.translation) for c in behind])  # insertor frame
+    mesh = s.ins.trimesh()
+    assert not np.any(mesh.contains(points))
+    assert np.all(point_mesh_distance(points, mesh.triangles) > 1e-5)  # outside by more than 10 um

@@ -168,9 +168,11 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                 point = replace(critical_point, pairs=tuple(q for q in critical_point.pairs
                                                             if keep(q.kind, q.insertor, q.container)))
     contacts, excluded, guards = linearise_contacts(insertor, container, point, trajectory, perturbation,
-                                                    insertor_features=fi, container_features=fc, tol=tol)
+                                                    insertor_features=fi, container_features=fc, tol=tol,
+                                                    behind=geometric)
     guards = guards + reachable_obstacles(insertor, container, point, trajectory, perturbation,
-                                          insertor_features=fi, container_features=fc, tol=tol, keep=keep)
+                                          insertor_features=fi, container_features=fc, tol=tol, keep=keep,
+                                          behind=geometric)
     if rev is not None:
         contacts, guards = contacts + rev[3], guards + rev[4]
     if not contacts:

@@ -192,7 +192,8 @@ def _complex_step(fun, n_batch: int, h: float = 1e-30):
 
 def linearise_contacts(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                        perturbation: Perturbation, *, insertor_features: Features | None = None,
-                       container_features: Features | None = None, tol: Tolerances = DEFAULT) -> tuple:
+                       container_features: Features | None = None, tol: Tolerances = DEFAULT,
+                       behind: float | None = None, members=()) -> tuple:
     """Linearised candidate contacts of a critical point.
 
     Parameters
@@ -207,6 +208,18 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
         For the local patch radius (the reach of the perturbation).
     insertor_features, container_features : Features, optional
         Must index like the ones the critical point was computed with.
+    behind : float, optional
+        Metres: a vertex-face or face-vertex pair whose vertex lies behind the face's plane by
+        more than this at the (penetration-free) pose is excluded. Near a corner of a convex part
+        a feature can lie within reach of a face and behind its plane while outside the part (the
+        other face of the corner is between them); the linearised pair would then read as
+        penetrating by that depth, and as an obstacle it made every state of the point
+        impossible (a triangular peg seated in its hole: the hole's rim vertices behind the peg's
+        faces). A point contact with a face is approached from in front of it; the feature's
+        approach from behind is the other face's pair. None (default): none excluded.
+    members : collection of (kind, insertor id, container id)
+        Pairs never excluded for lying behind (a combination's own contacts, linearised again
+        at its witness, where they are closed to within the model's error).
 
     Returns
     -------
@@ -257,8 +270,11 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
         ys = np.array(ys)
         n = -nf if moving else nf  # container into insertor
         for y, pieces in zip(ys, _patches(ys, nf, coords, loops, tris, [reach] * len(ys), p, moving, tol, boundaries)):
-            if pieces is not None:
-                g0 = nf @ y - offset
+            g0 = nf @ y - offset
+            # Over the face and behind its plane at the (penetration-free) pose: the edge crossed
+            # the plane beside the face, and the point is outside the part beside a corner.
+            if pieces is not None and (behind is None or g0 >= -behind
+                                       or not _over_face(y, nf, coords, loops, tris, behind)):
                 guards.append(Contact(pair, y, n, R.T @ (y - p), R.T @ n, None, float(g0),
                                       np.concatenate([n, _cross(y - p, n)]), tuple(pieces),
                                       (np.zeros((0, 6)), np.zeros(0))))
@@ -270,6 +286,11 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             x, n = PI[v], fc.face_normals[F]
             g0 = float(n @ x - fc.face_offsets[F])
             tris = CV[container.faces[fc.triangle_face == F]]
+            if behind is not None and g0 < -behind and (pair.kind, v, F) not in members and \
+                    _over_face(x, n, CV, fc.face_boundaries[F], tris, behind):
+                excluded.append(Excluded(pair, f"the vertex is over the face, {-g0:.3g} m behind its plane (outside "
+                                               f"the part beside a corner: another face's pair)"))
+                continue
             pieces = _patch(x, n, CV, fc.face_boundaries[F], tris, _reach(x, p, perturbation), p, False, tol,
                             boundaries)
             if pieces is None:
@@ -287,6 +308,11 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             x = CV[w]
             g0 = float(nf @ (x - a0))
             tris = PI[insertor.faces[fi.triangle_face == F]]
+            if behind is not None and g0 < -behind and (pair.kind, F, w) not in members and \
+                    _over_face(x, nf, PI, fi.face_boundaries[F], tris, behind):
+                excluded.append(Excluded(pair, f"the vertex is over the insertor face, {-g0:.3g} m behind its plane "
+                                               f"(outside the part beside a corner: another face's pair)"))
+                continue
             pieces = _patch(x, nf, PI, fi.face_boundaries[F], tris, _reach(x, p, perturbation), p, True, tol,
                             boundaries)
             if pieces is None:
@@ -346,6 +372,21 @@ GUARD_POINTS = 15
 """Interior points along each edge of a parallel edge pair that guard against it sinking through
 the container edge's faces (the depth between two points is below the edge's tilt times their
 spacing: 2e-3 rad x 1/64 of a 2 mm edge is 6e-8 m)."""
+
+
+def _over_face(y, n, coords, loops, triangles, margin: float) -> bool:
+    """Whether the projection of ``y`` on the plane (unit normal ``n``) of the polygon
+    (``triangles``, shape (m, 3, 3); boundary edges ``loops``, shape (k, 2), indices into
+    ``coords``) lies inside it by more than ``margin`` metres from its boundary."""
+    from ..distance import point_triangle_distance, segment_segment_distance
+
+    y = np.asarray(y, dtype=float)
+    yp = y - float((y - triangles[0, 0]) @ n) * n
+    if point_triangle_distance(yp[None], triangles[:, 0], triangles[:, 1], triangles[:, 2]).min() > margin:
+        return False  # beside the polygon
+    loops = np.asarray(loops, dtype=int).reshape(-1, 2)
+    a, b = coords[loops[:, 0]], coords[loops[:, 1]]
+    return bool(segment_segment_distance(yp[None], yp[None], a, b).min() > margin)
 
 
 def _patch(y, n, coords, loops, triangles, reach, p, moving, tol, boundaries=None):
@@ -452,7 +493,7 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
 def reachable_obstacles(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                         perturbation: Perturbation, *, insertor_features: Features, container_features: Features,
-                        tol: Tolerances = DEFAULT, keep=None) -> tuple:
+                        tol: Tolerances = DEFAULT, keep=None, behind: float | None = None) -> tuple:
     """The feature pairs that the perturbation can bring into contact but that are not the
     critical point's (they are farther apart than the contact horizon), linearised as obstacles.
 
@@ -465,7 +506,8 @@ def reachable_obstacles(insertor: Part, container: Part, critical_point: Critica
     apart at the nominal pose.
 
     ``keep``: optional predicate on ``(kind, insertor id, container id)``; pairs it refuses are
-    left out (those of features that :mod:`.revolution` models instead).
+    left out (those of features that :mod:`.revolution` models instead). ``behind``: as for
+    :func:`linearise_contacts`.
 
     Returns
     -------
@@ -481,5 +523,5 @@ def reachable_obstacles(insertor: Part, container: Part, critical_point: Critica
         return ()
     obstacles, _, guards = linearise_contacts(insertor, container, replace(critical_point, pairs=extra), trajectory,
                                               perturbation, insertor_features=insertor_features,
-                                              container_features=container_features, tol=tol)
+                                              container_features=container_features, tol=tol, behind=behind)
     return obstacles + guards

@@ -282,10 +282,11 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
         box = _Box(np.minimum(perturbation.lower - dq, 0.0), np.maximum(perturbation.upper - dq, 0.0),
                    perturbation.cuts, np.maximum(perturbation.cut_offsets - perturbation.cuts @ dq, 0.0))
         cands, _, guards = linearise_contacts(insertor, container, cp, trajectory, box, insertor_features=fi,
-                                              container_features=fc, tol=tol)
+                                              container_features=fc, tol=tol, behind=geometric_tolerance,
+                                              members=set(members_pairs))
         if obstacles:
             guards = guards + reachable_obstacles(insertor, container, cp, trajectory, box, insertor_features=fi,
-                                                  container_features=fc, tol=tol)
+                                                  container_features=fc, tol=tol, behind=geometric_tolerance)
         where = {(c.kind, c.pair.insertor, c.pair.container): k for k, c in enumerate(cands)}
         if any(key not in where for key in members_pairs):
             return None, 0.0
