@@ -367,10 +367,14 @@ def _check_horizon(horizon) -> float:
 
 
 def _group_events(events, gap, merge: float) -> list:
-    """Sort events and group those within ``merge`` of the previous one, as measured by ``gap(a, b)``."""
+    """Sort events and group those within ``merge`` of their group's first one, as measured by
+    ``gap(a, b)``: a group spans at most ``merge``. (Chained from each event to the next, a run of
+    events spaced under ``merge`` made one group of any length, reported at its last event: a
+    triangular peg's entry, where its end meets the top face, was reported 0.1 mm deeper than
+    that with a horizon of 60 um, and its states on the face were out of the box's reach.)"""
     groups = []
     for s in sorted(events):
-        if groups and gap(groups[-1][-1], s) <= merge:
+        if groups and gap(groups[-1][0], s) <= merge:
             groups[-1].append(s)
         else:
             groups.append([s])

@@ -113,3 +113,19 @@ def test_bad_arguments():
                                           traj.goal.translation))
     with pytest.raises(InputError, match="rotation-free"):
         critical_points(ins, con, turning, 1e-9)
+
+
+def test_a_group_of_events_spans_at_most_the_merge_distance():
+    """Events closer than the merge distance are one critical point, but a run of them spaced
+    under it is not one group of any length (reported at its last event, the run's first
+    states would be out of the box's reach): each group spans at most the merge distance from
+    its first event, and consecutive groups are further apart than it from that event."""
+    from pipeline.criticalpoints import _group_events
+
+    events = [0.4 * k for k in range(10)]  # 0.4 apart, 3.6 in all
+    groups = _group_events(events, lambda a, b: b - a, 1.0)
+    assert np.allclose([g[0] for g in groups], [0.0, 1.2, 2.4, 3.6])
+    assert all(g[-1] - g[0] <= 1.0 for g in groups)
+    assert sum(len(g) for g in groups) == len(events)
+    assert all(b[0] - a[0] > 1.0 for a, b in zip(groups, groups[1:]))
+    assert _group_events([0.0, 0.3, 0.9], lambda a, b: b - a, 1.0) == [[0.0, 0.3, 0.9]]  # within: one point
