@@ -836,22 +836,26 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         # brink, from where the command takes it in), and deeper by the depth under the command.
         return o, c, _left_face(sim, claimed, o.end_pose, depth, ctx.insertion)
 
-    def centre_from(o, after):
+    rounds = []  # the searches' records, in order
+
+    def search(o, after):  # one search from where ``o`` ended, recorded; its excess force noted
+        nonlocal excess1
         o, record = _centring(sim, ctx, o, centre, span, depth)
         if record is not None:
             record["after"] = after
-        return o, record
+            rounds.append(record)
+        if o.realised:
+            excess1 = excess1 or (ctx.f_max is not None and o.settled_force > ctx.f_max * (1.0 + 1e-3))
+        return o
 
     # The search runs after a level that did not advance, and again (from where it stops) after
     # each command that stalls, at most the centring's ``searches`` times in all.
     searching = centre is not None and levelled is not None
-    rounds, searches = [], int(centre.get("searches", 1)) if searching else 0
+    searches = int(centre.get("searches", 1)) if searching else 0
     if searching and levelled["progress"] < depth:
-        before, centred = centre_from(before, "level")
-        rounds.append(centred)
+        before = search(before, "level")
         if not before.realised:
             return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
-        excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
     obs2, cl2, (off, gaps) = command_phase(before)
     while (len(rounds) < searches and obs2.realised and cl2["outcome"] != "not meaningful"
            and not (off and cl2["advanced"])):
@@ -859,11 +863,9 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         # last search left the insertor tipped part way into it, off by more than the
         # clearance). Search from there, then the command again.
         excess1 = excess1 or bool(cl2["excess"])
-        before, centred = centre_from(obs2, "command")
-        rounds.append(centred)
+        before = search(obs2, "command")
         if not before.realised:
             return {"observed": {"outcome": "not meaningful", "note": before.note}, "speed_per_newton": spn}
-        excess1 = excess1 or (ctx.f_max is not None and before.settled_force > ctx.f_max * (1.0 + 1e-3))
         obs2, cl2, (off, gaps) = command_phase(before)
     centred = _searches(rounds)
     observed = {"outcome": "in" if off and not excess1 and cl2["advanced"] and not cl2["excess"] else
