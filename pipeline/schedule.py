@@ -50,7 +50,8 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "choose_command", "select_command",
            "physical_constraints", "merge_regions", "command_wrench", "guarantee", "combination_regions",
            "schedule_regions", "incompleteness", "qualify_guarantee", "schedule_point", "schedule_along",
-           "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states"]
+           "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states",
+           "command_candidates"]
 
 SCHEMA_VERSION = "2.9"
 
@@ -735,7 +736,10 @@ def merge_command_regions(regions, options: ScheduleOptions = ScheduleOptions(),
                     if p is not None:
                         found.append(p)
                 known[r.index] = p
-        (coverable.append(r) if known[r.index] is not None else uncoverable.append(r.index))
+        if known[r.index] is not None:
+            coverable.append(r)
+        else:
+            uncoverable.append(r.index)
     w = weights or {}
     order = sorted(coverable, key=lambda r: -w.get(r.index, 1.0))
     kept, first = _greedy_consistent(order, local, tol, within=bound)

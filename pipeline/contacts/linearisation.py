@@ -209,14 +209,16 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     insertor_features, container_features : Features, optional
         Must index like the ones the critical point was computed with.
     behind : float, optional
-        Metres: a vertex-face or face-vertex pair whose vertex lies behind the face's plane by
-        more than this at the (penetration-free) pose is excluded. Near a corner of a convex part
-        a feature can lie within reach of a face and behind its plane while outside the part (the
-        other face of the corner is between them); the linearised pair would then read as
-        penetrating by that depth, and as an obstacle it made every state of the point
-        impossible (a triangular peg seated in its hole: the hole's rim vertices behind the peg's
-        faces). A point contact with a face is approached from in front of it; the feature's
-        approach from behind is the other face's pair. None (default): none excluded.
+        Metres: a vertex-face or face-vertex pair (and a guard point of one) whose vertex lies
+        over the face (its projection inside the polygon by more than this from its boundary)
+        and behind the face's plane by more than this at the (penetration-free) pose is
+        excluded. Near a corner of a convex part such a feature lies within reach of the face
+        while outside the part (the corner's other face is between them); the linearised pair
+        would read as penetrating by its depth, and as an obstacle it made every state of the
+        point impossible (a triangular peg seated in its hole: the hole's rim points past the
+        peg's corners). A vertex behind the plane but beside the polygon (a peg's corner inside
+        the hole, below the top face) is kept: an error can put it on the face. None
+        (default): none excluded.
     members : collection of (kind, insertor id, container id)
         Pairs never excluded for lying behind (a combination's own contacts, linearised again
         at its witness, where they are closed to within the model's error).
