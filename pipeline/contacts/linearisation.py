@@ -253,6 +253,11 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     def sliding(x, n):
         return sliding_direction(twist, pose, x, n)
 
+    def beside_corner(g0, x, n, coords, loops, tris):
+        """Over the face and behind its plane by more than ``behind`` at this (penetration-free)
+        pose: outside the part beside a corner (the ``behind`` parameter)."""
+        return behind is not None and g0 < -behind and _over_face(x, n, coords, loops, tris, behind)
+
     def make(pair, x, n, g0, pieces, app):
         contacts.append(Contact(pair, x, n, R.T @ (x - p), R.T @ n, sliding(x, n), float(g0),
                                 np.concatenate([n, _cross(x - p, n)]), tuple(pieces), app))
@@ -275,8 +280,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             g0 = nf @ y - offset
             # Over the face and behind its plane at the (penetration-free) pose: the edge crossed
             # the plane beside the face, and the point is outside the part beside a corner.
-            if pieces is not None and (behind is None or g0 >= -behind
-                                       or not _over_face(y, nf, coords, loops, tris, behind)):
+            if pieces is not None and not beside_corner(g0, y, nf, coords, loops, tris):
                 guards.append(Contact(pair, y, n, R.T @ (y - p), R.T @ n, None, float(g0),
                                       np.concatenate([n, _cross(y - p, n)]), tuple(pieces),
                                       (np.zeros((0, 6)), np.zeros(0))))
@@ -288,8 +292,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             x, n = PI[v], fc.face_normals[F]
             g0 = float(n @ x - fc.face_offsets[F])
             tris = CV[container.faces[fc.triangle_face == F]]
-            if behind is not None and g0 < -behind and (pair.kind, v, F) not in members and \
-                    _over_face(x, n, CV, fc.face_boundaries[F], tris, behind):
+            if (pair.kind, v, F) not in members and beside_corner(g0, x, n, CV, fc.face_boundaries[F], tris):
                 excluded.append(Excluded(pair, f"the vertex is over the face, {-g0:.3g} m behind its plane (outside "
                                                f"the part beside a corner: another face's pair)"))
                 continue
@@ -310,8 +313,7 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             x = CV[w]
             g0 = float(nf @ (x - a0))
             tris = PI[insertor.faces[fi.triangle_face == F]]
-            if behind is not None and g0 < -behind and (pair.kind, F, w) not in members and \
-                    _over_face(x, nf, PI, fi.face_boundaries[F], tris, behind):
+            if (pair.kind, F, w) not in members and beside_corner(g0, x, nf, PI, fi.face_boundaries[F], tris):
                 excluded.append(Excluded(pair, f"the vertex is over the insertor face, {-g0:.3g} m behind its plane "
                                                f"(outside the part beside a corner: another face's pair)"))
                 continue
