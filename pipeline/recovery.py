@@ -208,7 +208,7 @@ def _slide(states, combo, reference, length: float):
     from .motion import compatible_twist
 
     cs = states.contacts_of(combo)
-    x = np.array([c.point_insertor for c in cs], dtype=float).reshape(-1, 3)
+    x = states.points_of(combo)
     n = np.array([c.normal_insertor for c in cs], dtype=float).reshape(-1, 3)
     nominal = states.pose
     witness = perturbed_pose(nominal, np.asarray(combo.witness, dtype=float))

@@ -53,7 +53,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states",
            "command_candidates"]
 
-SCHEMA_VERSION = "2.9"
+SCHEMA_VERSION = "2.10"
 
 
 @dataclass(frozen=True)
@@ -344,6 +344,9 @@ def _snap(points, distance: float) -> np.ndarray:
     rank-deficient and the projection ill-conditioned.)"""
     if points.shape[0] < 2 or distance <= 0:
         return points
+    # A relative slack, so that distances equal but for round-off (a symmetry's images of one
+    # state) merge alike: a threshold between them would make the images' data differ.
+    distance = distance * (1.0 + 1e-9)
     diff = points[:, None, :] - points[None, :, :]
     gaps = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
     np.fill_diagonal(gaps, np.inf)
@@ -593,7 +596,7 @@ def combination_regions(states, options: ScheduleOptions = ScheduleOptions(), pr
     nominal = _nominal_twist(states, options)
     for k, combo in enumerate(states.combinations):
         cs = states.contacts_of(combo)
-        points = [c.point_insertor for c in cs]
+        points = list(states.points_of(combo))  # a face state's: its overlap's vertices at its witness
         normals = [c.normal_insertor for c in cs]
         motion = state_motion(_snap(np.asarray(points, dtype=float).reshape(-1, 3), options.point_merge), normals,
                               nominal, options.reference, options.torque_scale)
@@ -888,7 +891,7 @@ def select_command(states, regions, merge: dict, options: ScheduleOptions = Sche
     data = {}
     for r, combo in zip(regions, states.combinations):
         cs = states.contacts_of(combo)
-        data[r.index] = (combo.contacts, [c.point_insertor for c in cs], [c.normal_insertor for c in cs])
+        data[r.index] = (combo.contacts, list(states.points_of(combo)), [c.normal_insertor for c in cs])
     candidates = command_candidates(states, regions, merge, options, tol, weights)
     s = wrench_scaling(options)
     best = None
@@ -1298,8 +1301,9 @@ def point_to_dict(p) -> dict:
     for r, combo in zip(p.regions, p.states.combinations):
         cs = p.states.contacts_of(combo)
         contacts = []
-        for c, m in zip(cs, r.slidings):
+        for c, m, x in zip(cs, r.slidings, p.states.points_of(combo)):
             d = c.to_dict()
+            d["point"] = np.asarray(x, dtype=float).tolist()  # a face state's: at its witness
             d["sliding_direction"] = None if m is None else np.asarray(m, dtype=float).tolist()
             contacts.append(d)
         entry = {"index": r.index, "type": p.states.signature(combo), "contacts": contacts,

@@ -18,6 +18,7 @@ __all__ = [
     "region_difference",
     "containment_gap",
     "prism_part",
+    "pair_config",
 ]
 
 
@@ -216,6 +217,21 @@ def prism_part(polygon, y0: float, y1: float, name: str = "prism"):
         F.append((i, n + i, n + j))
         F.append((i, n + j, j))
     return part_from_arrays(V, np.array(F), name=name)
+
+
+def pair_config(folder, peg, block, name: str, rest: str = "trajectory: {mode: auto}\n"):
+    """Write two trimesh meshes (millimetres) as ``folder/peg.stl`` and ``folder/block.stl`` and
+    a configuration of them, ``folder/name.yaml``, whose remaining lines are ``rest``; returns
+    its path."""
+    from pathlib import Path
+
+    folder = Path(folder)
+    peg.export(folder / "peg.stl")
+    block.export(folder / "block.stl")
+    path = folder / f"{name}.yaml"
+    path.write_text(f"insertor: {{mesh: {(folder / 'peg.stl').as_posix()}, unit: mm}}\n"
+                    f"container: {{mesh: {(folder / 'block.stl').as_posix()}, unit: mm}}\n" + rest)
+    return path
 
 
 def configured_pair(path, clearance: float | None = None):

@@ -18,7 +18,7 @@ from pipeline.testing import configured_pair
 from pipeline.tolerances import DEFAULT
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-RAW = dict(geometric_tolerance=0.0, verify=False)  # the enumeration alone, at the round-off floor
+RAW = dict(geometric_tolerance=0.0, verify=False, coplanar=False)  # the enumeration alone, at the round-off floor
 
 
 def _setup(name, clearance=None):

@@ -12,7 +12,7 @@ import pytest
 from pipeline.contacts import Perturbation, contact_states, perturbed_pose
 from pipeline.contacts.faces import is_face_combination
 from pipeline.contacts.revolution import coaxial_profiles
-from pipeline.testing import configured_pair
+from pipeline.testing import configured_pair, pair_config
 
 ROOT = Path(__file__).resolve().parents[1]
 R_PEG, R_HOLE = 3.0, 3.03  # mm: a 30 um radial clearance, no chamfer on either part
@@ -33,13 +33,7 @@ def _sharp_pair(folder: Path) -> Path:
     box = trimesh.creation.box(extents=(16, 16, 10))
     box.apply_translation([0, 0, -5])
     block = box.difference(cavity, engine="manifold")
-    peg.export(folder / "peg.stl")
-    block.export(folder / "block.stl")
-    path = folder / "sharp.yaml"
-    path.write_text(f"insertor: {{mesh: {(folder / 'peg.stl').as_posix()}, unit: mm}}\n"
-                    f"container: {{mesh: {(folder / 'block.stl').as_posix()}, unit: mm}}\n"
-                    "trajectory: {mode: auto}\ncontact_horizon: 0.0001\n")
-    return path
+    return pair_config(folder, peg, block, "sharp", "trajectory: {mode: auto}\ncontact_horizon: 0.0001\n")
 
 
 @lru_cache(maxsize=None)

@@ -192,7 +192,7 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
-    assert data["schema"] == "pipeline.schedule" and data["version"] == "2.9"
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "2.10"
     assert set(data["parts"]) == {"insertor", "container", "clearance"}
     assert data["parts"]["insertor"]["sha256"] != data["parts"]["container"]["sha256"]
     assert data["options"]["merge"] == "command" and data["options"]["torque_scale"] > 0
@@ -297,7 +297,9 @@ def test_report_renders_in_headless_chromium(tmp_path):
         cells = [re.sub(r"<[^>]+>", "", c).strip() for c in re.findall(r"<td[^>]*>(.*?)</td>", row, re.S)]
         force = "[" + ", ".join(format(float(x) + 0.0, ".3g") for x in cp["command_wrench"][:3]) + "]"
         assert cells[4] == force and cells[7] == cp["guarantee"]["verdict"]
-        assert cells[8] == (f"{len(cp['covers'])} / {len(cp['combinations'])}" if cp["combinations"] else "no states")
+        slid = sum(r.get("wrench") is not None for r in cp.get("recoveries") or ())
+        assert cells[8] == ((f"{len(cp['covers'])} / {len(cp['combinations'])}" if cp["combinations"] else "no states")
+                            + (f"; {slid} blocked with a recovery" if slid else ""))
     assert html_.count("class=\"figure overview\"") == 1
     assert html_.count("<section id=\"cp") == n
     assert html_.count("class=\"figure parts\"") == n
@@ -552,18 +554,20 @@ def test_regions_mapped_by_the_symmetry_equal_projected_ones(monkeypatch):
         # exactly the snapping distance apart, 1 um, snapped in one image and not in another).
         images = sum(c.image is not None for c in a.combinations)
         mapped = len(a.combinations) - len(projected)
-        assert 0 < mapped <= images and mapped > len(a.combinations) / 2
+        assert 0 < mapped <= images and mapped > images / 2
         mapped_total += mapped
         rb = schedule.combination_regions(b)
         by_contacts = {c.contacts: r for c, r in zip(b.combinations, rb)}
         for c, x in zip(a.combinations, ra):
-            if c.contacts not in by_contacts:
+            if c.contacts not in by_contacts or c.points is not None:
+                # (A face state's region is that of its witness's overlap, and the two searches
+                # find different witnesses: tests/test_coplanar.py compares its mapped regions.)
                 continue
             y = by_contacts[c.contacts]
             assert_same_region(x.region, y.region)
             assert np.allclose(x.A, y.A) and np.allclose(x.points, y.points)
             assert_same_region(x.constraints, y.constraints)
-    assert mapped_total > 150  # 212 of the 244 states (entry 12 + 12, seated 220)
+    assert mapped_total > 150  # of the 264 states (entry 24 + 20, seated 220)
     # A reference point that the symmetries move: nothing can be mapped, all are projected.
     off = ScheduleOptions(reference=(0.003, 0.002, 0.001))
     projected.clear()

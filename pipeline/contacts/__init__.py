@@ -96,7 +96,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                    backend: str = "highspy", maximise: bool = False,
                    time_limit: float | None = None, symmetry: bool = True, geometric_tolerance: float | None = None,
                    verify: bool = True, clearance: float = 0.0, revolution: bool = True,
-                   horizon: float | None = None, profiles=None) -> ContactStates:
+                   horizon: float | None = None, profiles=None, coplanar: bool = True) -> ContactStates:
     """The possible contact combinations at one critical point, with their contact-state graph.
 
     ``container`` (and ``container_features``) are the container with its clearance
@@ -125,6 +125,11 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     ``horizon`` (metres): the contact horizon of the critical points (default: the largest gap
     among the critical point's pairs); ``profiles``: the parts' :func:`.revolution.coaxial_profiles`
     when the caller has them.
+
+    Face-on-face states (:mod:`.coplanar`): with ``coplanar`` (the default), an insertor face
+    landing flat on a container face beside the opening is a state whose members are the
+    vertices of the faces' overlap; ``stats["coplanar"]`` lists the face pairs examined and
+    their states.
 
     Returns
     -------
@@ -210,6 +215,22 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                                            symmetry=symmetry, resolution=geometric,
                                            reach_bound=reach)
     stats.update(resolution=limit, linearisation_error=error, geometric_tolerance=geometric, unrealised=[])
+    # Face-on-face states of planar facets beside the opening (:mod:`.coplanar`).
+    flats = ()
+    if coplanar:
+        from .coplanar import coplanar_combinations
+
+        flats, flat_pairs = coplanar_combinations(contacts, guards, perturbation, critical_point.pose, fi, fc,
+                                                  tol=tol, backend=backend, resolution=geometric, reach=reach,
+                                                  symmetry=symmetry)
+        stats["coplanar"] = {"pairs": len(flat_pairs), "combinations": len(flats), "faces": flat_pairs}
+    flat_sets = {c.contacts for c in flats}
+    if flats:
+        have = {c.contacts for c in combos}
+        flats = tuple(c for c in flats if c.contacts not in have)
+        searched = {c.contacts for c in flats if c.image is None}
+        flats = tuple(c if c.image is None or c.image[0] in searched else replace(c, image=None) for c in flats)
+        combos = tuple(sorted(tuple(combos) + flats, key=lambda c: (c.size, c.contacts)))
     if rev is not None:
         # Face-on-face states of coaxial planes beside the opening (:mod:`.faces`).
         from .faces import face_combinations
@@ -250,7 +271,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         # own poses, then checked once more (their orbit images follow their representative).
         refined = {}
         for c in combos:
-            if c.image is None and checked[c.contacts][1] is not None:
+            # (A face state's members are not point contacts at their own witness: not refined.)
+            if c.image is None and checked[c.contacts][1] is not None and c.contacts not in flat_sets:
                 last = [None]
 
                 def passes(dq, t, c=c):
@@ -348,11 +370,12 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
                          backend: str = "highspy", maximise: bool = False,
                          time_limit: float | None = None, symmetry: bool = True,
                          geometric_tolerance: float | None = None, verify: bool = True, revolution: bool = True,
-                         horizon: float | None = None) -> list:
+                         horizon: float | None = None, coplanar: bool = True) -> list:
     """:func:`contact_states` at every critical point of ``points``, on the container widened by
     ``clearance`` (metres) about the trajectory's direction (:func:`enlarge_cavity`); the
     resolution must not exceed that clearance (:func:`contact_states`). ``revolution`` and
-    ``horizon``: see :func:`contact_states` (the parts' profiles are found once here).
+    ``horizon`` and ``coplanar``: see :func:`contact_states` (the parts' profiles are found once
+    here).
 
     Returns
     -------
@@ -372,5 +395,6 @@ def contact_states_along(insertor: Part, container: Part, trajectory: Trajectory
     return [contact_states(insertor, widened, p, trajectory, perturbation, max_size=max_size, insertor_features=fi,
                            container_features=fw, tol=tol, backend=backend, maximise=maximise, time_limit=time_limit,
                            symmetry=symmetry, geometric_tolerance=geometric_tolerance, verify=verify,
-                           clearance=clearance, revolution=revolution, horizon=horizon, profiles=profiles)
+                           clearance=clearance, revolution=revolution, horizon=horizon, profiles=profiles,
+                           coplanar=coplanar)
             for p in points]

@@ -215,6 +215,11 @@ class Combination:
         Metres: at the witness realised as a finite pose, the smallest distance between two
         features other than the claimed ones (:func:`pipeline.contacts.resolution.exact_margin`);
         None when not checked.
+    points : ndarray, shape (n, 3), or None
+        The contact points, insertor frame, where they are not the candidates' nominal points:
+        a face state's members at its witness, the vertices of the faces' overlap there
+        (:mod:`.coplanar`: the overlap's extent is of the order of the error itself, so the
+        nominal points would lose it). None: the candidates' ``point_insertor``.
     """
 
     contacts: tuple
@@ -222,6 +227,7 @@ class Combination:
     margin: float
     image: tuple | None = None
     exact_margin: float | None = None
+    points: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -283,6 +289,13 @@ class ContactStates:
 
     def contacts_of(self, combination: Combination) -> list:
         return [self.candidates[i] for i in combination.contacts]
+
+    def points_of(self, combination: Combination) -> np.ndarray:
+        """The combination's contact points, insertor frame, shape (n, 3): its own
+        (:attr:`Combination.points`, a face state's) or the candidates' nominal ones."""
+        if combination.points is not None:
+            return np.asarray(combination.points, dtype=float)
+        return np.array([self.candidates[i].point_insertor for i in combination.contacts], dtype=float).reshape(-1, 3)
 
     def signature(self, combination: Combination) -> str:
         """E.g. ``"2 edge-edge + 1 vertex-face"``."""
