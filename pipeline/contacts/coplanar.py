@@ -189,9 +189,10 @@ def _witness_points(members, pose, dq, fi, fc) -> np.ndarray:
             p1, q1 = fi.vertices[fi.edges[a]]
             p2, q2 = (R.T @ (v - p) for v in fc.vertices[fc.edges[b]])
             u, v, w = q1 - p1, q2 - p2, p1 - p2
-            # The closest points of the two lines (not parallel: the edges cross on the plane).
+            # The closest points of the two lines (the edges cross on the plane; least squares
+            # keeps a nearly parallel pair finite).
             A = np.array([[u @ u, -(u @ v)], [u @ v, -(v @ v)]])
-            t, _ = np.linalg.solve(A, [-(u @ w), -(v @ w)])
+            t = np.linalg.lstsq(A, [-(u @ w), -(v @ w)], rcond=None)[0][0]
             out.append(p1 + np.clip(t, 0.0, 1.0) * u)
     return np.array(out, dtype=float)
 
