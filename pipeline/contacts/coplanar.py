@@ -121,14 +121,12 @@ def plane_pairs(items, pose, fi, fc, *, parallel: float) -> list:
     for c in items:
         if c.pair.kind == "vertex-face":
             F = fc.face_normals[c.pair.container]
-            for Fi in fi.vertex_faces[fi.vertex_face_ptr[_slot(fi, c.pair.insertor)]:
-                                      fi.vertex_face_ptr[_slot(fi, c.pair.insertor) + 1]].tolist():
+            for Fi in fi.incident_faces(_slot(fi, c.pair.insertor)).tolist():
                 if np.linalg.norm(R @ fi.face_normals[Fi] + F) < parallel:
                     seen.add((int(Fi), int(c.pair.container)))
         elif c.pair.kind == "face-vertex":
             n = R @ fi.face_normals[c.pair.insertor]
-            w = _slot(fc, c.pair.container)
-            for Fj in fc.vertex_faces[fc.vertex_face_ptr[w]:fc.vertex_face_ptr[w + 1]].tolist():
+            for Fj in fc.incident_faces(_slot(fc, c.pair.container)).tolist():
                 if np.linalg.norm(n + fc.face_normals[Fj]) < parallel:
                     seen.add((int(c.pair.insertor), int(Fj)))
     out = []
@@ -163,11 +161,6 @@ def _on_plane(c, geometric: float):
     A, a0 = c.applicability
     keep = np.abs(a0) > geometric
     return replace(c, applicability=(A[keep], a0[keep]))
-
-
-def _equality(c):
-    """A contact that contributes only its gap row, closed (the plane's height and tilt)."""
-    return replace(c, pieces=((np.zeros((0, 6)), np.zeros(0)),), applicability=(np.zeros((0, 6)), np.zeros(0)))
 
 
 def _witness_points(members, pose, dq, fi, fc) -> np.ndarray:
