@@ -554,7 +554,7 @@ def test_regions_mapped_by_the_symmetry_equal_projected_ones(monkeypatch):
         # exactly the snapping distance apart, 1 um, snapped in one image and not in another).
         images = sum(c.image is not None for c in a.combinations)
         mapped = len(a.combinations) - len(projected)
-        assert 0 < mapped <= images and mapped > images / 2
+        assert 0 < mapped <= images and mapped > len(a.combinations) / 2
         mapped_total += mapped
         rb = schedule.combination_regions(b)
         by_contacts = {c.contacts: r for c, r in zip(b.combinations, rb)}
