@@ -500,35 +500,35 @@ def _schedule_run(config, args):
     widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
     fingerprints = part_fingerprints(config)
     options = build_schedule_options(config, insertor, container, traj)
-    report = []  # built a point at a time as the workers finish, while the others compute
+    from .report import Report
+
+    # Made before the workers are forked: they inherit matplotlib (imported once, here) and the
+    # report's figures, and each draws its points' sections (in parallel, as the points finish).
+    report = Report(schedule_to_dict([], options=options, parts=fingerprints), insertor, widened, name=config.name)
     entries = {}  # point index -> its entry of schedule.json
+
+    def finish(k, scheduled):  # in the process that computed point k
+        entry = point_to_dict(scheduled)  # made once: the report's and schedule.json's
+        return entry, report.section(k, entry)
+
     with tqdm(total=len(points), desc="critical points", unit="point", disable=args.quiet, file=sys.stderr) as bar:
         done = [0]
 
-        def progress(event, k=None, scheduled=None):
+        def progress(event, k=None, scheduled=None, finished=None):
             if event == "combination":
                 done[0] += 1
                 bar.set_postfix(combinations=done[0], refresh=False)
                 return
-            entries[k] = point_to_dict(scheduled)  # made once: the report's and schedule.json's
-            if not report:
-                from .report import Report
-
-                report.append(Report(schedule_to_dict([], options=options, parts=fingerprints), insertor, widened,
-                                     name=config.name))
-            report[0].add(k, entries[k])
+            entries[k], section = finished
+            report.add(k, entries[k], section)
             bar.update()
 
         scheduled = schedule_along(insertor, container, traj, points, pert, options=options,
                                    contacts=_contact_options(args, spec, horizon), insertor_features=fi,
-                                   container_features=fc, workers=workers, progress=progress)
+                                   container_features=fc, workers=workers, progress=progress, finish=finish)
     data = schedule_to_dict(scheduled, config=str(config.source), options=options, parts=fingerprints,
                             point_dicts=[entries[k] for k in range(len(scheduled))])
-    if not report:  # no critical points
-        from .report import Report
-
-        report.append(Report(data, insertor, widened, name=config.name))
-    return data, scheduled, insertor, widened, report[0]
+    return data, scheduled, insertor, widened, report
 
 
 def _print_schedule(config, scheduled, out) -> None:
@@ -869,6 +869,7 @@ def _version() -> str:
 
 
 def main(argv=None) -> int:
+    """The command line; returns the exit status (:func:`entry` is the installed command)."""
     from .processes import check_interrupted, exit_now, install_handlers
 
     install_handlers()  # first: Ctrl-C during the imports below must stop the run too
@@ -891,5 +892,22 @@ def main(argv=None) -> int:
 
 
 
+def entry() -> None:
+    """The ``pipeline`` command: :func:`main`, with one BLAS thread (the stages' matrices are
+    small; a second thread spins on the shared cores), and the process ended as soon as the
+    outputs are written and the streams flushed (the interpreter's teardown of the loaded
+    libraries took a third of a second; every output file is closed by then, see
+    :mod:`pipeline.output`)."""
+    for name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")  # before numpy is imported: main imports it
+    code = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (BrokenPipeError, ValueError):  # a closed pipe or stream: nothing more to say
+        pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -119,6 +119,22 @@ def _worker_start(parent: int) -> None:
         pass
     if os.getppid() != parent:  # the parent died before the request took effect
         os._exit(1)
+    _one_blas_thread()
+
+
+_BLAS_LIMIT: list = []  # threadpoolctl's limiter of this process, kept alive
+
+
+def _one_blas_thread() -> None:
+    """One BLAS thread in this process. The workers' matrices are small (6 columns, hundreds of
+    rows): a second OpenBLAS thread gains nothing, and it spins while it waits, which on two
+    cores shared by three workers cost the square peg's run about a tenth of its time
+    (``benchmarks/run.py`` prints the run)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # an older environment: the default threads
+        return
+    _BLAS_LIMIT.append(threadpool_limits(limits=1, user_api="blas"))
 
 
 @contextmanager

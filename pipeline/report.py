@@ -588,11 +588,17 @@ class Report:
 
     # -- critical points ------------------------------------------------------------------------
 
-    def add(self, k: int, cp: dict) -> None:
-        """Critical point ``k`` (an entry of the schedule's ``critical_points``)."""
+    def add(self, k: int, cp: dict, section: list | None = None) -> None:
+        """Critical point ``k`` (an entry of the schedule's ``critical_points``), with its
+        :meth:`section` when made already (in a worker process), else made now."""
+        self.points[k] = dict(cp)
+        self.sections[k] = self.section(k, cp) if section is None else list(section)
+
+    def section(self, k: int, cp: dict) -> list:
+        """The HTML of critical point ``k`` (its figures drawn), a list of fragments; the
+        report itself is unchanged."""
         opts, figures = self.opts, self.figures
         cp = dict(cp)
-        self.points[k] = cp
         parts = [f"<section id='cp{k}'><h2>Critical point {k}: s = {cp['s']:.6f}</h2>"]
         wrench = cp["command_wrench"]
         verdict = cp["guarantee"].get("verdict", "none")
@@ -646,7 +652,7 @@ class Report:
                          + f"<p class='note'>{caption}</p></div>")
         parts.append(self._states_table(cp))
         parts.append("</section>")
-        self.sections[k] = parts
+        return parts
 
     def _states_table(self, cp: dict) -> str:
         """The contact states grouped by type, each group's details folded away."""

@@ -1089,7 +1089,7 @@ def schedule_point(states, event: str = "", options: ScheduleOptions = ScheduleO
 
 def schedule_along(insertor, container, trajectory, points, perturbation, *, options: ScheduleOptions = ScheduleOptions(),
                    contacts: dict | None = None, insertor_features=None, container_features=None, workers: int = 1,
-                   progress=None, tol: Tolerances = DEFAULT) -> list:
+                   progress=None, finish=None, tol: Tolerances = DEFAULT) -> list:
     """Contact states and :func:`schedule_point` for every critical point, in ``workers``
     processes.
 
@@ -1121,7 +1121,14 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
         Called as ``progress("combination")`` after each combination's region and
         ``progress("point", k, scheduled)`` when point ``k`` is done, with its ScheduledPoint
         (from this process in both cases, so it may start on a finished point's output while
-        the workers go on).
+        the workers go on); with ``finish``, as ``progress("point", k, scheduled, finished)``.
+    finish : callable, optional
+        Called as ``finish(k, scheduled)`` in the process that computed point ``k`` (a worker,
+        or this one), its result passed on to ``progress``: the work a point's output needs
+        next (``pipeline run`` makes the point's entry of schedule.json and its section of the
+        report there, in parallel, instead of in this process after the last point). With
+        workers it runs in a forked copy of this process (inherited, not pickled; what it
+        changes there is not seen here) and its result must pickle.
 
     Returns
     -------
@@ -1137,7 +1144,8 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
     fc = container_features or extract_features(container)
     options = options.for_insertor(insertor)
     job = dict(insertor=insertor, container=container, trajectory=trajectory, points=list(points),
-               perturbation=perturbation, options=options, contacts=dict(contacts or {}), fi=fi, fc=fc, tol=tol)
+               perturbation=perturbation, options=options, contacts=dict(contacts or {}), fi=fi, fc=fc, tol=tol,
+               finish=finish)
     workers = min(workers, len(job["points"]))
     # Forking only on Linux: macOS offers fork, but its system libraries are not safe to fork
     # (Python itself spawns there by default), and spawning re-imports everything per worker.
@@ -1145,8 +1153,9 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
         out = []
         for k in range(len(job["points"])):
             out.append(_schedule_one(job, k, None if progress is None else (lambda: progress("combination"))))
+            extra = () if finish is None else (finish(k, out[-1]),)
             if progress is not None:
-                progress("point", k, out[-1])
+                progress("point", k, out[-1], *extra)
         return out
     from concurrent.futures import FIRST_COMPLETED, wait
 
@@ -1165,9 +1174,9 @@ def schedule_along(insertor, container, trajectory, points, perturbation, *, opt
                     queue.get()
                     progress("combination")
                 for f in done:
-                    results[futures[f]] = f.result()
+                    results[futures[f]], extra = f.result()
                     if progress is not None:
-                        progress("point", futures[f], results[futures[f]])
+                        progress("point", futures[f], results[futures[f]], *extra)
     finally:
         _ALONG = None
     return [results[k] for k in range(len(job["points"]))]
@@ -1200,8 +1209,10 @@ def _schedule_one(job, k, combination_done=None):
 
 
 def _schedule_forked(k):
+    """Point ``k`` in a forked worker: its ScheduledPoint and ``(finish's result,)`` (or ``()``)."""
     job, queue = _ALONG
-    return _schedule_one(job, k, None if queue is None else (lambda: queue.put(1)))
+    scheduled = _schedule_one(job, k, None if queue is None else (lambda: queue.put(1)))
+    return scheduled, (() if job["finish"] is None else (job["finish"](k, scheduled),))
 
 
 def _partial_dict(partial):

@@ -1,6 +1,7 @@
 """The wrench schedule: regions against the dd referee, merging, command wrench, guarantee, CLI."""
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -473,15 +474,25 @@ def test_schedule_along_in_worker_processes_gives_the_serial_schedule(capsys, mo
     contexts, get_context = [], multiprocessing.get_context
     monkeypatch.setattr(multiprocessing, "get_context", lambda method=None: contexts.append(method) or get_context(method))
     runs, heard = {}, {}
+    import os
+
+    def finish(k, scheduled):  # run where point k was computed
+        return os.getpid(), k, len(scheduled.regions)
+
     for workers in (1, 2):
         events = []
         out = schedule_along(ins, con, traj, points, pert, options=cfg.schedule.for_insertor(ins), contacts=contacts, workers=workers,
-                             progress=lambda *e: events.append(e))
+                             progress=lambda *e: events.append(e), finish=finish)
+        # Each point's finish result reaches progress with it, made in a worker when there are workers.
+        finished = {e[1]: e[3] for e in events if e[0] == "point"}
+        assert sorted(finished) == list(range(len(points)))
+        for k, (pid, kk, n_regions) in finished.items():
+            assert kk == k and n_regions == len(out[k].regions)
+            assert (pid == os.getpid()) == (workers == 1 or not sys.platform.startswith("linux"))
         data = schedule_to_dict(out, options=cfg.schedule.for_insertor(ins))
         for cp in data["critical_points"]:
             cp["contact_stats"].pop("seconds")
         runs[workers], heard[workers] = data, events
-    import sys
 
     assert set(contexts) == ({"fork"} if sys.platform.startswith("linux") else set())  # the second run forked (Linux)
     assert bool(contexts) == sys.platform.startswith("linux")
@@ -599,3 +610,16 @@ def test_choose_command_is_the_smallest_wrench_with_the_margin_from_the_force_ro
     near, _, _ = choose_command(box, ScheduleOptions(torque_scale=1.0, margin=0.5, nominal_wrench=(4, 0, 0, 0, 3, 0)),
                                 row_kinds=kinds)
     assert near == pytest.approx([4, 0, 0, 0, 1, 0], abs=1e-6)  # closest to the nominal one inside the box
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers are forked on Linux only")
+def test_worker_processes_run_one_blas_thread():
+    """The workers limit BLAS to one thread (small matrices; a second thread spins on shared
+    cores), whatever this process uses."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from pipeline.processes import worker_pool
+
+    with worker_pool(1) as pool:
+        info = pool.submit(threadpoolctl.threadpool_info).result()
+    blas = [lib for lib in info if lib["user_api"] == "blas"]
+    assert blas and all(lib["num_threads"] == 1 for lib in blas)

@@ -288,16 +288,18 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                     return False
 
                 # First without the far obstacles (cheap), then with them when the witness found
-                # penetrates, or comes too close to, the container elsewhere.
+                # penetrates, or comes too close to, the container elsewhere (given up where its
+                # iterates repeat the first call's: the obstacles do not bind). Every iterate is
+                # checked by ``passes``.
+                first = []
                 for obstacles in (False, True):
                     if obstacles and not (last[0] and ("elsewhere" in last[0] or "another pair" in last[0])):
                         break
-                    dq, t = refine_witness(insertor, container, critical_point, trajectory, perturbation, contacts,
-                                           c, insertor_features=fi, container_features=fc, tol=tol,
-                                           geometric_tolerance=geometric, backend=backend, accept=passes,
-                                           obstacles=obstacles)
-                    if dq is not None and c.contacts not in refined:
-                        passes(dq, t)
+                    refine_witness(insertor, container, critical_point, trajectory, perturbation, contacts, c,
+                                   insertor_features=fi, container_features=fc, tol=tol,
+                                   geometric_tolerance=geometric, backend=backend, accept=passes,
+                                   obstacles=obstacles, record=None if obstacles else first,
+                                   earlier=first if obstacles else None)
                     if c.contacts in refined:
                         break
         kept = []

@@ -243,7 +243,7 @@ def verify_witnesses(insertor: Part, container: Part, pose: Pose, contacts, comb
 def refine_witness(insertor: Part, container: Part, critical_point, trajectory, perturbation: Perturbation,
                    contacts, combination, *, insertor_features: Features, container_features: Features, tol,
                    geometric_tolerance: float, backend: str = "highspy", iterations: int = 3, accept=None,
-                   obstacles: bool = True):
+                   obstacles: bool = True, record=None, earlier=None):
     """A witness of the combination found again by sequential linearisation: the candidates
     (and obstacles) linearised at the finite pose of the current witness, the margin program of
     the combination solved there within the original box, and the step added, until the
@@ -252,7 +252,11 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
     the iteration runs until its steps are small). ``obstacles``: whether the feature pairs
     beyond the contact horizon within the box's reach (:func:`.linearisation.reachable_obstacles`)
     constrain the programs; without them each step is several times cheaper, and the exact check
-    still refuses a witness that penetrates elsewhere.
+    still refuses a witness that penetrates elsewhere. ``record``: a list this call appends its
+    iterates to. ``earlier``: such a list from an earlier call (without the obstacles); this call
+    gives up (returns None) as soon as an iterate equals that call's at the same step: the
+    iteration is deterministic, so the obstacles did not bind and the rest would repeat the
+    earlier failure (the square peg's entry spent a tenth of a second per point on such repeats).
 
     Near a degenerate configuration (a corner at a rim, where the critical point of an entry
     sits) the linear model at the nominal pose misplaces a contact by its second-order error;
@@ -276,7 +280,7 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
     members_pairs = [(contacts[i].kind, contacts[i].pair.insertor, contacts[i].pair.container)
                      for i in combination.contacts]
     dq = np.asarray(combination.witness, dtype=float).copy()
-    for _ in range(iterations):
+    for step_index in range(iterations):
         P = perturbed_pose(pose0, dq)
         cp = replace(critical_point, pose=P)
         box = _Box(np.minimum(perturbation.lower - dq, 0.0), np.maximum(perturbation.upper - dq, 0.0),
@@ -297,8 +301,12 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
         if step is None or not t > prob.tol:
             return None, 0.0
         dq = dq + np.asarray(step, dtype=float)
-        if float(np.abs(step).max()) <= 1e-3 * float(np.abs(dq).max() + 1e-300):
-            return dq, float(t)
+        if earlier is not None and len(earlier) > step_index and np.array_equal(earlier[step_index], dq):
+            return None, 0.0  # the earlier call's iterate again: so would the rest be
+        if record is not None:
+            record.append(dq)
         if accept is not None and accept(dq, float(t)):
+            return dq, float(t)
+        if float(np.abs(step).max()) <= 1e-3 * float(np.abs(dq).max() + 1e-300):
             return dq, float(t)
     return dq, float(t)
