@@ -1028,11 +1028,19 @@ def model_guarantee(wrench, regions, merge: dict, tol: Tolerances = DEFAULT) -> 
 def incompleteness(stats: dict) -> str | None:
     """Why a critical point's combinations may not be all the possible ones (None when the
     enumeration was complete): it stopped at its time limit, or some sets reached the node
-    limit undecided (``pipeline.contacts.enumerate_combinations``)."""
+    limit undecided (``pipeline.contacts.enumerate_combinations``), or the time limit stopped
+    the refinement of failed witnesses, or a face pair's face states were not all found
+    (``pipeline.contacts.coplanar``: its time limit or pool limit)."""
     if not stats.get("complete", True):
         return f"the contact-state enumeration stopped early ({stats.get('stopped')})"
     if stats.get("undecided"):
         return f"{stats['undecided']} sets reached the search's node limit undecided"
+    if stats.get("unrefined"):
+        return (f"the time limit was spent before {stats['unrefined']} witnesses that failed the exact check "
+                f"were found again (contacts.resolution.refine_witness): they are dropped unchecked")
+    stopped = [f for f in (stats.get("coplanar") or {}).get("faces", ()) if not f.get("complete", True)]
+    if stopped:
+        return (f"the face states of {len(stopped)} face pair(s) were not all found ({stopped[0].get('stopped')})")
     return None
 
 

@@ -134,3 +134,43 @@ def test_face_states_come_in_orbits_and_their_images_regions_are_the_projected_o
         assert_same_region(r.region, original(r.points, r.normals, r.slidings, options).region)
         checked += 1
     assert checked >= 2
+
+
+def test_face_pairs_beyond_the_pool_limit_or_the_time_limit_are_reported_incomplete(tmp_path, monkeypatch):
+    """A face pair whose pool exceeds the limit (a tessellated boundary: a filleted peg's end face
+    over the top face has hundreds of candidates, and its subsets ran for more than ten minutes)
+    is not enumerated, and a spent time limit stops the face pairs too; either way the point
+    says that states may be missing, and its verdict cannot be 'predicted'."""
+    import pipeline.contacts.coplanar as coplanar
+    from pipeline.schedule import incompleteness, qualify_guarantee
+
+    s = configured_pair(_pentagonal_config(tmp_path))
+    h = contact_horizon(s.cfg, s.con, s.ins, s.traj)
+    entry = s.cps[0]
+    full = contact_states(s.ins, s.wide, entry, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                          horizon=h)
+    assert full.stats["coplanar"]["complete"] and incompleteness(full.stats) is None
+    pools = sorted(f["pool"] for f in full.stats["coplanar"]["faces"] if f["states"])
+    assert pools and full.stats["coplanar"]["combinations"] > 0
+    monkeypatch.setattr(coplanar, "COPLANAR_POOL_LIMIT", 3)
+    capped = contact_states(s.ins, s.wide, entry, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                            horizon=h)
+    cop = capped.stats["coplanar"]
+    assert not cop["complete"] and cop["combinations"] == 0
+    stopped = [f for f in cop["faces"] if not f["complete"]]
+    assert stopped and all("above the limit of 3" in f["stopped"] for f in stopped)
+    why = incompleteness(capped.stats)
+    assert why and "face states" in why
+    assert qualify_guarantee({"verdict": "predicted"}, why)["verdict"] == "partly predicted"
+    # The point-contact states are those of the full run; only the face states are missing.
+    flat = {tuple(m) for f in full.stats["coplanar"]["faces"] for m in f["states"]}
+    assert {c.contacts for c in capped.combinations} == {c.contacts for c in full.combinations} - flat
+    # A time limit (of the whole point) too short for the face pairs: none is found, and the
+    # pairs with a pool are said to be stopped.
+    monkeypatch.undo()
+    timed = contact_states(s.ins, s.wide, entry, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                           horizon=h, time_limit=1e-9)
+    cop = timed.stats["coplanar"]
+    assert cop["combinations"] == 0 and not cop["complete"]
+    assert all(f.get("stopped") for f in cop["faces"] if f["pool"] >= 3 and not f["complete"])
+    assert "stopped early" in incompleteness(timed.stats)  # the main enumeration's limit is said first

@@ -131,3 +131,37 @@ def test_a_geometric_tolerance_above_the_clearance_is_refused(tmp_path):
     with pytest.raises(InputError, match="geometric tolerance"):
         contact_states(ins, wide, cps[0], traj, pert, insertor_features=fi, container_features=fw,
                        geometric_tolerance=2e-6, clearance=1e-6)
+
+
+def test_the_time_limit_stops_the_witness_refinement_and_says_so(monkeypatch):
+    """Refining failed witnesses relinearises every candidate; the point's time limit covers it:
+    once spent, the failed witnesses left are dropped unrefined, counted, and the point is
+    incomplete. (Each refinement here burns twice the whole unlimited run's CPU time, so the
+    limit, that run's time, is spent after the first.)"""
+    import time
+
+    import pipeline.contacts.resolution as resolution
+    from pipeline.schedule import incompleteness
+
+    s = configured_pair(CONFIGS / "square_peg.yaml")
+    c = s.cfg.contacts
+    kw = dict(insertor_features=s.fi, container_features=s.fw, clearance=c.clearance, max_size=c.max_size)
+    t0 = time.process_time()
+    full = contact_states(s.ins, s.wide, s.cps[0], s.traj, s.pert, **kw)
+    spent = time.process_time() - t0
+    assert not full.stats["unrefined"] and incompleteness(full.stats) is None
+    calls, refine = [], resolution.refine_witness
+
+    def slow(*args, **kwargs):
+        calls.append(1)
+        t = time.process_time()
+        while time.process_time() - t < 2 * spent:
+            pass
+        return refine(*args, **kwargs)
+
+    monkeypatch.setattr(resolution, "refine_witness", slow)
+    limited = contact_states(s.ins, s.wide, s.cps[0], s.traj, s.pert, time_limit=spent, **kw)
+    assert limited.stats["complete"]  # the enumeration itself finished within the limit
+    assert 1 <= len(calls) <= 2 and limited.stats["unrefined"] >= 1  # one set (its two passes at most)
+    assert "witnesses that failed the exact check" in incompleteness(limited.stats)
+    assert {x.contacts for x in limited.combinations} <= {x.contacts for x in full.combinations}

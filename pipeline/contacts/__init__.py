@@ -70,6 +70,7 @@ poses); this module holds the stage's entry points.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -129,7 +130,8 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     Face-on-face states (:mod:`.coplanar`): with ``coplanar`` (the default), an insertor face
     landing flat on a container face beside the opening is a state whose members are the
     vertices of the faces' overlap; ``stats["coplanar"]`` lists the face pairs examined and
-    their states.
+    their states (the time limit covers them too; a pair with more candidates than
+    :data:`.coplanar.COPLANAR_POOL_LIMIT` is not enumerated, and is said to be incomplete).
 
     Returns
     -------
@@ -139,6 +141,7 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     """
     if not isinstance(perturbation, Perturbation):
         raise InputError(f"perturbation must be a Perturbation, got {type(perturbation).__name__}")
+    started = time.process_time()  # the time limit's clock (the enumeration's, CPU time)
     base = dict(s=critical_point.s, pose=critical_point.pose, perturbation=perturbation,
                 twist=trajectory.twist(critical_point.s))
     problem = perturbation.problem()
@@ -220,10 +223,12 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
     if coplanar:
         from .coplanar import coplanar_combinations
 
+        left = None if time_limit is None else max(time_limit - (time.process_time() - started), 0.0)
         flats, flat_pairs = coplanar_combinations(contacts, guards, perturbation, critical_point.pose, fi, fc,
                                                   tol=tol, backend=backend, resolution=geometric, reach=reach,
-                                                  symmetry=symmetry)
-        stats["coplanar"] = {"pairs": len(flat_pairs), "combinations": len(flats), "faces": flat_pairs}
+                                                  symmetry=symmetry, time_limit=left)
+        stats["coplanar"] = {"pairs": len(flat_pairs), "combinations": len(flats), "faces": flat_pairs,
+                             "complete": all(f["complete"] for f in flat_pairs)}
     flat_sets = {c.contacts for c in flats}
     if flats:
         have = {c.contacts for c in combos}
@@ -270,9 +275,13 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
         # Witnesses that fail as finite poses: found again by sequential linearisation at their
         # own poses, then checked once more (their orbit images follow their representative).
         refined = {}
+        stats["unrefined"] = 0  # failed witnesses left unrefined when the time limit was spent
         for c in combos:
             # (A face state's members are not point contacts at their own witness: not refined.)
             if c.image is None and checked[c.contacts][1] is not None and c.contacts not in flat_sets:
+                if time_limit is not None and time.process_time() - started > time_limit:
+                    stats["unrefined"] += 1
+                    continue
                 last = [None]
 
                 def passes(dq, t, c=c):

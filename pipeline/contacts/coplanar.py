@@ -47,6 +47,7 @@ the coaxial planes.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -54,6 +55,11 @@ import numpy as np
 from .states import Combination
 
 __all__ = ["PlanePair", "plane_pairs", "coplanar_combinations", "COPLANAR_MAX_SIZE"]
+
+COPLANAR_POOL_LIMIT = 40
+"""The most candidates a face pair's pool may have to be enumerated (the polygonal pegs' are 3 to
+24: their faces' vertices and the rims' crossings; a filleted rectangular peg's end face over the
+top face has hundreds, one per short edge of the fillets' tessellation)."""
 
 COPLANAR_MAX_SIZE = 10
 """The most members a face state is searched with: the vertices of the overlap of two faces (a
@@ -200,7 +206,8 @@ def _inside(c, dq) -> float:
 
 def coplanar_combinations(contacts, obstacles, perturbation, pose, fi, fc, *, tol, backend: str,
                           resolution: float, reach: float, max_size: int = COPLANAR_MAX_SIZE,
-                          symmetry: bool = True) -> tuple:
+                          symmetry: bool = True, time_limit: float | None = None,
+                          pool_limit: int | None = None) -> tuple:
     """The face states of a critical point (module docstring).
 
     Per face pair, the enumeration (:func:`.search.enumerate_combinations`, complete up to
@@ -226,14 +233,24 @@ def coplanar_combinations(contacts, obstacles, perturbation, pose, fi, fc, *, to
         The most members a face state has (the overlap's vertices).
     symmetry : bool
         As for the enumeration.
+    time_limit : float, optional
+        Seconds of CPU time for all the face pairs together; the pairs not enumerated within it
+        are reported incomplete (``stopped``).
+    pool_limit : int, optional
+        Default :data:`COPLANAR_POOL_LIMIT`. A face pair with more candidates in its pool is not
+        enumerated (reported incomplete,
+        ``stopped``): the subsets grow exponentially with the pool, and a pool this large is a
+        tessellated boundary (a filleted or round face's many short edges), whose face states
+        the point-contact sets do not represent well anyway.
 
     Returns
     -------
     (tuple of Combination, list of dict)
         The combinations whose margin exceeds the resolution (indices into ``contacts``), and
-        per face pair its faces, pool size, the states' contact sets and whether its
-        enumeration was complete.
+        per face pair its faces, pool size, the states' contact sets, whether its enumeration
+        was complete and, where not, why (``stopped``).
     """
+
     from .search import enumerate_combinations
     from .states import Perturbation
 
@@ -242,6 +259,8 @@ def coplanar_combinations(contacts, obstacles, perturbation, pose, fi, fc, *, to
     pairs = plane_pairs(items, pose, fi, fc, parallel=tol.parallel)
     found, report = {}, []
     faces_i, faces_c = {}, {}
+    start = time.process_time()
+    pool_limit = COPLANAR_POOL_LIMIT if pool_limit is None else int(pool_limit)
     for pp in pairs:
         pool = set(pp.pool)
         cands = [k for k in pp.pool if k < K]
@@ -249,6 +268,14 @@ def coplanar_combinations(contacts, obstacles, perturbation, pose, fi, fc, *, to
                  "states": [], "complete": True}
         report.append(entry)
         if len(cands) < 3:
+            continue
+        if len(cands) > pool_limit:
+            entry.update(complete=False, stopped=f"{len(cands)} candidates in the pool, above the limit of "
+                                                 f"{pool_limit} (a tessellated boundary): not enumerated")
+            continue
+        left = None if time_limit is None else time_limit - (time.process_time() - start)
+        if left is not None and left <= 0:
+            entry.update(complete=False, stopped="the time limit was spent on the face pairs before it")
             continue
         flat = {k: _on_plane(items[k], resolution) for k in pp.pool}
         # Overlapping at the nominal pose: not a face state (module docstring).
@@ -287,8 +314,10 @@ def coplanar_combinations(contacts, obstacles, perturbation, pose, fi, fc, *, to
             others.append(c)
         combos, stats = enumerate_combinations([flat[k] for k in cands], box, max_size=max_size, tol=tol,
                                                backend=backend, guards=others, symmetry=symmetry,
-                                               resolution=resolution, reach_bound=reach)
+                                               resolution=resolution, reach_bound=reach, time_limit=left)
         entry["complete"] = bool(stats["complete"] and not stats["cut"])
+        if not entry["complete"]:
+            entry["stopped"] = stats.get("stopped") or "some sets were cut"
         for combo in combos:
             members = tuple(cands[i] for i in combo.contacts)
             q = np.array([items[k].point for k in members])
