@@ -714,15 +714,42 @@ def contact_horizon(config: Config, container: Part, insertor: Part | None = Non
     return horizon_choice(config, container, insertor, trajectory)[0]
 
 
+FAR_ORIGIN = 0.5
+"""The insertor frame origin counts as far from the insertor beyond this many times its size."""
+
+
+def _warn_far_origin(config: Config, insertor: Part) -> None:
+    """A GeometryWarning when the insertor frame origin, about which the perturbation's
+    rotations turn, lies far outside the insertor (parts exported in assembly coordinates):
+    the box then means something else than errors of the part's own pose."""
+    import warnings
+
+    from .errors import GeometryWarning
+
+    lo, hi = insertor.vertices.min(axis=0), insertor.vertices.max(axis=0)
+    size = float((hi - lo).max())
+    d = float(np.linalg.norm(np.maximum(np.maximum(lo, -hi), 0.0)))  # origin to the bounding box
+    if size > 0 and d > FAR_ORIGIN * size:
+        warnings.warn(GeometryWarning(
+            f"{config.source}: the insertor frame origin is {d * 1e3:.3g} mm from the insertor (size "
+            f"{size * 1e3:.3g} mm): the perturbation's rotations turn about it, so a tilt of r rad also moves "
+            f"the insertor by up to r times that distance, and the default rotation bound (the horizon over the "
+            f"largest vertex distance from it) shrinks; export the insertor with its origin on the part (its tip "
+            f"or centre) for errors of the part's own pose"), stacklevel=2)
+
+
 def build_perturbation(config: Config, insertor: Part, container: Part, trajectory=None):
     """The configured perturbation bounds (:class:`pipeline.contacts.Perturbation`), defaults
     filled in: translation = the contact horizon, rotation = horizon / the insertor's radius
     (largest distance of a vertex from the insertor frame origin); with ``contacts.round_bounds``,
-    rounded about the insertion direction of ``trajectory`` (needed then)."""
+    rounded about the insertion direction of ``trajectory`` (needed then). The rotations turn
+    about the insertor frame origin: a GeometryWarning says so when that origin lies far outside
+    the insertor (:data:`FAR_ORIGIN`)."""
     from .contacts import Perturbation
 
     h = contact_horizon(config, container, insertor, trajectory)
     spec = config.contacts
+    _warn_far_origin(config, insertor)
     translation = spec.translation if spec.translation is not None else (h,) * 3
     radius = float(np.linalg.norm(insertor.vertices, axis=1).max())
     rotation = spec.rotation if spec.rotation is not None else (h / radius,) * 3

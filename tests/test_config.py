@@ -226,3 +226,36 @@ def test_a_stepped_pin_seats_on_its_shoulder(tmp_path):
     wi, wc = build_parts(wide)
     along = build_trajectory(wide, wi, wc, check=False)  # into the floor, through the top face
     assert _seat_before(wi, wc, along, path_tolerance(wide, wc)) is None  # it stops at the opening
+
+
+def test_an_insertor_origin_far_from_the_part_is_said(tmp_path, capsys):
+    """The perturbation's rotations turn about the insertor frame origin; parts exported in
+    assembly coordinates put it far from the insertor, and the box then is not errors of the
+    part's own pose: a GeometryWarning says how far (the CLI prints it as one line). The
+    example configurations' origins are on their insertors: no warning."""
+    import trimesh
+
+    from pipeline.cli import main
+    from pipeline.config import build_perturbation
+    from pipeline.errors import GeometryWarning
+
+    root = Path(__file__).resolve().parents[1]
+    for name in ("square_peg", "square_hole_block"):
+        m = trimesh.load(root / "meshes" / "square_peg" / f"{name}.stl")
+        m.apply_translation([100.0, 50.0, 0.0])
+        m.export(tmp_path / f"{name}.stl")
+    text = (root / "configs" / "square_peg.yaml").read_text().replace("../meshes/square_peg/", "")
+    (tmp_path / "far.yaml").write_text(text)
+    for path, far in ((root / "configs" / "square_peg.yaml", False), (tmp_path / "far.yaml", True)):
+        cfg = load_config(path)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            ins, con = build_parts(cfg)
+            build_perturbation(cfg, ins, con, build_trajectory(cfg, ins, con))
+        said = [w for w in caught if issubclass(w.category, GeometryWarning)]
+        assert bool(said) == far
+    assert "origin is 109 mm from the insertor (size 8 mm)" in str(said[0].message)
+    assert main(["critical-points", str(tmp_path / "far.yaml")]) == 0  # the warning is not an error
+    assert main(["contacts", str(tmp_path / "far.yaml"), "--max-size", "1", "--time-limit", "0.5"]) == 0
+    err = capsys.readouterr().err
+    assert "pipeline: geometry:" in err and "origin is 109 mm" in err
