@@ -397,8 +397,7 @@ def _cmd_contacts(args) -> int:
 
     config, insertor, container, traj = _load_setup(args.config)
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
-    with _mesh_warnings_to_stderr():  # a far insertor origin is said
-        pert = build_perturbation(config, insertor, container, traj)
+    pert = build_perturbation(config, insertor, container, traj)
     spec = config.contacts
     states = contact_states_along(insertor, container, traj, points, pert, insertor_features=fi,
                                   container_features=fc, **_contact_options(args, spec, horizon))
@@ -493,14 +492,15 @@ def _schedule_run(config, args):
         traj = build_trajectory(config, insertor, container)
     horizon, method, points, fi, fc = _critical_points(config, insertor, container, traj)
     check_interrupted()
-    with _mesh_warnings_to_stderr():  # a far insertor origin is said
-        pert = build_perturbation(config, insertor, container, traj)
+    pert = build_perturbation(config, insertor, container, traj)
     spec = config.contacts
     # Default: two processes per core (schedule_along uses at most one per point; the points'
     # costs differ, and running them all at once balances the cores better than a queue).
     workers = args.workers or 2 * (os.cpu_count() or 1)
     widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
     fingerprints = part_fingerprints(config)
+    if insertor.origin is not None:  # its frame moved onto the part (pipeline.config.build_parts)
+        fingerprints["insertor"]["origin"] = [float(x) for x in insertor.origin]
     options = build_schedule_options(config, insertor, container, traj)
     from .report import Report
 

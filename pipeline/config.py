@@ -4,6 +4,8 @@ Format (paths are relative to the configuration file)::
 
     name: square peg-in-hole, paper figure 4     # optional
     insertor:  {mesh: ../meshes/square_peg/square_peg.stl, unit: mm}   # union: true joins touching bodies
+    # (an insertor file whose origin lies far from the insertor, as in assembly coordinates, has
+    # its frame moved to its bounding box's centre: build_parts)
     container: {mesh: ../meshes/square_peg/square_hole_block.stl, unit: mm}
     # or a STEP solid (pipeline[cad]; its own unit, read in mm): tessellation is the facets'
     # largest distance from the exact surfaces, metres (default 1e-4 of the part's size; it must
@@ -454,8 +456,43 @@ def _size(part: Part) -> float:
     return float(np.ptp(part.vertices, axis=0).max())
 
 
+FAR_ORIGIN = 0.5
+"""An insertor file's origin farther than this many times the insertor's size from its bounding
+box is moved to the box's centre (:func:`build_parts`)."""
+
+
+def _far_origin(config: Config, insertor: Part):
+    """The insertor frame's new origin (its bounding box's centre, metres, file coordinates) when
+    the file's origin lies far outside the insertor, else None; a GeometryWarning says so."""
+    import warnings
+
+    from .errors import GeometryWarning
+
+    lo, hi = insertor.vertices.min(axis=0), insertor.vertices.max(axis=0)
+    size = float((hi - lo).max())
+    d = float(np.linalg.norm(np.maximum(np.maximum(lo, -hi), 0.0)))  # origin to the bounding box
+    if not (size > 0 and d > FAR_ORIGIN * size):
+        return None
+    centre = (lo + hi) / 2
+    warnings.warn(GeometryWarning(
+        f"{config.source}: the insertor file's origin is {d * 1e3:.3g} mm from the insertor (size {size * 1e3:.3g} "
+        f"mm; assembly coordinates?): its frame is moved to the centre of its bounding box, "
+        f"{np.round(centre * 1e3, 4).tolist()} mm in the file, so that the perturbation's rotations turn about the "
+        f"part; poses, wrenches and schedule.reference of the default are in the moved frame "
+        f"(schedule.json: parts.insertor.origin)"), stacklevel=3)
+    return centre
+
+
 def build_parts(config: Config) -> tuple[Part, Part]:
     """Load the configuration's insertor and container (mesh errors name the file).
+
+    The perturbation's rotations turn about the insertor frame origin, and the default torque
+    reference is there: when the insertor file's origin lies far outside the insertor (parts in
+    assembly coordinates), the insertor frame is moved to the centre of its bounding box
+    (:func:`pipeline.parts.translated`; ``Part.origin`` says where it lies in the file), said
+    by a GeometryWarning; configured poses and an explicit ``schedule.reference`` stay in the
+    file's coordinates and are carried over (:func:`build_trajectory`,
+    :func:`build_schedule_options`).
 
     Raises
     ------
@@ -466,6 +503,11 @@ def build_parts(config: Config) -> tuple[Part, Part]:
                     deflection=config.insertor.tessellation)
     con = load_part(config.container.mesh, config.container.unit, name="container", union=config.container.union,
                     deflection=config.container.tessellation)
+    origin = _far_origin(config, ins)
+    if origin is not None:
+        from .parts import translated
+
+        ins = translated(ins, origin)
     factor = UNITS
     clearance = config.contacts.clearance
     for part, spec, where in ((ins, config.insertor, "insertor"), (con, config.container, "container")):
@@ -590,7 +632,11 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
     tol = path_tolerance(config, container)
     size = max(_size(container), _size(insertor))
     if spec.mode == "poses":
-        traj = Trajectory(spec.start, spec.goal)
+        start, goal = spec.start, spec.goal
+        if insertor.origin is not None:  # the poses are of the file's frame: x = R (x' + o) + p
+            o = np.asarray(insertor.origin, dtype=float)
+            start, goal = (Pose(P.rotation, P.translation + P.rotation @ o) for P in (start, goal))
+        traj = Trajectory(start, goal)
         for name, pose in (("start", spec.start), ("goal", spec.goal)):
             far = float(np.linalg.norm(pose.translation - container.vertices.mean(axis=0)))
             if far > 100 * size:
@@ -714,42 +760,17 @@ def contact_horizon(config: Config, container: Part, insertor: Part | None = Non
     return horizon_choice(config, container, insertor, trajectory)[0]
 
 
-FAR_ORIGIN = 0.5
-"""The insertor frame origin counts as far from the insertor beyond this many times its size."""
-
-
-def _warn_far_origin(config: Config, insertor: Part) -> None:
-    """A GeometryWarning when the insertor frame origin, about which the perturbation's
-    rotations turn, lies far outside the insertor (parts exported in assembly coordinates):
-    the box then means something else than errors of the part's own pose."""
-    import warnings
-
-    from .errors import GeometryWarning
-
-    lo, hi = insertor.vertices.min(axis=0), insertor.vertices.max(axis=0)
-    size = float((hi - lo).max())
-    d = float(np.linalg.norm(np.maximum(np.maximum(lo, -hi), 0.0)))  # origin to the bounding box
-    if size > 0 and d > FAR_ORIGIN * size:
-        warnings.warn(GeometryWarning(
-            f"{config.source}: the insertor frame origin is {d * 1e3:.3g} mm from the insertor (size "
-            f"{size * 1e3:.3g} mm): the perturbation's rotations turn about it, so a tilt of r rad also moves "
-            f"the insertor by up to r times that distance, and the default rotation bound (the horizon over the "
-            f"largest vertex distance from it) shrinks; export the insertor with its origin on the part (its tip "
-            f"or centre) for errors of the part's own pose"), stacklevel=2)
-
-
 def build_perturbation(config: Config, insertor: Part, container: Part, trajectory=None):
     """The configured perturbation bounds (:class:`pipeline.contacts.Perturbation`), defaults
     filled in: translation = the contact horizon, rotation = horizon / the insertor's radius
     (largest distance of a vertex from the insertor frame origin); with ``contacts.round_bounds``,
     rounded about the insertion direction of ``trajectory`` (needed then). The rotations turn
-    about the insertor frame origin: a GeometryWarning says so when that origin lies far outside
-    the insertor (:data:`FAR_ORIGIN`)."""
+    about the insertor frame origin, which :func:`build_parts` keeps on the part
+    (:data:`FAR_ORIGIN`)."""
     from .contacts import Perturbation
 
     h = contact_horizon(config, container, insertor, trajectory)
     spec = config.contacts
-    _warn_far_origin(config, insertor)
     translation = spec.translation if spec.translation is not None else (h,) * 3
     radius = float(np.linalg.norm(insertor.vertices, axis=1).max())
     rotation = spec.rotation if spec.rotation is not None else (h / radius,) * 3
@@ -772,8 +793,13 @@ def build_schedule_options(config: Config, insertor: Part, container: Part | Non
     insertion axis; with the container too, ``clearance``: ``contacts.clearance`` when set (the
     cavity is widened by it), else the parts' nearest lateral approach along the insertion
     (:func:`pipeline.criticalpoints.nominal_clearance`, 33 poses), none when they touch."""
+    sched = config.schedule
+    if insertor.origin is not None and any(sched.reference):  # an explicit reference, in the file's frame
+        from dataclasses import replace as _replace
+
+        sched = _replace(sched, reference=tuple(float(x) for x in np.asarray(sched.reference) - insertor.origin))
     if trajectory is None:
-        return config.schedule.for_insertor(insertor)
+        return sched.for_insertor(insertor)
     v = np.asarray(trajectory.twist()[:3], dtype=float)
     axis = trajectory.pose(0.0).rotation.T @ v if np.linalg.norm(v) > 0 else None
     clearance = None
@@ -787,7 +813,7 @@ def build_schedule_options(config: Config, insertor: Part, container: Part | Non
             if c is None:
                 c = nominal_clearance(insertor, container, trajectory, samples=33, contact=1e-6 * _size(container))
             clearance = float(c.distance) if not c.touching and np.isfinite(c.distance) and c.distance > 0 else None
-    return config.schedule.for_insertor(insertor, axis=axis, clearance=clearance)
+    return sched.for_insertor(insertor, axis=axis, clearance=clearance)
 
 
 def part_fingerprints(config: Config) -> dict:

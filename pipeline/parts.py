@@ -18,14 +18,15 @@ and edges, so a tessellated curved surface (a 144-sided peg) costs no Python loo
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError, MeshError
 
-__all__ = ["UNITS", "MeshRepairWarning", "Part", "Features", "load_part", "part_from_arrays", "extract_features"]
+__all__ = ["UNITS", "MeshRepairWarning", "Part", "Features", "load_part", "part_from_arrays", "extract_features",
+           "translated"]
 
 #: Length units a mesh file may declare, as metres per unit.
 UNITS = {"m": 1.0, "mm": 1e-3}
@@ -60,6 +61,9 @@ class Part:
     triangle_surface : ndarray of int, shape (t,), or None
         A STEP part's: per triangle, the B-rep face (index into ``surfaces``) it tessellates
         (-1 where none is known); None for meshes.
+    origin : ndarray, shape (3,), or None
+        Where this part frame's origin lies in the file's own coordinates (metres), when the
+        frame was moved from the file's (:func:`translated`); None when it is the file's.
     """
 
     name: str
@@ -70,12 +74,24 @@ class Part:
     surfaces: tuple = ()
     deflection: float | None = None
     triangle_surface: np.ndarray | None = None
+    origin: np.ndarray | None = None
 
     def trimesh(self):
         """The part as a ``trimesh.Trimesh`` (no further processing)."""
         import trimesh
 
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+def translated(part: Part, origin) -> Part:
+    """The same solid in a part frame whose origin is ``origin`` (metres, shape (3,), in the
+    part's present frame; axes unchanged): vertices and exact surfaces less ``origin``, and
+    ``Part.origin`` where that lies in the file's coordinates."""
+    o = np.asarray(origin, dtype=float).reshape(3)
+    surfaces = tuple(replace(f, point=None if f.point is None else np.asarray(f.point, dtype=float) - o)
+                     for f in part.surfaces)
+    before = np.zeros(3) if part.origin is None else np.asarray(part.origin, dtype=float)
+    return replace(part, vertices=part.vertices - o, surfaces=surfaces, origin=before + o)
 
 
 @dataclass(frozen=True, eq=False)

@@ -53,7 +53,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states",
            "command_candidates"]
 
-SCHEMA_VERSION = "2.10"
+SCHEMA_VERSION = "2.11"
 
 
 @dataclass(frozen=True)

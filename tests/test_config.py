@@ -228,34 +228,69 @@ def test_a_stepped_pin_seats_on_its_shoulder(tmp_path):
     assert _seat_before(wi, wc, along, path_tolerance(wide, wc)) is None  # it stops at the opening
 
 
-def test_an_insertor_origin_far_from_the_part_is_said(tmp_path, capsys):
-    """The perturbation's rotations turn about the insertor frame origin; parts exported in
-    assembly coordinates put it far from the insertor, and the box then is not errors of the
-    part's own pose: a GeometryWarning says how far (the CLI prints it as one line). The
-    example configurations' origins are on their insertors: no warning."""
+def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame(tmp_path, capsys):
+    """The perturbation's rotations turn about the insertor frame origin. Parts exported in
+    assembly coordinates put it far from the insertor (the square peg and its block moved by
+    100 mm: the box's reach was 3.2 mm instead of 0.2 mm, and the contact states took 88 s
+    instead of 3 s, with other states). Now the insertor frame is moved onto the part (its
+    bounding box's centre), said in one line: the moved pair's schedule is the original's, state
+    for state and command for command; configured poses and an explicit torque reference are
+    carried over from the file's frame. The examples' origins are on their insertors: not moved."""
+    import json
+
     import trimesh
 
     from pipeline.cli import main
-    from pipeline.config import build_perturbation
-    from pipeline.errors import GeometryWarning
+    from pipeline.config import build_schedule_options
 
     root = Path(__file__).resolve().parents[1]
+    shift = np.array([100.0, 50.0, 0.0])  # mm
     for name in ("square_peg", "square_hole_block"):
         m = trimesh.load(root / "meshes" / "square_peg" / f"{name}.stl")
-        m.apply_translation([100.0, 50.0, 0.0])
+        m.apply_translation(shift)
         m.export(tmp_path / f"{name}.stl")
     text = (root / "configs" / "square_peg.yaml").read_text().replace("../meshes/square_peg/", "")
     (tmp_path / "far.yaml").write_text(text)
-    for path, far in ((root / "configs" / "square_peg.yaml", False), (tmp_path / "far.yaml", True)):
-        cfg = load_config(path)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            ins, con = build_parts(cfg)
-            build_perturbation(cfg, ins, con, build_trajectory(cfg, ins, con))
-        said = [w for w in caught if issubclass(w.category, GeometryWarning)]
-        assert bool(said) == far
-    assert "origin is 109 mm from the insertor (size 8 mm)" in str(said[0].message)
-    assert main(["critical-points", str(tmp_path / "far.yaml")]) == 0  # the warning is not an error
-    assert main(["contacts", str(tmp_path / "far.yaml"), "--max-size", "1", "--time-limit", "0.5"]) == 0
-    err = capsys.readouterr().err
-    assert "pipeline: geometry:" in err and "origin is 109 mm" in err
+    for path in sorted(CONFIGS.glob("*.yaml")):
+        if "step" not in path.read_text():
+            assert build_parts(load_config(path))[0].origin is None, path
+    far = load_config(tmp_path / "far.yaml")
+    ins, con = build_parts(far)
+    assert np.allclose(ins.origin, shift * 1e-3) and np.allclose(ins.vertices.mean(axis=0), 0.0, atol=1e-12)
+    # Configured poses are of the file's frame: the same path through the moved block.
+    near = load_config(CONFIGS / "square_peg.yaml")
+    ins0, con0 = build_parts(near)
+    t0 = build_trajectory(near, ins0, con0)
+    p0, p1 = t0.pose(0.0).translation, t0.pose(1.0).translation
+    (tmp_path / "poses.yaml").write_text(text.replace("  mode: auto", "  mode: poses\n"
+                                         f"  start: {{translation: {p0.tolist()}}}\n  goal: {{translation: {p1.tolist()}}}"))
+    moved = load_config(tmp_path / "poses.yaml")
+    ti = build_trajectory(moved, *build_parts(moved))
+    for s in (0.0, 0.5, 1.0):
+        assert np.allclose(ti.pose(s).translation, t0.pose(s).translation + shift * 1e-3, atol=1e-12)
+    # An explicit reference is a point of the file's frame.
+    (tmp_path / "ref.yaml").write_text(text + "schedule: {reference: [0.1, 0.05, 0.0]}\n")
+    ref = load_config(tmp_path / "ref.yaml")
+    assert np.allclose(build_schedule_options(ref, build_parts(ref)[0]).reference, 0.0, atol=1e-12)
+    # The schedule of the moved pair is the original's.
+    out = {}
+    for key, path in (("near", CONFIGS / "square_peg.yaml"), ("far", tmp_path / "far.yaml")):
+        assert main(["run", str(path), "-o", str(tmp_path / key), "-q"]) == 0
+        out[key] = json.loads((tmp_path / key / "schedule.json").read_text())
+    assert "frame is moved to the centre of its bounding box" in capsys.readouterr().err
+    assert out["far"]["parts"]["insertor"]["origin"] == pytest.approx((shift * 1e-3).tolist())
+    assert "origin" not in out["near"]["parts"]["insertor"]
+    a, b = out["near"]["critical_points"], out["far"]["critical_points"]
+    assert len(a) == len(b) == 3
+    for pa, pb in zip(a, b):
+        assert pa["s"] == pytest.approx(pb["s"], abs=1e-9)
+        assert np.allclose(pa["command_wrench"], pb["command_wrench"], atol=1e-9)
+        def features(point):
+            return [[(k["type"], k["insertor_feature"], k["container_feature"]) for k in c["contacts"]]
+                    for c in point["combinations"]]
+
+        assert features(pa) == features(pb)
+        for ca, cb in zip(pa["combinations"], pb["combinations"]):  # points in the insertor frame
+            assert np.allclose([k["point"] for k in ca["contacts"]], [k["point"] for k in cb["contacts"]], atol=1e-12)
+        assert np.allclose([c["margin"] for c in pa["combinations"]], [c["margin"] for c in pb["combinations"]],
+                           rtol=1e-6, atol=1e-12)
