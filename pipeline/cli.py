@@ -403,9 +403,10 @@ def _cmd_contacts(args) -> int:
                                   container_features=fc, **_contact_options(args, spec, horizon))
     shares = [None] * len(states)
     if args.shares:
+        from .config import build_schedule_options
         from .contacts.shares import state_shares
 
-        length = config.schedule.for_insertor(insertor).torque_scale
+        length = build_schedule_options(config, insertor).torque_scale
         shares = [state_shares(st, length=length) for st in states]
     if args.json:
         entries = []

@@ -478,7 +478,7 @@ def _far_origin(config: Config, insertor: Part):
         f"{config.source}: the insertor file's origin is {d * 1e3:.3g} mm from the insertor (size {size * 1e3:.3g} "
         f"mm; assembly coordinates?): its frame is moved to the centre of its bounding box, "
         f"{np.round(centre * 1e3, 4).tolist()} mm in the file, so that the perturbation's rotations turn about the "
-        f"part; poses, wrenches and schedule.reference of the default are in the moved frame "
+        f"part; poses, wrenches and the default torque reference are in the moved frame "
         f"(schedule.json: parts.insertor.origin)"), stacklevel=3)
     return centre
 
@@ -490,9 +490,9 @@ def build_parts(config: Config) -> tuple[Part, Part]:
     reference is there: when the insertor file's origin lies far outside the insertor (parts in
     assembly coordinates), the insertor frame is moved to the centre of its bounding box
     (:func:`pipeline.parts.translated`; ``Part.origin`` says where it lies in the file), said
-    by a GeometryWarning; configured poses and an explicit ``schedule.reference`` stay in the
-    file's coordinates and are carried over (:func:`build_trajectory`,
-    :func:`build_schedule_options`).
+    by a GeometryWarning; configured poses and an explicit ``schedule.reference`` (other than
+    [0, 0, 0], the default: the moved origin) stay in the file's coordinates and are carried
+    over (:func:`build_trajectory`, :func:`build_schedule_options`).
 
     Raises
     ------
