@@ -500,8 +500,9 @@ def _schedule_run(config, args):
     workers = args.workers or 2 * (os.cpu_count() or 1)
     widened, _ = enlarge_cavity(container, fc, traj.twist()[:3], spec.clearance)
     fingerprints = part_fingerprints(config)
-    if insertor.origin is not None:  # its frame moved onto the part (pipeline.config.build_parts)
-        fingerprints["insertor"]["origin"] = [float(x) for x in insertor.origin]
+    for key, part in (("insertor", insertor), ("container", container)):
+        if part.origin is not None:  # its frame moved onto the part (pipeline.config.build_parts)
+            fingerprints[key]["origin"] = [float(x) for x in part.origin]
     options = build_schedule_options(config, insertor, container, traj)
     from .report import Report
 

@@ -4,8 +4,8 @@ Format (paths are relative to the configuration file)::
 
     name: square peg-in-hole, paper figure 4     # optional
     insertor:  {mesh: ../meshes/square_peg/square_peg.stl, unit: mm}   # union: true joins touching bodies
-    # (an insertor file whose origin lies far from the insertor, as in assembly coordinates, has
-    # its frame moved to its bounding box's centre: build_parts)
+    # (a part file whose origin lies far from the part, as in assembly coordinates, has its
+    # frame moved to its bounding box's centre: build_parts)
     container: {mesh: ../meshes/square_peg/square_hole_block.stl, unit: mm}
     # or a STEP solid (pipeline[cad]; its own unit, read in mm): tessellation is the facets'
     # largest distance from the exact surfaces, metres (default 1e-4 of the part's size; it must
@@ -461,25 +461,28 @@ FAR_ORIGIN = 0.5
 box is moved to the box's centre (:func:`build_parts`)."""
 
 
-def _far_origin(config: Config, insertor: Part):
-    """The insertor frame's new origin (its bounding box's centre, metres, file coordinates) when
-    the file's origin lies far outside the insertor, else None; a GeometryWarning says so."""
+def _far_origin(config: Config, part: Part, where: str):
+    """The part frame's new origin (its bounding box's centre, metres, file coordinates) when the
+    file's origin lies far outside the part, else None; a GeometryWarning says so."""
     import warnings
 
     from .errors import GeometryWarning
 
-    lo, hi = insertor.vertices.min(axis=0), insertor.vertices.max(axis=0)
+    lo, hi = part.vertices.min(axis=0), part.vertices.max(axis=0)
     size = float((hi - lo).max())
     d = float(np.linalg.norm(np.maximum(np.maximum(lo, -hi), 0.0)))  # origin to the bounding box
     if not (size > 0 and d > FAR_ORIGIN * size):
         return None
     centre = (lo + hi) / 2
+    why = ("so that the perturbation's rotations turn about the part; poses, wrenches and the default torque "
+           "reference are in the moved frame" if where == "insertor" else
+           "so that the simulation's coordinates stay small (MuJoCo keeps mesh vertices in single precision); "
+           "poses are in the moved frame")
     warnings.warn(GeometryWarning(
-        f"{config.source}: the insertor file's origin is {d * 1e3:.3g} mm from the insertor (size {size * 1e3:.3g} "
+        f"{config.source}: the {where} file's origin is {d * 1e3:.3g} mm from the {where} (size {size * 1e3:.3g} "
         f"mm; assembly coordinates?): its frame is moved to the centre of its bounding box, "
-        f"{np.round(centre * 1e3, 4).tolist()} mm in the file, so that the perturbation's rotations turn about the "
-        f"part; poses, wrenches and the default torque reference are in the moved frame "
-        f"(schedule.json: parts.insertor.origin)"), stacklevel=3)
+        f"{np.round(centre * 1e3, 4).tolist()} mm in the file, {why} (schedule.json: parts.{where}.origin)"),
+        stacklevel=3)
     return centre
 
 
@@ -490,9 +493,11 @@ def build_parts(config: Config) -> tuple[Part, Part]:
     reference is there: when the insertor file's origin lies far outside the insertor (parts in
     assembly coordinates), the insertor frame is moved to the centre of its bounding box
     (:func:`pipeline.parts.translated`; ``Part.origin`` says where it lies in the file), said
-    by a GeometryWarning; configured poses and an explicit ``schedule.reference`` (other than
-    [0, 0, 0], the default: the moved origin) stay in the file's coordinates and are carried
-    over (:func:`build_trajectory`, :func:`build_schedule_options`).
+    by a GeometryWarning; the container's likewise (the simulation's coordinates stay small:
+    MuJoCo keeps mesh vertices in single precision). Configured poses and an explicit
+    ``schedule.reference`` (other than [0, 0, 0], the default: the moved origin) stay in the
+    files' coordinates and are carried over (:func:`build_trajectory`,
+    :func:`build_schedule_options`).
 
     Raises
     ------
@@ -503,11 +508,14 @@ def build_parts(config: Config) -> tuple[Part, Part]:
                     deflection=config.insertor.tessellation)
     con = load_part(config.container.mesh, config.container.unit, name="container", union=config.container.union,
                     deflection=config.container.tessellation)
-    origin = _far_origin(config, ins)
-    if origin is not None:
-        from .parts import translated
+    from .parts import translated
 
+    origin = _far_origin(config, ins, "insertor")
+    if origin is not None:
         ins = translated(ins, origin)
+    origin = _far_origin(config, con, "container")
+    if origin is not None:
+        con = translated(con, origin)
     factor = UNITS
     clearance = config.contacts.clearance
     for part, spec, where in ((ins, config.insertor, "insertor"), (con, config.container, "container")):
@@ -633,11 +641,13 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
     size = max(_size(container), _size(insertor))
     if spec.mode == "poses":
         start, goal = spec.start, spec.goal
-        if insertor.origin is not None:  # the poses are of the file's frame: x = R (x' + o) + p
-            o = np.asarray(insertor.origin, dtype=float)
-            start, goal = (Pose(P.rotation, P.translation + P.rotation @ o) for P in (start, goal))
+        if insertor.origin is not None or container.origin is not None:
+            # The poses are of the files' frames: x_c' + o_c = R (x_i' + o_i) + p.
+            oi = np.zeros(3) if insertor.origin is None else np.asarray(insertor.origin, dtype=float)
+            oc = np.zeros(3) if container.origin is None else np.asarray(container.origin, dtype=float)
+            start, goal = (Pose(P.rotation, P.translation + P.rotation @ oi - oc) for P in (start, goal))
         traj = Trajectory(start, goal)
-        for name, pose in (("start", spec.start), ("goal", spec.goal)):
+        for name, pose in (("start", start), ("goal", goal)):
             far = float(np.linalg.norm(pose.translation - container.vertices.mean(axis=0)))
             if far > 100 * size:
                 raise ConfigError(f"{config.source}: trajectory.{name}.translation is {far:.4g} m from the container, "

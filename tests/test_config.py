@@ -253,11 +253,15 @@ def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame
     (tmp_path / "far.yaml").write_text(text)
     for path in sorted(CONFIGS.glob("*.yaml")):
         if "step" not in path.read_text():
-            assert build_parts(load_config(path))[0].origin is None, path
+            assert all(p.origin is None for p in build_parts(load_config(path))), path
     far = load_config(tmp_path / "far.yaml")
     ins, con = build_parts(far)
     assert np.allclose(ins.origin, shift * 1e-3) and np.allclose(ins.vertices.mean(axis=0), 0.0, atol=1e-12)
-    # Configured poses are of the file's frame: the same path through the moved block.
+    block = build_parts(load_config(CONFIGS / "square_peg.yaml"))[1].vertices  # the block in its own frame
+    centre = (block.max(axis=0) + block.min(axis=0)) / 2
+    assert np.allclose(con.origin, centre + shift * 1e-3, atol=1e-12)  # its file's bounding box centre
+    assert np.allclose(con.vertices, block - centre, atol=1e-12)
+    # Configured poses are of the files' frames: the same path through the moved block.
     near = load_config(CONFIGS / "square_peg.yaml")
     ins0, con0 = build_parts(near)
     t0 = build_trajectory(near, ins0, con0)
@@ -266,8 +270,8 @@ def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame
                                          f"  start: {{translation: {p0.tolist()}}}\n  goal: {{translation: {p1.tolist()}}}"))
     moved = load_config(tmp_path / "poses.yaml")
     ti = build_trajectory(moved, *build_parts(moved))
-    for s in (0.0, 0.5, 1.0):
-        assert np.allclose(ti.pose(s).translation, t0.pose(s).translation + shift * 1e-3, atol=1e-12)
+    for s in (0.0, 0.5, 1.0):  # x_c' + o_c = x_i' + o_i + p: p' = p + o_i - o_c
+        assert np.allclose(ti.pose(s).translation, t0.pose(s).translation - centre, atol=1e-12)
     # An explicit reference is a point of the file's frame.
     (tmp_path / "ref.yaml").write_text(text + "schedule: {reference: [0.1, 0.05, 0.0]}\n")
     ref = load_config(tmp_path / "ref.yaml")
@@ -279,7 +283,8 @@ def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame
         out[key] = json.loads((tmp_path / key / "schedule.json").read_text())
     assert "frame is moved to the centre of its bounding box" in capsys.readouterr().err
     assert out["far"]["parts"]["insertor"]["origin"] == pytest.approx((shift * 1e-3).tolist())
-    assert "origin" not in out["near"]["parts"]["insertor"]
+    assert out["far"]["parts"]["container"]["origin"] == pytest.approx(np.asarray(con.origin).tolist())
+    assert "origin" not in out["near"]["parts"]["insertor"] and "origin" not in out["near"]["parts"]["container"]
     a, b = out["near"]["critical_points"], out["far"]["critical_points"]
     assert len(a) == len(b) == 3
     for pa, pb in zip(a, b):
