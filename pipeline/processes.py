@@ -129,7 +129,7 @@ def _one_blas_thread() -> None:
     """One BLAS thread in this process. The workers' matrices are small (6 columns, hundreds of
     rows): a second OpenBLAS thread gains nothing, and it spins while it waits, which on two
     cores shared by three workers cost the square peg's run about a tenth of its time
-    (``benchmarks/run.py`` prints the run)."""
+    (0.3 to 0.5 s of CPU in 5 to 6 s; ``benchmarks/schedule.py`` prints ``pipeline run``'s)."""
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # an older environment: the default threads
