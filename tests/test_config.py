@@ -242,6 +242,7 @@ def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame
 
     from pipeline.cli import main
     from pipeline.config import build_schedule_options
+    from pipeline.errors import GeometryWarning
 
     root = Path(__file__).resolve().parents[1]
     shift = np.array([100.0, 50.0, 0.0])  # mm
@@ -255,7 +256,9 @@ def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame
         if "step" not in path.read_text():
             assert all(p.origin is None for p in build_parts(load_config(path))), path
     far = load_config(tmp_path / "far.yaml")
-    ins, con = build_parts(far)
+    with pytest.warns(GeometryWarning, match="insertor file's origin is 109 mm") as said:
+        ins, con = build_parts(far)
+    assert sum("container file's origin" in str(w.message) for w in said) == 1
     assert np.allclose(ins.origin, shift * 1e-3) and np.allclose(ins.vertices.mean(axis=0), 0.0, atol=1e-12)
     block = build_parts(load_config(CONFIGS / "square_peg.yaml"))[1].vertices  # the block in its own frame
     centre = (block.max(axis=0) + block.min(axis=0)) / 2
@@ -269,13 +272,16 @@ def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame
     (tmp_path / "poses.yaml").write_text(text.replace("  mode: auto", "  mode: poses\n"
                                          f"  start: {{translation: {p0.tolist()}}}\n  goal: {{translation: {p1.tolist()}}}"))
     moved = load_config(tmp_path / "poses.yaml")
-    ti = build_trajectory(moved, *build_parts(moved))
+    with pytest.warns(GeometryWarning):
+        ti = build_trajectory(moved, *build_parts(moved))
     for s in (0.0, 0.5, 1.0):  # x_c' + o_c = x_i' + o_i + p: p' = p + o_i - o_c
         assert np.allclose(ti.pose(s).translation, t0.pose(s).translation - centre, atol=1e-12)
     # An explicit reference is a point of the file's frame.
     (tmp_path / "ref.yaml").write_text(text + "schedule: {reference: [0.1, 0.05, 0.0]}\n")
     ref = load_config(tmp_path / "ref.yaml")
-    assert np.allclose(build_schedule_options(ref, build_parts(ref)[0]).reference, 0.0, atol=1e-12)
+    with pytest.warns(GeometryWarning):
+        moved_ref = build_parts(ref)[0]
+    assert np.allclose(build_schedule_options(ref, moved_ref).reference, 0.0, atol=1e-12)
     # The schedule of the moved pair is the original's.
     out = {}
     for key, path in (("near", CONFIGS / "square_peg.yaml"), ("far", tmp_path / "far.yaml")):
