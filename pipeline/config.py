@@ -469,7 +469,7 @@ def _far_origin(config: Config, part: Part, where: str):
     from .errors import GeometryWarning
 
     lo, hi = part.vertices.min(axis=0), part.vertices.max(axis=0)
-    size = float((hi - lo).max())
+    size = _size(part)
     d = float(np.linalg.norm(np.maximum(np.maximum(lo, -hi), 0.0)))  # origin to the bounding box
     if not (size > 0 and d > FAR_ORIGIN * size):
         return None

@@ -595,8 +595,9 @@ class Report:
         self.sections[k] = self.section(k, cp) if section is None else list(section)
 
     def section(self, k: int, cp: dict) -> list:
-        """The HTML of critical point ``k`` (its figures drawn), a list of fragments; the
-        report itself is unchanged."""
+        """The HTML of critical point ``k`` (its figures drawn on the report's reused figures),
+        a list of fragments; the report's points and sections are unchanged (:meth:`add`
+        stores them)."""
         opts, figures = self.opts, self.figures
         cp = dict(cp)
         parts = [f"<section id='cp{k}'><h2>Critical point {k}: s = {cp['s']:.6f}</h2>"]
