@@ -381,8 +381,8 @@ def _add_contact_arguments(parser) -> None:
     parser.add_argument("--maximise-margins", action="store_true",
                         help="give each combination its largest margin (same combinations, slower)")
     parser.add_argument("--time-limit", type=_positive_float, default=None, metavar="SECONDS",
-                        help="stop each critical point's enumeration after this long and say so "
-                             "(default: the configuration's, no limit)")
+                        help="stop each critical point's contact states after this long and say so "
+                             "(default: the configuration's contacts.time_limit, 120 s unless set)")
     parser.add_argument("--no-symmetry", action="store_true",
                         help="search every set, not one per orbit of the problem's symmetries "
                              "(same combinations, slower)")

@@ -39,8 +39,9 @@ the container's size, i.e. contact, for zero-clearance nominal parts (:func:`hor
       max_size: 6           # largest combination enumerated (default 6)
       maximise_margins: false  # true: each combination's largest margin, not the first cell's
                             #   (same combinations, several times more LPs; default false)
-      time_limit: null      # seconds per critical point after which the enumeration stops and
-                            #   says it is incomplete (default null: no limit)
+      time_limit: 120       # seconds per critical point after which the contact-state stage
+                            #   stops and says it is incomplete (default DEFAULT_TIME_LIMIT, 120;
+                            #   null: no limit)
       round_bounds: false   # true: the lateral offset in a disc (radius: the smallest translation
                             #   bound) and the tilt in a cone (the smallest rotation bound) about
                             #   the insertion axis, as 32-gons, in place of the box's corners
@@ -90,8 +91,16 @@ from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
 from .trajectory import Pose, Trajectory, find_cavity, nominal_trajectory
 
-__all__ = ["PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
+__all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
            "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation", "build_schedule_options", "part_fingerprints"]
+
+
+DEFAULT_TIME_LIMIT = 120.0
+"""Seconds: the contact-state stage's limit per critical point when the configuration sets none.
+Every example configuration's points take under 10 s; a part the model handles badly (a
+tessellated fillet parallel to the insertion has thousands of candidate pairs) would otherwise
+run for hours. Past it the point's states are marked INCOMPLETE and its verdict is at best
+"partly predicted"; ``contacts: {time_limit: null}`` removes the limit."""
 
 
 @dataclass(frozen=True)
@@ -161,7 +170,8 @@ class ContactsSpec:
     rotation: tuple | None = None
     max_size: int = 6
     maximise_margins: bool = False
-    time_limit: float | None = None
+    time_limit: float | None = DEFAULT_TIME_LIMIT
+    """Seconds per critical point (None: no limit)."""
     symmetry: bool = True
     geometric_tolerance: float | None = None
     revolution: bool = True
@@ -299,7 +309,8 @@ def _contacts(data, file: Path) -> ContactsSpec:
     maximise = d.get("maximise_margins", False)
     if not isinstance(maximise, bool):
         raise ConfigError(f"{file}: contacts.maximise_margins must be true or false; got {maximise!r}")
-    limit = _number(d.get("time_limit"), "contacts.time_limit (seconds, or null for no limit)", file, positive=True)
+    limit = _number(d.get("time_limit", DEFAULT_TIME_LIMIT), "contacts.time_limit (seconds, or null for no limit)",
+                    file, positive=True)
     symmetry = d.get("symmetry", True)
     if not isinstance(symmetry, bool):
         raise ConfigError(f"{file}: contacts.symmetry must be true or false; got {symmetry!r}")

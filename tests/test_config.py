@@ -67,6 +67,18 @@ def test_config_errors_name_the_field(tmp_path, text, message):
         load_config(write(tmp_path, text))
 
 
+def test_the_time_limit_defaults_to_two_minutes_and_null_removes_it(tmp_path):
+    """Absent (with or without a contacts section): DEFAULT_TIME_LIMIT, 120 s; null: none; a
+    number: that number."""
+    from pipeline.config import DEFAULT_TIME_LIMIT
+
+    assert DEFAULT_TIME_LIMIT == 120.0
+    parts = f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
+    for extra, expect in (("", 120.0), ("contacts: {max_size: 2}\n", 120.0), ("contacts: {time_limit: null}\n", None),
+                          ("contacts: {time_limit: 7.5}\n", 7.5)):
+        assert load_config(write(tmp_path, parts + extra)).contacts.time_limit == expect, extra
+
+
 def test_depth_past_the_floor_names_the_trajectory(tmp_path):
     config = load_config(write(tmp_path, f"insertor: {{mesh: {MESH}, unit: mm}}\ncontainer: {{mesh: {BLOCK}, unit: mm}}\n"
                                          "trajectory: {depth: 0.01}\n"))

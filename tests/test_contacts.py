@@ -624,7 +624,9 @@ def test_edge_edge_levers_come_from_the_edges_not_the_far_crossing_of_their_line
     pair = FeaturePair("edge-edge", E, G, 0.0)
     cp = CriticalPoint(0.5, (0.5, 0.5), pose, "test", (pair,), (pair,), (), 0.0)
     traj = Trajectory(Pose(np.eye(3), np.array([0, 0, 0.001])), Pose(np.eye(3), np.array([0, 0, -0.001])))
-    pert = Perturbation.box(2e-4, 0.01)
+    # A box that cannot turn the edges parallel (3e-4 rad about each axis, 5.2e-4 in all: more
+    # would make them a parallel pair, test_nearly_parallel_edges_within_the_turn_are_parallel_pairs).
+    pert = Perturbation.box(2e-6, 3e-4 / np.sqrt(3))
     contacts, excluded, guards = linearise_contacts(ins, con, cp, traj, pert, insertor_features=fi,
                                                     container_features=fc)
     ee = [c for c in contacts if c.pair.kind == "edge-edge"]
@@ -640,6 +642,92 @@ def test_edge_edge_levers_come_from_the_edges_not_the_far_crossing_of_their_line
     assert _Problem(ee, pert, DEFAULT, "highspy", 0.0, bound).reach <= bound
     _, stats = enumerate_combinations(ee, pert, reach_bound=bound)
     assert stats["reach"] <= bound
+
+
+def _nearly_parallel_pair(theta: float, lift: float = 0.0001):
+    """A 10 mm cube (insertor) over a slab whose top front edge is turned ``theta`` about z from
+    the cube's bottom -y edge, 0.5 mm beside it and ``lift`` below: (parts, features, critical
+    point with that edge-edge pair, trajectory)."""
+    import trimesh
+
+    from pipeline.criticalpoints import CriticalPoint, FeaturePair
+    from pipeline.parts import extract_features, part_from_arrays
+    from pipeline.trajectory import Pose, Trajectory
+
+    cube = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
+    slab = trimesh.creation.box(extents=[0.04, 0.01, 0.01])
+    slab.apply_transform(trimesh.transformations.rotation_matrix(theta, [0, 0, 1]))
+    slab.apply_translation([0.0, -0.0105, -0.005 - lift - 0.005])
+    ins = part_from_arrays(cube.vertices, cube.faces, name="cube")
+    con = part_from_arrays(slab.vertices, slab.faces, name="slab")
+    fi, fc = extract_features(ins), extract_features(con)
+    mids_i = ins.vertices[fi.edges].mean(axis=1)
+    E = int(np.argmin(np.linalg.norm(mids_i - np.array([0.0, -0.005, -0.005]), axis=1)))
+    top_front = slab.vertices[np.argsort(-(slab.vertices @ np.array([0, 1.0, 1.0])))[:2]].mean(axis=0)
+    G = int(np.argmin(np.linalg.norm(con.vertices[fc.edges].mean(axis=1) - top_front, axis=1)))
+    pair = FeaturePair("edge-edge", E, G, lift)
+    cp = CriticalPoint(0.5, (0.5, 0.5), Pose(np.eye(3), np.zeros(3)), "test", (pair,), (pair,), (), 0.0)
+    traj = Trajectory(Pose(np.eye(3), np.array([0, 0, 0.001])), Pose(np.eye(3), np.array([0, 0, -0.001])))
+    return ins, con, fi, fc, cp, traj
+
+
+def test_nearly_parallel_edges_within_the_turn_are_parallel_pairs():
+    """Two edges 0.005 rad apart, 0.5 mm beside each other: their lines pass closest 0.1 m off
+    both segments. A box turning the insertor by up to 0.0173 rad can turn them parallel, where
+    the edge-edge linearisation is singular: the pair is a parallel pair (excluded, with guard
+    points along the edges), and the candidates' linearisation error (the model's resolution)
+    stays at the box's second order. Before, it was a candidate whose lever was the far
+    crossing (0.1 m x 0.0173 rad: an "error" of 1.7 mm; a tessellated rounded rectangular
+    peg's arcs made it 0.26 m and every state of the part "below the resolution"). Edges 0.05
+    rad apart stay a candidate."""
+    from pipeline.contacts import Perturbation, linearise_contacts
+    from pipeline.contacts.resolution import linearisation_error
+
+    pert = Perturbation.box(1e-4, 0.01)
+    ins, con, fi, fc, cp, traj = _nearly_parallel_pair(0.005)
+    contacts, excluded, guards = linearise_contacts(ins, con, cp, traj, pert, insertor_features=fi,
+                                                    container_features=fc)
+    assert not [c for c in contacts if c.kind == "edge-edge"]
+    assert [x for x in excluded if x.pair.kind == "edge-edge" and "nearly parallel edges" in x.reason]
+    assert guards  # points along the edges stand guard
+    err = linearisation_error(contacts, cp.pose, pert, fi, fc)  # the candidates, as contact_states does
+    assert err < (np.sqrt(3) * 0.01) ** 2 * 0.0087  # |dw|^2 |x - p|: the box's second order
+    ins, con, fi, fc, cp, traj = _nearly_parallel_pair(0.05)
+    contacts, excluded, _ = linearise_contacts(ins, con, cp, traj, pert, insertor_features=fi, container_features=fc)
+    assert [c for c in contacts if c.kind == "edge-edge"], excluded
+
+
+def test_linearisation_error_counts_only_candidates_the_box_brings_inside_their_patches():
+    """A candidate whose patch row cannot reach zero anywhere in the box (closed form: the row's
+    largest value over the box's corners) is never applicable, so its rows are never used and
+    its second-order error does not count; one whose patch the box reaches does."""
+    from pipeline.contacts import Perturbation
+    from pipeline.contacts.resolution import _reaches_patch, linearisation_error
+    from pipeline.contacts.states import Contact
+    from pipeline.criticalpoints import FeaturePair
+    from pipeline.parts import extract_features, part_from_arrays
+    from pipeline.trajectory import Pose
+    import trimesh
+
+    cube = trimesh.creation.box(extents=[0.01, 0.01, 0.01])
+    part = part_from_arrays(cube.vertices, cube.faces, name="cube")
+    fi = extract_features(part)
+    pert = Perturbation.box(1e-4, 0.01)
+    x, n = np.array([0.2, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])  # a lever of 0.2 m
+    row = np.concatenate([n, np.cross(x, n)])
+
+    def contact(offset):
+        patch = (np.array([[1.0, 0, 0, 0, 0, 0]]), np.array([offset]))  # inside when offset + dx >= 0
+        return Contact(FeaturePair("vertex-face", 0, 0, 0.0), x, n, x, n, None, 0.0, row, (patch,),
+                       (np.zeros((0, 6)), np.zeros(0)))
+
+    far, near = contact(-2e-4), contact(-5e-5)  # the box moves dx by 1e-4 at most
+    assert not _reaches_patch(far, pert.lower, pert.upper) and _reaches_patch(near, pert.lower, pert.upper)
+    pose = Pose(np.eye(3), np.zeros(3))
+    assert linearisation_error([far], pose, pert, fi, fi) == 0.0
+    err = linearisation_error([near], pose, pert, fi, fi)
+    assert err == pytest.approx(linearisation_error([contact(0.0)], pose, pert, fi, fi))
+    assert err > 0.5 * 0.2 * 0.01 ** 2  # the lever's second order: the error counts
 
 
 def test_round_bounds_are_the_circumscribed_polygons():

@@ -9,8 +9,8 @@ import pytest
 
 from pipeline.config import load_config
 from pipeline.contacts import contact_states, linearise_contacts, perturbed_pose
-from pipeline.contacts.resolution import (_corners, default_geometric_tolerance, exact_margin, linearisation_error,
-                                          verify_witnesses)
+from pipeline.contacts.resolution import (_corners, _reaches_patch, default_geometric_tolerance, exact_margin,
+                                          linearisation_error, verify_witnesses)
 from pipeline.errors import ConfigError, InputError
 from pipeline.realisation import ContactSpec, exact_gap, feature_distance
 from pipeline.testing import configured_pair
@@ -35,6 +35,11 @@ def test_linearisation_error_is_the_largest_gap_error_over_the_box_corners(agh):
     cfg, ins, wide, fi, fw, traj, cps, pert = agh
     cp = cps[-1]
     cands, _, _ = linearise_contacts(ins, wide, cp, traj, pert, insertor_features=fi, container_features=fw)
+    # Only the candidates that a tenth of the box brings inside their patches (the others' rows
+    # are never used, and do not count: test_contacts.py), so that both boxes count the same.
+    small = replace(pert, lower=pert.lower / 10, upper=pert.upper / 10)
+    cands = [c for c in cands if _reaches_patch(c, small.lower, small.upper)]
+    assert len(cands) > 10
     err = linearisation_error(cands, cp.pose, pert, fi, fw)
     worst = 0.0
     for dq in _corners(pert):
@@ -43,7 +48,6 @@ def test_linearisation_error_is_the_largest_gap_error_over_the_box_corners(agh):
             g = exact_gap(ContactSpec(c.kind, c.pair.insertor, c.pair.container, tuple(c.normal)), P, fi, fw)
             worst = max(worst, abs(g - (c.gap + c.gap_row @ dq)))
     assert err == pytest.approx(worst, rel=1e-6)
-    small = replace(pert, lower=pert.lower / 10, upper=pert.upper / 10)
     assert linearisation_error(cands, cp.pose, small, fi, fw) == pytest.approx(err / 100, rel=0.2)
 
 

@@ -193,7 +193,7 @@ def _complex_step(fun, n_batch: int, h: float = 1e-30):
 def linearise_contacts(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                        perturbation: Perturbation, *, insertor_features: Features | None = None,
                        container_features: Features | None = None, tol: Tolerances = DEFAULT,
-                       behind: float | None = None, members=()) -> tuple:
+                       behind: float | None = None, members=(), within_turn: bool = True) -> tuple:
     """Linearised candidate contacts of a critical point.
 
     Parameters
@@ -222,6 +222,13 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     members : collection of (kind, insertor id, container id)
         Pairs never excluded for lying behind (a combination's own contacts, linearised again
         at its witness, where they are closed to within the model's error).
+    within_turn : bool
+        True (default, a critical point's linearisation): two edges nearer parallel than the
+        perturbation's largest turn are a parallel pair, since the box turns them parallel,
+        where their edge-edge rows are singular (the lines' closest point runs off to infinity:
+        two tessellated arcs' edges, 0.1 m off). False: only edges parallel to within
+        ``tol.parallel`` (a witness's refinement, whose steps stay near the witness, where the
+        rows of edges a few milliradians apart are valid; the box's far corners do not matter).
 
     Returns
     -------
@@ -241,6 +248,11 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
     slot_c = np.full(CV.shape[0], -1)
     slot_c[fc.feature_vertices] = np.arange(fc.feature_vertices.size)
     contacts, excluded, guards = [], [], []
+    # The box turns the insertor by at most this angle: edges nearer parallel than that can turn
+    # parallel inside it, where the edge-edge linearisation is singular (their lines' closest
+    # point runs off to infinity), so they are parallel pairs.
+    turn = float(np.linalg.norm(np.maximum(np.abs(perturbation.lower[3:]), np.abs(perturbation.upper[3:])))) \
+        if within_turn else 0.0
     boundaries = {}  # face boundaries (for the patches) by polygon, at this pose
 
     def neighbours(features, slot, v):
@@ -334,9 +346,13 @@ def linearise_contacts(insertor: Part, container: Part, critical_point: Critical
             a1, b1 = PI[fi.edges[E]]
             a2, b2 = CV[fc.edges[G]]
             e, f = b1 - a1, b2 - a2
-            if np.linalg.norm(_cross(_unit(e), _unit(f))) < tol.parallel:
-                excluded.append(Excluded(pair, "parallel edges: a line contact, not a point-contact candidate; "
-                                               "guarded against penetration by points along the edge"))
+            sine = float(np.linalg.norm(_cross(_unit(e), _unit(f))))
+            if sine < max(tol.parallel, np.sin(turn)):
+                excluded.append(Excluded(pair, ("parallel edges" if sine < tol.parallel else
+                                                f"nearly parallel edges ({np.arcsin(sine):.3g} rad apart, within the "
+                                                f"perturbation's {turn:.3g} rad of turn)")
+                                         + ": a line contact, not a point-contact candidate; "
+                                         "guarded against penetration by points along the edge"))
                 # A slight rotation makes the edges cross, with the crossing anywhere along them
                 # (the linearisation is singular there), so either edge could sink through the
                 # other's faces unseen: points along each stand guard, as obstacles of both faces
@@ -497,7 +513,8 @@ def _edge_edge(items, fi, fc, R, p, make, tol):
 
 def reachable_obstacles(insertor: Part, container: Part, critical_point: CriticalPoint, trajectory: Trajectory,
                         perturbation: Perturbation, *, insertor_features: Features, container_features: Features,
-                        tol: Tolerances = DEFAULT, keep=None, behind: float | None = None) -> tuple:
+                        tol: Tolerances = DEFAULT, keep=None, behind: float | None = None,
+                        within_turn: bool = True) -> tuple:
     """The feature pairs that the perturbation can bring into contact but that are not the
     critical point's (they are farther apart than the contact horizon), linearised as obstacles.
 
@@ -510,8 +527,8 @@ def reachable_obstacles(insertor: Part, container: Part, critical_point: Critica
     apart at the nominal pose.
 
     ``keep``: optional predicate on ``(kind, insertor id, container id)``; pairs it refuses are
-    left out (those of features that :mod:`.revolution` models instead). ``behind``: as for
-    :func:`linearise_contacts`.
+    left out (those of features that :mod:`.revolution` models instead). ``behind`` and
+    ``within_turn``: as for :func:`linearise_contacts`.
 
     Returns
     -------
@@ -527,5 +544,6 @@ def reachable_obstacles(insertor: Part, container: Part, critical_point: Critica
         return ()
     obstacles, _, guards = linearise_contacts(insertor, container, replace(critical_point, pairs=extra), trajectory,
                                               perturbation, insertor_features=insertor_features,
-                                              container_features=container_features, tol=tol, behind=behind)
+                                              container_features=container_features, tol=tol, behind=behind,
+                                              within_turn=within_turn)
     return obstacles + guards

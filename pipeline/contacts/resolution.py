@@ -25,7 +25,7 @@ import numpy as np
 
 from ..parts import Features, Part
 from ..trajectory import Pose
-from .states import Perturbation
+from .states import Contact, Perturbation
 
 __all__ = ["linearisation_error", "resolution", "default_geometric_tolerance", "exact_margin", "verify_witnesses"]
 
@@ -43,9 +43,32 @@ def _corners(perturbation: Perturbation) -> np.ndarray:
     return np.where(bits == 1, hi[None, :], lo[None, :])
 
 
+_REACH_SLACK = 1e-12
+"""Metres: a patch row reaching zero to within this counts as reached (round-off of rows whose
+box extreme is exactly zero, as of a vertex one box bound off its face, must not decide)."""
+
+
+def _reaches_patch(contact: Contact, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """Whether the box can bring ``contact`` inside its patch: some piece (and the applicability)
+    each of whose rows reaches zero somewhere in the box (a necessary condition, closed form)."""
+
+    def can(rows, offsets) -> bool:
+        rows = np.asarray(rows, float).reshape(-1, 6)
+        top = np.asarray(offsets, float) + np.maximum(rows * lower, rows * upper).sum(axis=1)
+        return bool(np.all(top >= -_REACH_SLACK))
+
+    return can(*contact.applicability) and any(can(A, b) for A, b in contact.pieces)
+
+
 def linearisation_error(contacts, pose: Pose, perturbation: Perturbation, insertor_features: Features,
                         container_features: Features) -> float:
     """Largest ``|exact gap - linearised gap|`` of the candidates over the box's corners, metres.
+
+    Only candidates the box can bring inside their patches count (:func:`_reaches_patch`): the
+    rows of one that stays off its features everywhere in the box are never used. Such are two
+    nearly parallel edges, as of two tessellated arcs, whose lines' closest point lies metres off
+    both segments: its lever made a 0.26 m "error" on an 8 mm rounded rectangular peg, and so
+    every state of the part "below the resolution".
 
     Parameters
     ----------
@@ -59,6 +82,7 @@ def linearisation_error(contacts, pose: Pose, perturbation: Perturbation, insert
     """
     from scipy.spatial.transform import Rotation
 
+    contacts = [c for c in contacts if _reaches_patch(c, perturbation.lower, perturbation.upper)]
     if not contacts:
         return 0.0
     dq = _corners(perturbation)
@@ -287,10 +311,11 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
                    perturbation.cuts, np.maximum(perturbation.cut_offsets - perturbation.cuts @ dq, 0.0))
         cands, _, guards = linearise_contacts(insertor, container, cp, trajectory, box, insertor_features=fi,
                                               container_features=fc, tol=tol, behind=geometric_tolerance,
-                                              members=set(members_pairs))
+                                              members=set(members_pairs), within_turn=False)
         if obstacles:
             guards = guards + reachable_obstacles(insertor, container, cp, trajectory, box, insertor_features=fi,
-                                                  container_features=fc, tol=tol, behind=geometric_tolerance)
+                                                  container_features=fc, tol=tol, behind=geometric_tolerance,
+                                                  within_turn=False)
         where = {(c.kind, c.pair.insertor, c.pair.container): k for k, c in enumerate(cands)}
         if any(key not in where for key in members_pairs):
             return None, 0.0
