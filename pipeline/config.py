@@ -89,7 +89,7 @@ import numpy as np
 
 from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
-from .trajectory import Pose, Trajectory, find_cavity, nominal_trajectory
+from .trajectory import Pose, Trajectory, _face_axis, find_cavity, hole_sections, nominal_trajectory, part_axis
 
 __all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
            "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation", "build_schedule_options", "part_fingerprints"]
@@ -671,20 +671,41 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                 raise ConfigError(f"{config.source}: trajectory: {_penetration_text(hits, traj, insertor, container, tol)}; "
                                   "check the poses (metres, insertor2container) and the parts")
         return traj
-    candidates = [(spec.axis, False)]
-    if spec.axis is None:
-        axes = np.asarray(container.trimesh().principal_inertia_vectors, dtype=float)
-        candidates += [(tuple(a), f) for f in (False, True) for a in axes] + [(None, True)]
-    tried, first_error = [], None
-    for axis, flip in candidates:
+    mesh = container.trimesh()
+
+    def attempts():
+        """(axis, flip, hole) to try, in order: each axis through the container's centroid, then
+        through the centres of the holes of its end sections (a hole off the centroid's line, or
+        one the centroid's line meets off centre, as a D-shaped hole)."""
+        base = [(spec.axis, False)]
+        if spec.axis is None:
+            # Principal axes turned onto planar faces' normals (an off-centre hole tilts them).
+            axes = [_face_axis(mesh, a) for a in np.asarray(mesh.principal_inertia_vectors, dtype=float)]
+            base += [(tuple(a), f) for f in (False, True) for a in axes] + [(None, True)]
+        seen = set()
+        for axis, flip in base:
+            yield axis, flip, None
+            try:
+                a = _face_axis(mesh, part_axis(container)) if axis is None else np.asarray(axis, dtype=float)
+            except MeshError:
+                continue
+            for h in hole_sections(container, a):
+                key = (tuple(np.round(h.axis, 9)), tuple(np.round(h.centre / size, 9)), flip)
+                if key not in seen:
+                    seen.add(key)
+                    yield tuple(h.axis), flip, h
+
+    failed, first_error = [], None
+    for axis, flip, hole in attempts():
         try:
-            cavity = find_cavity(container, axis) if axis is not None else None
+            cavity = (find_cavity(container, axis, point=None if hole is None else hole.centre)
+                      if axis is not None else None)
             traj = nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start,
                                       cavity=cavity, flip=flip)
         except (InputError, MeshError) as exc:
             if first_error is None:
                 first_error = exc
-            if spec.axis is not None or isinstance(exc, InputError):
+            if isinstance(exc, InputError):
                 raise ConfigError(f"{config.source}: trajectory: {exc}") from exc
             continue
         if traj.length < 1e-9 * size:
@@ -696,23 +717,42 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
             warnings.warn(f"{config.source}: trajectory: the insertor seats {travel * 1e3:.4g} mm along the "
                           "insertion, before the cavity's far end (a shoulder or a step on a face ahead of "
                           "it): the trajectory ends there", GeometryWarning, stacklevel=2)
-        hits = path_penetrations(insertor, container, traj, tol) if check else []
-        if not hits:
-            if tried:
-                axis_text = np.round(traj.twist()[:3] / max(traj.length, 1e-300), 6).tolist()
-                warnings.warn(f"{config.source}: trajectory: the container's most distinct principal axis gives a path "
-                              f"through material ({tried[0]}); inserting along {axis_text}"
-                              + (" with the insertor turned end for end" if flip else "") + " instead",
-                              GeometryWarning, stacklevel=2)
-            return traj
-        tried.append(_penetration_text(hits, traj, insertor, container, tol))
-        if spec.axis is not None:
-            raise ConfigError(f"{config.source}: trajectory: along trajectory.axis {list(spec.axis)} "
-                              f"{tried[0]}; check the axis and depth, or give the trajectory as poses")
-    if not tried and first_error is not None:
+        if check and path_penetrations(insertor, container, traj, tol, first=True):
+            failed.append(traj)
+            continue
+        axis_text = np.round(traj.twist()[:3] / max(traj.length, 1e-300), 6).tolist()
+        if hole is not None:
+            warnings.warn(f"{config.source}: trajectory: the line through the container's centroid gives no clear "
+                          f"insertion; inserting along {axis_text} through the centre of the hole in the container's "
+                          f"section at {np.round(hole.centre * 1e3, 4).tolist()} mm"
+                          + (" with the insertor turned end for end" if flip else ""), GeometryWarning, stacklevel=2)
+        elif failed:
+            warnings.warn(f"{config.source}: trajectory: the container's most distinct principal axis gives a path "
+                          f"through material ({_failure_text(failed, first_error, insertor, container, tol)}); "
+                          f"inserting along "
+                          f"{axis_text}" + (" with the insertor turned end for end" if flip else "") + " instead",
+                          GeometryWarning, stacklevel=2)
+        return traj
+    if spec.axis is not None and (failed or first_error is None):
+        raise ConfigError(f"{config.source}: trajectory: along trajectory.axis {list(spec.axis)} "
+                          f"{_failure_text(failed, first_error, insertor, container, tol)}; check the axis and depth, "
+                          "or give the trajectory as poses")
+    if not failed and first_error is not None:
         raise ConfigError(f"{config.source}: trajectory: {first_error}") from first_error
     raise ConfigError(f"{config.source}: trajectory: no principal axis of the container gives a clear insertion "
-                      f"({tried[0]} along the first); give trajectory.axis or the trajectory as poses")
+                      f"({_failure_text(failed, first_error, insertor, container, tol)} along the first); give "
+                      "trajectory.axis or the trajectory as poses")
+
+
+def _failure_text(failed, error, insertor: Part, container: Part, tol: float) -> str:
+    """What went wrong with the first automatic path tried: where it enters material (measured
+    in full only here, for the message), or the error that refused its cavity."""
+    from .criticalpoints import path_penetrations
+
+    if failed:
+        return _penetration_text(path_penetrations(insertor, container, failed[0], tol), failed[0], insertor,
+                                 container, tol)
+    return str(error)
 
 
 HORIZON_CLEARANCES = 2.0

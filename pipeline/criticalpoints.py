@@ -302,7 +302,7 @@ def penetration_depth(insertor: Part, container: Part, pose: Pose) -> float:
 
 
 def path_penetrations(insertor: Part, container: Part, trajectory: Trajectory, tol: float, *,
-                      samples: int = 64) -> list:
+                      samples: int = 64, first: bool = False) -> list:
     """Where along the trajectory the parts interpenetrate by more than ``tol`` metres.
 
     Parameters
@@ -312,13 +312,26 @@ def path_penetrations(insertor: Part, container: Part, trajectory: Trajectory, t
         Metres; touching (zero-clearance parts) and round-off are below it.
     samples : int
         Evenly spaced values of s in [0, 1] examined (both ends included).
+    first : bool
+        Stop at the first penetrating sample (a screen of candidate paths: the depths are
+        measured pose by pose, and a path through material costs one measurement, not one per
+        colliding pose, up to a minute on a 2,000-triangle D-shaped hole).
 
     Returns
     -------
     list of (s, depth)
-        The penetrating samples, by s; depth in metres.
+        The penetrating samples, by s; depth in metres (with ``first``, at most one).
     """
     values = np.linspace(0.0, 1.0, max(2, int(samples))).tolist()
+    if first:
+        a, b = collision_pair(insertor, container)
+        for s in values:
+            pose = trajectory.pose(s)
+            if meets(place(a, pose), b):
+                d = penetration_depth(insertor, container, pose)
+                if d > tol:
+                    return [(float(s), float(d))]
+        return []
     depths = penetration_depths(insertor, container, [trajectory.pose(s) for s in values])
     out = [(float(s), float(d)) for s, d in zip(values, depths) if d > tol]
     return out

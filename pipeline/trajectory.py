@@ -26,7 +26,8 @@ from .parts import Part
 from .polyhedron import check_matrix, check_vector
 from .statics import skew
 
-__all__ = ["Pose", "Trajectory", "Cavity", "part_axis", "find_cavity", "nominal_trajectory"]
+__all__ = ["Pose", "Trajectory", "Cavity", "HoleSection", "part_axis", "hole_sections", "find_cavity",
+           "nominal_trajectory"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,14 +190,130 @@ def _line_hits(triangles: np.ndarray, origin: np.ndarray, direction: np.ndarray)
     return np.unique(np.round(t[hit], 12))
 
 
-def find_cavity(container: Part, axis=None) -> Cavity:
-    """Locate the cavity on the container's axis line (through its centroid).
+SECTION_DEPTH = 0.01
+"""Fraction of the container's extent along the axis: :func:`hole_sections` cuts it this far
+inside each end (below a chamfer's or a counterbore's first millimetre on a 100 mm part: the
+hole's loop there is the chamfer's, centred like the hole)."""
+FACE_SNAP = 0.1
+"""Radians: :func:`hole_sections` turns the axis onto the normal of a planar face of the
+container within this angle (an off-centre hole tilts the principal axes of inertia: 13 mrad for
+a 8 mm hole 10 mm off the centre of a 40 x 20 x 15 mm block)."""
+
+
+@dataclass(frozen=True)
+class HoleSection:
+    """A hole in a cross-section of the container across the axis (container frame).
+
+    Attributes
+    ----------
+    centre : ndarray, shape (3,)
+        The area centroid of the hole's loop, metres.
+    area : float
+        Square metres.
+    axis : ndarray, shape (3,)
+        The (snapped) axis of the section's plane.
+    """
+
+    centre: np.ndarray
+    area: float
+    axis: np.ndarray
+
+
+def _loop_area_centroid(Q: np.ndarray) -> tuple[float, np.ndarray]:
+    """Signed area and area centroid of a closed 2D loop (shape (m, 2), first point repeated or not)."""
+    x, y = Q[:, 0], Q[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    area = 0.5 * float(cross.sum())
+    if abs(area) < 1e-300:
+        return 0.0, Q.mean(axis=0)
+    c = np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6.0 * area)
+    return area, c
+
+
+def _inside_loop(q: np.ndarray, Q: np.ndarray) -> bool:
+    """Whether 2D point ``q`` is inside the closed loop ``Q`` (even-odd rule)."""
+    x, y = Q[:, 0], Q[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    crosses = (y > q[1]) != (yn > q[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = x + (q[1] - y) * (xn - x) / (yn - y)
+    return bool(np.count_nonzero(crosses & (xs > q[0])) % 2)
+
+
+def _face_axis(mesh, a: np.ndarray) -> np.ndarray:
+    """``a`` turned onto the nearest normal of a planar face (facet) of the mesh with at least 1 %
+    of its area, when within :data:`FACE_SNAP`; else ``a``."""
+    normals = np.asarray(mesh.facets_normal, dtype=float).reshape(-1, 3)
+    areas = np.asarray(mesh.facets_area, dtype=float).reshape(-1)
+    big = normals[areas >= 0.01 * float(mesh.area)] if normals.size else normals
+    if not len(big):
+        return a
+    cos = big @ a
+    k = int(np.argmax(np.abs(cos)))
+    if abs(cos[k]) >= np.cos(FACE_SNAP):
+        return np.sign(cos[k]) * big[k] / np.linalg.norm(big[k])
+    return a
+
+
+def hole_sections(container: Part, axis) -> list:
+    """The holes of the container's cross-sections near both ends along ``axis``.
+
+    The axis is first turned onto a planar face's normal when one is within :data:`FACE_SNAP`.
+    The container is cut :data:`SECTION_DEPTH` of its extent inside each end; a loop of a section
+    that lies inside another loop of it is a hole (its area centroid and area). This finds a
+    cavity anywhere in the container, where the line through the centroid
+    (:func:`find_cavity`'s first choice) meets only material: a plate with an off-centre hole.
+
+    Returns
+    -------
+    list of HoleSection
+        Largest first.
+    """
+    mesh = container.trimesh()
+    a = np.asarray(axis, dtype=float)
+    a = _face_axis(mesh, a / np.linalg.norm(a))
+    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    proj = mesh.vertices @ a
+    lo, hi = float(proj.min()), float(proj.max())
+    out = []
+    for level in (hi - SECTION_DEPTH * (hi - lo), lo + SECTION_DEPTH * (hi - lo)):
+        try:
+            section = mesh.section(plane_origin=level * a, plane_normal=a)
+        except Exception:  # noqa: BLE001 - trimesh raises assorted errors on degenerate cuts
+            section = None
+        if section is None:
+            continue
+        loops = [np.asarray(d, dtype=float) for d in section.discrete if len(d) >= 4]
+        flat = [np.stack([L @ u, L @ v], axis=1) for L in loops]
+        for i, Q in enumerate(flat):
+            area, c = _loop_area_centroid(Q)
+            if area == 0.0 or not any(j != i and _inside_loop(Q[0], P) for j, P in enumerate(flat)):
+                continue
+            out.append(HoleSection(level * a + c[0] * u + c[1] * v, abs(area), a))
+    # A through hole appears at both ends: keep one per line.
+    kept = []
+    for h in sorted(out, key=lambda h: -h.area):
+        if not any(np.linalg.norm((h.centre - k.centre) - ((h.centre - k.centre) @ a) * a) < 1e-3 * np.sqrt(k.area)
+                   for k in kept):
+            kept.append(h)
+    return kept
+
+
+def find_cavity(container: Part, axis=None, *, point=None) -> Cavity:
+    """Locate the cavity on the container's axis line (through its centroid, or ``point``).
 
     Parameters
     ----------
     container : Part
     axis : array-like, shape (3,), optional
-        Default: :func:`part_axis` of the container.
+        Default: :func:`part_axis` of the container, turned onto a planar face's normal within
+        :data:`FACE_SNAP` (as :func:`hole_sections`).
+    point : array-like, shape (3,), optional
+        A point of the axis line (container frame, metres): a hole's centre from
+        :func:`hole_sections`. Default: the container's centroid.
 
     Raises
     ------
@@ -204,9 +321,9 @@ def find_cavity(container: Part, axis=None) -> Cavity:
         When the axis line passes through material at both ends (no opening along the axis).
     """
     mesh = container.trimesh()
-    a = part_axis(container) if axis is None else check_vector(axis, "axis", size=3)
+    a = _face_axis(mesh, part_axis(container)) if axis is None else check_vector(axis, "axis", size=3)
     a = a / np.linalg.norm(a)
-    centre = np.asarray(mesh.center_mass, dtype=float)
+    centre = np.asarray(mesh.center_mass if point is None else point, dtype=float)
     proj = mesh.vertices @ a
     lo, hi = float(proj.min()), float(proj.max())
     size = hi - lo

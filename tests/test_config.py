@@ -317,3 +317,116 @@ def test_an_insertor_in_assembly_coordinates_gives_the_schedule_of_its_own_frame
             assert np.allclose([k["point"] for k in ca["contacts"]], [k["point"] for k in cb["contacts"]], atol=1e-12)
         assert np.allclose([c["margin"] for c in pa["combinations"]], [c["margin"] for c in pb["combinations"]],
                            rtol=1e-6, atol=1e-12)
+
+
+def _stl(tmp_path, name, mesh):
+    path = tmp_path / f"{name}.stl"
+    mesh.export(path)
+    return path
+
+
+def _pair_config(tmp_path, peg, block, name="pair"):
+    p, b = _stl(tmp_path, f"{name}_peg", peg), _stl(tmp_path, f"{name}_block", block)
+    cfg = tmp_path / f"{name}.yaml"
+    cfg.write_text(f"name: {name}\ninsertor: {{mesh: {p}, unit: mm}}\ncontainer: {{mesh: {b}, unit: mm}}\n")
+    return cfg
+
+
+def test_a_hole_off_the_containers_centroid_is_found_by_its_section(tmp_path):
+    """An 8.1 mm square blind hole 10 mm off the centre of a 40 x 20 x 15 mm block: the line
+    through the block's centroid meets only material, and the principal axes of inertia are
+    tilted by 13 mrad. Before, the automatic trajectory "inserted" the peg 2.2 mm along a tilted
+    axis onto the block's bottom face; now it goes down the hole's centre to its floor (by hand),
+    with no penetration (FCL and ray tests), and says so."""
+    import trimesh
+
+    from pipeline.criticalpoints import path_penetrations
+    from pipeline.errors import GeometryWarning
+    from pipeline.trajectory import hole_sections
+
+    peg = trimesh.creation.box(extents=[8, 8, 20])
+    peg.apply_translation([0, 0, 10])
+    block = trimesh.creation.box(extents=[40, 20, 15])
+    block.apply_translation([0, 0, -7.5])
+    hole = trimesh.creation.box(extents=[8.1, 8.1, 10.01])
+    hole.apply_translation([10, 0, -5 + 0.005])
+    block = trimesh.boolean.difference([block, hole], engine="manifold")
+    cfg = load_config(_pair_config(tmp_path, peg, block, "offset"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(cfg)
+    tilt = np.asarray(con.trimesh().principal_inertia_vectors)
+    assert np.abs(tilt).max(axis=1).min() < 1 - 1e-5  # the principal axes are tilted
+    holes = hole_sections(con, [0, 0, 1])
+    assert len(holes) == 1 and holes[0].area == pytest.approx(8.1e-3 ** 2, rel=1e-6)  # single-precision STL
+    assert holes[0].centre[:2] == pytest.approx([0.01, 0.0], abs=1e-9)
+    with pytest.warns(GeometryWarning, match="through the centre of the hole"):
+        traj = build_trajectory(cfg, ins, con)
+    assert traj.goal.translation == pytest.approx([0.01, 0.0, -0.01], abs=1e-12)  # the peg's end on the floor
+    assert traj.start.translation[:2] == pytest.approx([0.01, 0.0], abs=1e-12)
+    assert np.allclose(traj.goal.rotation, np.eye(3))
+    assert path_penetrations(ins, con, traj, 1e-9) == []
+
+
+def test_a_d_shaped_peg_is_centred_in_its_d_shaped_hole(tmp_path):
+    """An 8 mm D-shaped shaft (a flat 3.2 mm from the axis) in a D-shaped hole 0.05 mm larger:
+    the block's centroid is 0.2 mm from the hole's, so the peg centred on it went through the
+    hole's wall and the automatic trajectory was refused. Now the line goes through the centre
+    of the hole's section, the peg's centroid on it (they differ by about 1 um), and the path is
+    clear."""
+    import trimesh
+
+    from pipeline.criticalpoints import path_penetrations
+    from pipeline.errors import GeometryWarning
+    from pipeline.trajectory import find_cavity, hole_sections, nominal_trajectory
+
+    def d_shape(radius, flat, height, sections=128):
+        cyl = trimesh.creation.cylinder(radius=radius, height=height, sections=sections)
+        cut = trimesh.creation.box(extents=[2 * radius, 4 * radius, 2 * height])
+        cut.apply_translation([flat + radius, 0, 0])
+        return trimesh.boolean.difference([cyl, cut], engine="manifold")
+
+    peg = d_shape(4.0, 3.2, 20)
+    peg.apply_translation([0, 0, 10])
+    block = trimesh.creation.box(extents=[20, 20, 15])
+    block.apply_translation([0, 0, -7.5])
+    hole = d_shape(4.05, 3.25, 10.01)
+    hole.apply_translation([0, 0, -5 + 0.005])
+    block = trimesh.boolean.difference([block, hole], engine="manifold")
+    cfg = load_config(_pair_config(tmp_path, peg, block, "dshaft"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(cfg)
+    centroid_line = nominal_trajectory(ins, con, cavity=find_cavity(con, [0, 0, 1]))
+    assert path_penetrations(ins, con, centroid_line, 1e-9, first=True)  # the old path: through the wall
+    with pytest.warns(GeometryWarning, match="through the centre of the hole"):
+        traj = build_trajectory(cfg, ins, con)
+    assert path_penetrations(ins, con, traj, 1e-9) == []
+    (h,) = hole_sections(con, [0, 0, 1])
+    lateral = traj.goal.translation[:2] + np.asarray(ins.trimesh().center_mass)[:2]
+    assert lateral == pytest.approx(h.centre[:2], abs=1e-12)
+    assert traj.goal.translation[2] == pytest.approx(-0.01, abs=1e-12)
+
+
+def test_hole_sections_are_the_inner_loops_largest_first():
+    """A plate with a 6 mm square hole and a 4 mm round one (64-gon): two holes, areas and
+    centres by hand (the 64-gon's area r^2 * 32 sin(pi / 32)), largest first; a solid block has
+    none."""
+    import trimesh
+
+    from pipeline.parts import part_from_arrays
+    from pipeline.trajectory import hole_sections
+
+    plate = trimesh.creation.box(extents=[0.04, 0.02, 0.005])
+    square = trimesh.creation.box(extents=[0.006, 0.006, 0.01])
+    square.apply_translation([-0.01, 0.0, 0.0])
+    rod = trimesh.creation.cylinder(radius=0.002, height=0.01, sections=64)
+    rod.apply_translation([0.012, 0.003, 0.0])
+    plate = trimesh.boolean.difference([plate, square, rod], engine="manifold")
+    holes = hole_sections(part_from_arrays(plate.vertices, plate.faces, name="plate"), [0, 0, 1])
+    # (manifold3d's booleans move vertices by up to about 3e-8 m)
+    assert [h.area for h in holes] == pytest.approx([0.006 ** 2, 0.002 ** 2 * 32 * np.sin(np.pi / 32)], rel=1e-4)
+    assert holes[0].centre[:2] == pytest.approx([-0.01, 0.0], abs=1e-7)
+    assert holes[1].centre[:2] == pytest.approx([0.012, 0.003], abs=1e-7)
+    solid = trimesh.creation.box(extents=[0.04, 0.02, 0.005])
+    assert hole_sections(part_from_arrays(solid.vertices, solid.faces, name="solid"), [0, 0, 1]) == []

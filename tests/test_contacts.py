@@ -450,6 +450,43 @@ def test_time_limit_stops_early_and_says_so(square):
         enumerate_combinations(st.candidates, square["pert"], time_limit=0)
 
 
+def test_a_program_highs_cannot_solve_leaves_its_set_undecided_not_the_run_stopped(square, monkeypatch):
+    """A BackendError (HiGHS without an answer on every retry: met on a peg entering a horizontal
+    hole, in a witness's refinement, which stopped the whole run) in one node's program: that set
+    is undecided (its supersets still examined), the others as without the failure; a witness's
+    refinement whose program fails gives up (the state stays unrealised)."""
+    import pipeline.contacts.search as C
+    from pipeline.errors import BackendError
+
+    st = square["states"][0]
+    monkeypatch.setattr(C, "BATCH_SIZE", 0)  # every root through the per-set programs
+    plain, _ = enumerate_combinations(st.candidates, square["pert"], max_size=2, backend="scipy", symmetry=False)
+    target = min(plain, key=lambda c: (c.size, c.contacts)).contacts  # a possible set, made to fail
+    solve = C._Problem.solve
+
+    def failing(self, members, member_piece, choices):
+        if tuple(members) == target:
+            raise BackendError("HiGHS failed (scipy status 4): test")
+        return solve(self, members, member_piece, choices)
+
+    monkeypatch.setattr(C._Problem, "solve", failing)
+    found, stats = enumerate_combinations(st.candidates, square["pert"], max_size=2, backend="scipy", symmetry=False)
+    assert stats["undecided"] >= 1 and target in {tuple(u) for u in stats["undecided_sets"]}
+    assert {c.contacts for c in found} == {c.contacts for c in plain} - {target}
+
+    from pipeline.contacts.resolution import refine_witness
+
+    def boom(self, *args, **kwargs):
+        raise BackendError("HiGHS failed (scipy status 4): test")
+
+    monkeypatch.setattr(C._Problem, "best_margin", boom)
+    combo = st.combinations[0]
+    got = refine_witness(square["ins"], square["wide"], square["cps"][0], square["traj"], square["pert"],
+                         st.candidates, combo, insertor_features=square["fi"], container_features=square["fw"],
+                         tol=DEFAULT, geometric_tolerance=0.0, obstacles=False)
+    assert got == (None, 0.0)
+
+
 def test_max_size_cuts_and_reports(square):
     st = square["states"][0]
     found, stats = enumerate_combinations(st.candidates, square["pert"], max_size=1)

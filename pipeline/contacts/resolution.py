@@ -294,6 +294,7 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
     """
     from dataclasses import replace
 
+    from ..errors import BackendError
     from .linearisation import box_reach, linearise_contacts, reachable_obstacles
     from .search import _Problem
     from .states import Perturbation as _Box
@@ -322,7 +323,14 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
         members = tuple(sorted(where[key] for key in members_pairs))
         prob = _Problem(list(cands) + list(guards), box, tol, backend, geometric_tolerance,
                         box_reach(insertor, P, box))
-        t, step, _, _, _ = prob.best_margin(members)
+        try:
+            t, step, _, _, _ = prob.best_margin(members)
+        except BackendError:
+            # HiGHS gave no answer on every retry (a program of the relinearised rows at a witness
+            # of a peg entering a horizontal hole: "model status Unknown, primal Infeasible"):
+            # the refinement gives up and the state stays unrealised, as when a step fails,
+            # instead of the whole run stopping.
+            return None, 0.0
         if step is None or not t > prob.tol:
             return None, 0.0
         dq = dq + np.asarray(step, dtype=float)

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import BackendError, InputError
 from ..lp import LPResult, solve_lp
 from ..tolerances import DEFAULT, Tolerances
 from .states import Combination, Perturbation
@@ -435,7 +435,8 @@ class _Problem:
         ``root``, the margin before any branching; ``branched``, the non-member contacts whose
         constraints took part (branched on, with a nonzero multiplier or in an infeasible
         program): a superset that adds none of them cannot have a larger margin; ``limited``,
-        whether the node limit stopped the search.
+        whether the node limit stopped the search or a node's program failed in HiGHS (then
+        the set is undecided, not closed off).
 
         ``hint``: the choices of a leaf of a subset (``self.leaf`` after its search), tried as a
         dive from the root (depth first only). The leaf found is kept in ``self.leaf``.
@@ -459,6 +460,7 @@ class _Problem:
         is_member[list(members)] = True
         skip = is_member[self.piece_owner] | self.always_open
         nodes, root, branched = 0, -np.inf, set()
+        unsolved = False  # a node's program failed in HiGHS
         model_key, model = None, None  # one incremental model at a time, per member-piece choice
 
         def abandon_dives():
@@ -477,12 +479,19 @@ class _Problem:
             if roots is not None and not choices:
                 xr = roots[mkey]
                 res, active = LPResult("optimal", xr, -xr[6]), set()
-            elif self.backend == "highspy":
-                if mkey != model_key:
-                    model_key, model = mkey, _IncrementalLP(self, members, member_piece)
-                res, active = model.solve(choices.items())
             else:
-                res, active = self.solve(members, member_piece, choices.items())
+                try:
+                    if self.backend == "highspy":
+                        if mkey != model_key:
+                            model_key, model = mkey, _IncrementalLP(self, members, member_piece)
+                        res, active = model.solve(choices.items())
+                    else:
+                        res, active = self.solve(members, member_piece, choices.items())
+                except BackendError:
+                    # HiGHS gave no answer on every retry: this node is undecided, like the
+                    # nodes a node limit leaves (the set may be possible; it is not closed off).
+                    unsolved, model_key = True, None
+                    continue
             failed = not res.optimal or res.x[6] <= max(self.tol, self.enough(best_t))
             if dived:
                 if failed:
@@ -560,7 +569,7 @@ class _Problem:
                     dive[k] = choices.get(k, ()) + self._options(k, dq, t, refine)[0]
                 counter += 1
                 heapq.heappush(heap, (0.0, -counter, member_piece, dive, True, True))
-        return best_t, best_x, root, branched, bool(heap)
+        return best_t, best_x, root, branched, bool(heap) or unsolved
 
 
 _CONTINUOUS = np.zeros(7, dtype=np.int32)  # highspy's integrality codes of the 7 columns
