@@ -979,7 +979,16 @@ def choose_command(region: Polyhedron, options: ScheduleOptions, nominal_twist=N
     keep = np.ones(ineq) if row_kinds is None or len(row_kinds) != ineq else \
         np.array([1.0 if k in MARGIN_KINDS else 0.0 for k in row_kinds])
     which = np.concatenate([keep, np.zeros(2 * E.shape[0])])
-    res = solve_qp(np.full(6, 2.0), -2.0 * u0, N, d - want * which)
+
+    def closest(offsets):
+        """The point of ``{N w <= offsets}`` closest to u0 (HiGHS's QP; where it ends with a solve
+        error, SLSQP from the region's Chebyshev centre)."""
+        try:
+            return solve_qp(np.full(6, 2.0), -2.0 * u0, N, offsets)
+        except BackendError:
+            return _closest_by_slsqp(N, offsets, u0)
+
+    res = closest(d - want * which)
     if not res.optimal:
         # Thinner than the margin: half the largest margin that fits instead.
         A = np.hstack([N, which[:, None]])
@@ -988,10 +997,36 @@ def choose_command(region: Polyhedron, options: ScheduleOptions, nominal_twist=N
         want = 0.5 * radius
         note = (f"the merged region is thinner than the margin asked ({options.robustness:.3g} N): the command is "
                 f"{want:.3g} N inside it, half the largest margin that fits")
-        res = solve_qp(np.full(6, 2.0), -2.0 * u0, N, d - want * which)
+        res = closest(d - want * which)
         if not res.optimal:
             return None, 0.0, "no wrench inside the merged region was found"
     return res.x / s, float(want), note
+
+
+def _closest_by_slsqp(N: np.ndarray, offsets: np.ndarray, u0: np.ndarray):
+    """``argmin |w - u0|^2`` subject to ``N w <= offsets`` (scaled wrench space) by scipy's SLSQP,
+    started at the region's Chebyshev centre: the fallback of :func:`choose_command` where HiGHS's
+    QP solver ends with a solve error (a round peg in a hole off its block's centre, on a merged
+    region of near-parallel rows). An LPResult; ``infeasible`` when the region is empty or the
+    result leaves it by more than 1e-9 of its scale."""
+    from scipy.optimize import minimize
+
+    from .lp import LPResult, solve_lp
+
+    norms = np.linalg.norm(N, axis=1)
+    A = np.hstack([N, norms[:, None]])
+    cap = max(1.0, float(np.abs(offsets).max()))  # the radius's bound, for an unbounded region
+    lp = solve_lp(np.r_[np.zeros(6), -1.0], A, offsets, bounds=[(None, None)] * 6 + [(0.0, cap)])
+    if not lp.optimal:
+        return LPResult("infeasible", None, np.inf)
+    out = minimize(lambda w: float((w - u0) @ (w - u0)), lp.x[:6], jac=lambda w: 2.0 * (w - u0), method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": lambda w: offsets - N @ w, "jac": lambda w: -N}],
+                   options={"maxiter": 500, "ftol": 1e-14})
+    w = np.asarray(out.x, dtype=float)
+    scale = max(1.0, float(np.abs(offsets).max()), float(np.abs(u0).max()))
+    if float((N @ w - offsets).max()) > 1e-9 * scale:
+        w = lp.x[:6]  # SLSQP left the region: the centre, inside it, is still a command
+    return LPResult("optimal", w, float((w - u0) @ (w - u0)))
 
 
 def model_guarantee(wrench, regions, merge: dict, tol: Tolerances = DEFAULT) -> dict:

@@ -612,6 +612,42 @@ def test_choose_command_is_the_smallest_wrench_with_the_margin_from_the_force_ro
     assert near == pytest.approx([4, 0, 0, 0, 1, 0], abs=1e-6)  # closest to the nominal one inside the box
 
 
+def test_a_qp_solve_error_falls_back_to_slsqp_with_the_same_command(monkeypatch):
+    """Where HiGHS's QP ends with a solve error (a round peg in a hole off its block's centre
+    stopped the whole run so), choose_command takes SLSQP from the Chebyshev centre: on the
+    closed-form cases of the test above, and on random polytopes against HiGHS's own answer."""
+    import pipeline.lp as L
+    from pipeline.errors import BackendError
+    from pipeline.schedule import _closest_by_slsqp, choose_command
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        N = rng.normal(size=(14, 6))
+        N /= np.linalg.norm(N, axis=1, keepdims=True)
+        d = rng.uniform(0.5, 2.0, 14) - N @ rng.normal(size=6)  # a point inside, not the origin
+        u0 = rng.normal(size=6) * 3
+        a = L.solve_qp(np.full(6, 2.0), -2.0 * u0, N, d)
+        b = _closest_by_slsqp(N, d, u0)
+        assert a.optimal and b.optimal
+        assert b.x == pytest.approx(a.x, abs=1e-6)
+    assert not _closest_by_slsqp(np.array([[1.0, 0, 0, 0, 0, 0], [-1.0, 0, 0, 0, 0, 0]]), np.array([-1.0, -1.0]),
+                                 np.zeros(6)).optimal  # x <= -1 and x >= 1: empty
+
+    def broken(*args, **kwargs):
+        raise BackendError("HiGHS QP ended with status HighsModelStatus.kSolveError")
+
+    monkeypatch.setattr(L, "solve_qp", broken)
+    opts = ScheduleOptions(torque_scale=1.0, margin=0.5)
+    lo, hi = np.array([2.0, -1, -1, -1, -1, -1]), np.array([5.0, 1, 1, 1, 1, 1])
+    box = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.concatenate([hi, -lo]))
+    kinds = ["excess"] + ["bound"] * 5 + ["breaking"] + ["bound"] * 5
+    w, margin, note = choose_command(box, opts, row_kinds=kinds)
+    assert note is None and margin == 0.5 and w == pytest.approx([2.5, 0, 0, 0, 0, 0], abs=1e-6)
+    thin = Polyhedron(np.vstack([np.eye(6), -np.eye(6)]), np.concatenate([[2.4, 1, 1, 1, 1, 1], [-2.0, 1, 1, 1, 1, 1]]))
+    w, margin, note = choose_command(thin, opts, row_kinds=kinds)
+    assert margin == pytest.approx(0.1, abs=1e-7) and "thinner" in note and w[0] == pytest.approx(2.1, abs=1e-6)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers are forked on Linux only")
 def test_worker_processes_run_one_blas_thread():
     """The workers limit BLAS to one thread (small matrices; a second thread spins on shared
