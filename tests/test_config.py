@@ -332,6 +332,24 @@ def _pair_config(tmp_path, peg, block, name="pair"):
     return cfg
 
 
+def _blind_hole_pair(tmp_path, peg, extents, hole, name):
+    """A peg (millimetres, centred at its origin: moved to stand on z = 0) and a block of
+    ``extents`` under z = 0 less ``hole`` (centred at z = 0: moved to open at the top face, 10
+    mm deep): (configuration, insertor, container)."""
+    import trimesh
+
+    peg.apply_translation([0, 0, 10])
+    block = trimesh.creation.box(extents=extents)
+    block.apply_translation([0, 0, -extents[2] / 2])
+    hole.apply_translation([0, 0, -5 + 0.005])
+    block = trimesh.boolean.difference([block, hole], engine="manifold")
+    cfg = load_config(_pair_config(tmp_path, peg, block, name))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(cfg)
+    return cfg, ins, con
+
+
 def test_a_hole_off_the_containers_centroid_is_found_by_its_section(tmp_path):
     """An 8.1 mm square blind hole 10 mm off the centre of a 40 x 20 x 15 mm block: the line
     through the block's centroid meets only material, and the principal axes of inertia are
@@ -344,17 +362,9 @@ def test_a_hole_off_the_containers_centroid_is_found_by_its_section(tmp_path):
     from pipeline.errors import GeometryWarning
     from pipeline.trajectory import hole_sections
 
-    peg = trimesh.creation.box(extents=[8, 8, 20])
-    peg.apply_translation([0, 0, 10])
-    block = trimesh.creation.box(extents=[40, 20, 15])
-    block.apply_translation([0, 0, -7.5])
     hole = trimesh.creation.box(extents=[8.1, 8.1, 10.01])
-    hole.apply_translation([10, 0, -5 + 0.005])
-    block = trimesh.boolean.difference([block, hole], engine="manifold")
-    cfg = load_config(_pair_config(tmp_path, peg, block, "offset"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", MeshRepairWarning)
-        ins, con = build_parts(cfg)
+    hole.apply_translation([10, 0, 0])
+    cfg, ins, con = _blind_hole_pair(tmp_path, trimesh.creation.box(extents=[8, 8, 20]), [40, 20, 15], hole, "offset")
     tilt = np.asarray(con.trimesh().principal_inertia_vectors)
     assert np.abs(tilt).max(axis=1).min() < 1 - 1e-5  # the principal axes are tilted
     holes = hole_sections(con, [0, 0, 1])
@@ -386,17 +396,8 @@ def test_a_d_shaped_peg_is_centred_in_its_d_shaped_hole(tmp_path):
         cut.apply_translation([flat + radius, 0, 0])
         return trimesh.boolean.difference([cyl, cut], engine="manifold")
 
-    peg = d_shape(4.0, 3.2, 20)
-    peg.apply_translation([0, 0, 10])
-    block = trimesh.creation.box(extents=[20, 20, 15])
-    block.apply_translation([0, 0, -7.5])
-    hole = d_shape(4.05, 3.25, 10.01)
-    hole.apply_translation([0, 0, -5 + 0.005])
-    block = trimesh.boolean.difference([block, hole], engine="manifold")
-    cfg = load_config(_pair_config(tmp_path, peg, block, "dshaft"))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", MeshRepairWarning)
-        ins, con = build_parts(cfg)
+    cfg, ins, con = _blind_hole_pair(tmp_path, d_shape(4.0, 3.2, 20), [20, 20, 15], d_shape(4.05, 3.25, 10.01),
+                                     "dshaft")
     centroid_line = nominal_trajectory(ins, con, cavity=find_cavity(con, [0, 0, 1]))
     assert path_penetrations(ins, con, centroid_line, 1e-9, first=True)  # the old path: through the wall
     with pytest.warns(GeometryWarning, match="through the centre of the hole"):
