@@ -89,7 +89,8 @@ import numpy as np
 
 from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
-from .trajectory import Pose, Trajectory, _face_axis, find_cavity, hole_sections, nominal_trajectory, part_axis
+from .trajectory import (Pose, Trajectory, _face_axis, end_section_area, find_cavity, hole_sections,
+                         nominal_trajectory, part_axis)
 
 __all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
            "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation", "build_schedule_options", "part_fingerprints"]
@@ -672,6 +673,7 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                                   "check the poses (metres, insertor2container) and the parts")
         return traj
     mesh = container.trimesh()
+    fit = end_section_area(insertor)
 
     def attempts():
         """(axis, flip, hole) to try, in order: each axis through the container's centroid, then
@@ -689,7 +691,7 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                 a = _face_axis(mesh, part_axis(container)) if axis is None else np.asarray(axis, dtype=float)
             except MeshError:
                 continue
-            for h in hole_sections(container, a):
+            for h in _by_fit(hole_sections(container, a), fit):
                 key = (tuple(np.round(h.axis, 9)), tuple(np.round(h.centre / size, 9)), flip)
                 if key not in seen:
                     seen.add(key)
@@ -742,6 +744,16 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
     raise ConfigError(f"{config.source}: trajectory: no principal axis of the container gives a clear insertion "
                       f"({_failure_text(failed, first_error, insertor, container, tol)} along the first); give "
                       "trajectory.axis or the trajectory as poses")
+
+
+def _by_fit(holes, area):
+    """Holes in the order to try them: those at least ``area`` (the insertor's end section) from
+    the smallest up, the tightest fit first (a plate's pin hole before its larger bore, which the
+    peg would pass through untouched), then the others, largest first; by area alone without it."""
+    if area is None or area <= 0:
+        return sorted(holes, key=lambda h: -h.area)
+    fits = sorted((h for h in holes if h.area >= (1 - 1e-3) * area), key=lambda h: h.area)
+    return fits + sorted((h for h in holes if h.area < (1 - 1e-3) * area), key=lambda h: -h.area)
 
 
 def _failure_text(failed, error, insertor: Part, container: Part, tol: float) -> str:

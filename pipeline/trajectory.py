@@ -26,8 +26,8 @@ from .parts import Part
 from .polyhedron import check_matrix, check_vector
 from .statics import skew
 
-__all__ = ["Pose", "Trajectory", "Cavity", "HoleSection", "part_axis", "hole_sections", "find_cavity",
-           "nominal_trajectory"]
+__all__ = ["Pose", "Trajectory", "Cavity", "HoleSection", "part_axis", "hole_sections", "end_section_area",
+           "find_cavity", "nominal_trajectory"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,6 +300,39 @@ def hole_sections(container: Part, axis) -> list:
                    for k in kept):
             kept.append(h)
     return kept
+
+
+def end_section_area(part: Part) -> float | None:
+    """Square metres: the smaller of the part's cross-section areas :data:`SECTION_DEPTH` of its
+    length inside each end along :func:`part_axis` (material only: loops inside an odd number of
+    others are holes and count negative), or None when the part has no distinct axis. For an
+    insertor, the section that enters a hole first (a pin's, not its head's)."""
+    try:
+        a = part_axis(part)
+    except MeshError:
+        return None
+    mesh = part.trimesh()
+    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    proj = mesh.vertices @ a
+    lo, hi = float(proj.min()), float(proj.max())
+    areas = []
+    for level in (lo + SECTION_DEPTH * (hi - lo), hi - SECTION_DEPTH * (hi - lo)):
+        try:
+            section = mesh.section(plane_origin=level * a, plane_normal=a)
+        except Exception:  # noqa: BLE001 - trimesh raises assorted errors on degenerate cuts
+            section = None
+        if section is None:
+            continue
+        flat = [np.stack([L @ u, L @ v], axis=1) for L in (np.asarray(d, dtype=float) for d in section.discrete)
+                if len(L) >= 4]
+        total = 0.0
+        for i, Q in enumerate(flat):
+            depth = sum(1 for j, P in enumerate(flat) if j != i and _inside_loop(Q[0], P))
+            total += (-1.0 if depth % 2 else 1.0) * abs(_loop_area_centroid(Q)[0])
+        areas.append(total)
+    return min(areas) if areas else None
 
 
 def find_cavity(container: Part, axis=None, *, point=None) -> Cavity:

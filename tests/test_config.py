@@ -409,6 +409,34 @@ def test_a_d_shaped_peg_is_centred_in_its_d_shaped_hole(tmp_path):
     assert traj.goal.translation[2] == pytest.approx(-0.01, abs=1e-12)
 
 
+def test_the_tightest_hole_is_tried_first(tmp_path):
+    """A plate with a 20 mm bore at its centre's side and an 8.1 mm square hole: an 8 mm peg goes
+    into the square hole (the bore, larger, is clear all the way and would touch nothing); the
+    insertor's end section is its 8 mm square (by hand)."""
+    import trimesh
+
+    from pipeline.errors import GeometryWarning
+    from pipeline.trajectory import end_section_area
+
+    peg = trimesh.creation.box(extents=[8, 8, 20])
+    peg.apply_translation([0, 0, 10])
+    block = trimesh.creation.box(extents=[60, 30, 15])
+    block.apply_translation([0, 0, -7.5])
+    bore = trimesh.creation.cylinder(radius=10, height=40, sections=64)
+    bore.apply_translation([-15, 0, 0])
+    square = trimesh.creation.box(extents=[8.1, 8.1, 10.01])
+    square.apply_translation([15, 0, -5 + 0.005])  # a blind hole 10 mm deep
+    block = trimesh.boolean.difference([block, bore, square], engine="manifold")
+    cfg = load_config(_pair_config(tmp_path, peg, block, "two holes"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshRepairWarning)
+        ins, con = build_parts(cfg)
+    assert end_section_area(ins) == pytest.approx(64e-6, rel=1e-6)
+    with pytest.warns(GeometryWarning, match="through the centre of the hole"):
+        traj = build_trajectory(cfg, ins, con)
+    assert traj.goal.translation == pytest.approx([0.015, 0.0, -0.01], abs=1e-9)
+
+
 def test_hole_sections_are_the_inner_loops_largest_first():
     """A plate with a 6 mm square hole and a 4 mm round one (64-gon): two holes, areas and
     centres by hand (the 64-gon's area r^2 * 32 sin(pi / 32)), largest first; a solid block has
