@@ -256,6 +256,26 @@ def _face_axis(mesh, a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _end_sections(mesh, a: np.ndarray):
+    """The mesh's cross-sections :data:`SECTION_DEPTH` of its extent inside each end along unit
+    ``a`` (the far end first): ``(level, loops, u, v)`` per section that trimesh could cut, the
+    loops as 2D points in the plane's basis ``u, v`` (shape (m, 2) each)."""
+    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    proj = mesh.vertices @ a
+    lo, hi = float(proj.min()), float(proj.max())
+    for level in (hi - SECTION_DEPTH * (hi - lo), lo + SECTION_DEPTH * (hi - lo)):
+        try:
+            section = mesh.section(plane_origin=level * a, plane_normal=a)
+        except Exception:  # noqa: BLE001 - trimesh raises assorted errors on degenerate cuts
+            section = None
+        if section is None:
+            continue
+        loops = [np.asarray(d, dtype=float) for d in section.discrete if len(d) >= 4]
+        yield level, [np.stack([L @ u, L @ v], axis=1) for L in loops], u, v
+
+
 def hole_sections(container: Part, axis) -> list:
     """The holes of the container's cross-sections near both ends along ``axis``.
 
@@ -273,21 +293,8 @@ def hole_sections(container: Part, axis) -> list:
     mesh = container.trimesh()
     a = np.asarray(axis, dtype=float)
     a = _face_axis(mesh, a / np.linalg.norm(a))
-    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(a, u)
-    proj = mesh.vertices @ a
-    lo, hi = float(proj.min()), float(proj.max())
     out = []
-    for level in (hi - SECTION_DEPTH * (hi - lo), lo + SECTION_DEPTH * (hi - lo)):
-        try:
-            section = mesh.section(plane_origin=level * a, plane_normal=a)
-        except Exception:  # noqa: BLE001 - trimesh raises assorted errors on degenerate cuts
-            section = None
-        if section is None:
-            continue
-        loops = [np.asarray(d, dtype=float) for d in section.discrete if len(d) >= 4]
-        flat = [np.stack([L @ u, L @ v], axis=1) for L in loops]
+    for level, flat, u, v in _end_sections(mesh, a):
         for i, Q in enumerate(flat):
             area, c = _loop_area_centroid(Q)
             if area == 0.0 or not any(j != i and _inside_loop(Q[0], P) for j, P in enumerate(flat)):
@@ -311,22 +318,8 @@ def end_section_area(part: Part) -> float | None:
         a = part_axis(part)
     except MeshError:
         return None
-    mesh = part.trimesh()
-    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(a, u)
-    proj = mesh.vertices @ a
-    lo, hi = float(proj.min()), float(proj.max())
     areas = []
-    for level in (lo + SECTION_DEPTH * (hi - lo), hi - SECTION_DEPTH * (hi - lo)):
-        try:
-            section = mesh.section(plane_origin=level * a, plane_normal=a)
-        except Exception:  # noqa: BLE001 - trimesh raises assorted errors on degenerate cuts
-            section = None
-        if section is None:
-            continue
-        flat = [np.stack([L @ u, L @ v], axis=1) for L in (np.asarray(d, dtype=float) for d in section.discrete)
-                if len(L) >= 4]
+    for _, flat, _, _ in _end_sections(part.trimesh(), a):
         total = 0.0
         for i, Q in enumerate(flat):
             depth = sum(1 for j, P in enumerate(flat) if j != i and _inside_loop(Q[0], P))
