@@ -92,8 +92,9 @@ from .parts import UNITS, Part, load_part
 from .trajectory import (Pose, Trajectory, _face_axis, end_section_area, find_cavity, hole_sections,
                          nominal_trajectory, part_axis)
 
-__all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts", "build_trajectory",
-           "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation", "build_schedule_options", "part_fingerprints"]
+__all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts",
+           "build_trajectory", "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation",
+           "build_schedule_options", "part_fingerprints"]
 
 
 DEFAULT_TIME_LIMIT = 120.0
@@ -673,7 +674,7 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                                   "check the poses (metres, insertor2container) and the parts")
         return traj
     mesh = container.trimesh()
-    fit = end_section_area(insertor)
+    fit = []  # the insertor's end section, measured when the first hole is tried
 
     def attempts():
         """(axis, flip, hole) to try, in order: each axis through the container's centroid, then
@@ -691,7 +692,10 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                 a = _face_axis(mesh, part_axis(container)) if axis is None else np.asarray(axis, dtype=float)
             except MeshError:
                 continue
-            for h in _by_fit(hole_sections(container, a), fit):
+            holes = hole_sections(container, a)
+            if holes and not fit:
+                fit.append(end_section_area(insertor))
+            for h in _by_fit(holes, fit[0] if fit else None):
                 key = (tuple(np.round(h.axis, 9)), tuple(np.round(h.centre / size, 9)), flip)
                 if key not in seen:
                     seen.add(key)
