@@ -1006,9 +1006,12 @@ def choose_command(region: Polyhedron, options: ScheduleOptions, nominal_twist=N
 def _closest_by_slsqp(N: np.ndarray, offsets: np.ndarray, u0: np.ndarray):
     """``argmin |w - u0|^2`` subject to ``N w <= offsets`` (scaled wrench space) by scipy's SLSQP,
     started at the region's Chebyshev centre: the fallback of :func:`choose_command` where HiGHS's
-    QP solver ends with a solve error (a round peg in a hole off its block's centre, on a merged
-    region of near-parallel rows). An LPResult; ``infeasible`` when the region is empty or the
-    result leaves it by more than 1e-9 of its scale."""
+    QP solver ends with a solve error (met on a chamfered round peg in a hole off its block's
+    centre). An LPResult: ``infeasible`` when the region is empty; when SLSQP's answer leaves the
+    region by more than 1e-9 of its scale, the centre itself (inside it, though not the closest).
+    The centre is one LP with the radius capped (:meth:`Polyhedron.chebyshev_center` refuses
+    unbounded sets and first canonicalises the region, the step most likely to fail again on a
+    region HiGHS could not solve)."""
     from scipy.optimize import minimize
 
     from .lp import LPResult, solve_lp

@@ -8,7 +8,9 @@ frame, with ``v`` the velocity of the insertor frame origin.
 
 :func:`nominal_trajectory` computes the trajectory from the parts' symmetry, as the paper's CAD
 planner does: each part's axis is its principal axis of inertia with the most distinct moment; the
-container's cavity is found by intersecting its axis line with its triangles; the insertor is
+container's cavity is found by intersecting its axis line with its triangles (where the line
+through the centroid gives no clear path, through the centre of a hole of its cross-sections:
+:func:`hole_sections`, tried by :func:`pipeline.config.build_trajectory`); the insertor is
 centred on that line, starts clear of the opening and ends seated on the cavity floor (blind hole)
 or at a given depth (through hole).
 """
