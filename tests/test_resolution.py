@@ -169,3 +169,38 @@ def test_the_time_limit_stops_the_witness_refinement_and_says_so(monkeypatch):
     assert 1 <= len(calls) <= 2 and limited.stats["unrefined"] >= 1  # one set (its two passes at most)
     assert "witnesses that failed the exact check" in incompleteness(limited.stats)
     assert {x.contacts for x in limited.combinations} <= {x.contacts for x in full.combinations}
+
+
+def test_the_states_do_not_depend_on_the_frame_the_parts_are_modelled_in(tmp_path):
+    """The square pair turned by a half turn about x (the insertion reversed) and by a quarter
+    turn about z, both of which map the perturbation box onto itself: the same states at every
+    critical point, feature for feature. Below the linearisation error a state rests on its
+    refined witness; the refinement's full steps jump between vertices of the margin program's
+    optimal face (15 mrad between iterates), and 24 against 32 entry states (20 against 28 at
+    the second point) were realised depending on the frame. Where full steps fail, the
+    refinement now takes the shortest steps that keep half the margin
+    (``resolution._shortest_step``): 32 and 28 in every frame."""
+    import trimesh
+
+    root = CONFIGS.parent
+    text = (CONFIGS / "square_peg.yaml").read_text()
+    found = {}
+    for key, (axis, angle) in {"file": ([1, 0, 0], 0.0), "x": ([1, 0, 0], np.pi), "z": ([0, 0, 1], np.pi / 2)}.items():
+        T = trimesh.transformations.rotation_matrix(angle, axis)
+        for name in ("square_peg", "square_hole_block"):
+            m = trimesh.load(root / "meshes" / "square_peg" / f"{name}.stl")
+            m.apply_transform(T)
+            m.export(tmp_path / f"{key}_{name}.stl")
+        (tmp_path / f"{key}.yaml").write_text(text.replace("../meshes/square_peg/", f"{key}_"))
+        s = configured_pair(tmp_path / f"{key}.yaml")
+        per_point = []
+        for cp in s.cps:
+            st = contact_states(s.ins, s.wide, cp, s.traj, s.pert, insertor_features=s.fi, container_features=s.fw,
+                                clearance=s.cfg.contacts.clearance)
+            K = st.candidates
+            per_point.append({tuple(sorted((K[i].kind, K[i].pair.insertor, K[i].pair.container) for i in c.contacts))
+                              for c in st.combinations})
+        found[key] = per_point
+    assert [len(p) for p in found["file"]] == [len(p) for p in found["x"]] == [len(p) for p in found["z"]]
+    assert all(len(p) > 0 for p in found["file"])
+    assert found["x"] == found["file"] and found["z"] == found["file"]

@@ -299,16 +299,23 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                 # First without the far obstacles (cheap), then with them when the witness found
                 # penetrates, or comes too close to, the container elsewhere (given up where its
                 # iterates repeat the first call's: the obstacles do not bind). Every iterate is
-                # checked by ``passes``.
-                first = []
-                for obstacles in (False, True):
-                    if obstacles and not (last[0] and ("elsewhere" in last[0] or "another pair" in last[0])):
-                        break
-                    refine_witness(insertor, container, critical_point, trajectory, perturbation, contacts, c,
-                                   insertor_features=fi, container_features=fc, tol=tol,
-                                   geometric_tolerance=geometric, backend=backend, accept=passes,
-                                   obstacles=obstacles, record=None if obstacles else first,
-                                   earlier=first if obstacles else None)
+                # checked by ``passes``. Full steps first; where they fail, the shortest steps
+                # (slower, and found in every frame that maps the box onto itself: full steps
+                # jump between vertices of the program's optimal face, and which thin states
+                # they realised depended on the frame the parts were modelled in).
+                for shortest in (False, True):
+                    first = []
+                    last[0] = None
+                    for obstacles in (False, True):
+                        if obstacles and not (last[0] and ("elsewhere" in last[0] or "another pair" in last[0])):
+                            break
+                        refine_witness(insertor, container, critical_point, trajectory, perturbation, contacts, c,
+                                       insertor_features=fi, container_features=fc, tol=tol,
+                                       geometric_tolerance=geometric, backend=backend, accept=passes,
+                                       obstacles=obstacles, record=None if obstacles else first,
+                                       earlier=first if obstacles else None, shortest=shortest)
+                        if c.contacts in refined:
+                            break
                     if c.contacts in refined:
                         break
         kept = []

@@ -264,10 +264,56 @@ def verify_witnesses(insertor: Part, container: Part, pose: Pose, contacts, comb
     return out
 
 
+REFINE_STEPS = 3
+"""Sequential linearisation steps of :func:`refine_witness` at most (full steps)."""
+
+SHORT_STEPS = 8
+"""At most this many shortest steps (``shortest=True``): each keeps half the margin, so more are
+needed."""
+
+REFINE_KEEP = 0.5
+"""A refinement step is the shortest (in the box's scaled max norm) that keeps this fraction of
+the margin the relinearised program allows."""
+
+_TRUST_HALVINGS = 5
+
+
+def _shortest_step(prob, cands, guards, box, half, members, t, step, geometric, reach, tol, backend):
+    """The shortest step of a refinement: the margin program solved again inside ever smaller
+    boxes about the current witness (bisection on the step's largest component in units of the
+    box's half-widths ``half``), keeping the smallest whose margin is at least ``REFINE_KEEP``
+    of ``t``. Returns ``(margin, step)``.
+
+    Why: the relinearised rows are exact at the witness and their error grows with the square of
+    the step, but the margin program's optimum is a vertex anywhere in its (often wide) optimal
+    face, so a full step may land where the rows no longer hold (the square peg's entry: a
+    corner's rotation about x jumped by 15 mrad between iterates, and whether a thin state was
+    realised depended on the frame the parts were modelled in). Short steps keep the iterates
+    where the linearisation is good, and the shortest one is the same in every frame that maps
+    the box onto itself.
+    """
+    from .search import _Problem
+    from .states import Perturbation as _Box
+
+    need = REFINE_KEEP * t
+    lo, hi = 0.0, float(np.max(np.abs(step) / np.maximum(half, 1e-300)))
+    best = (t, step)
+    for _ in range(_TRUST_HALVINGS):
+        r = 0.5 * (lo + hi)
+        small = _Box(np.maximum(box.lower, -r * half), np.minimum(box.upper, r * half), box.cuts, box.cut_offsets)
+        sub = _Problem(list(cands) + list(guards), small, tol, backend, geometric, reach)
+        ts, s, _, _, _ = sub.best_margin(members)
+        if s is not None and ts >= need and ts > sub.tol:
+            hi, best = r, (ts, s)
+        else:
+            lo = r
+    return float(best[0]), np.asarray(best[1], dtype=float)
+
+
 def refine_witness(insertor: Part, container: Part, critical_point, trajectory, perturbation: Perturbation,
                    contacts, combination, *, insertor_features: Features, container_features: Features, tol,
-                   geometric_tolerance: float, backend: str = "highspy", iterations: int = 3, accept=None,
-                   obstacles: bool = True, record=None, earlier=None):
+                   geometric_tolerance: float, backend: str = "highspy", iterations: int | None = None, accept=None,
+                   obstacles: bool = True, record=None, earlier=None, shortest: bool = False):
     """A witness of the combination found again by sequential linearisation: the candidates
     (and obstacles) linearised at the finite pose of the current witness, the margin program of
     the combination solved there within the original box, and the step added, until the
@@ -281,6 +327,9 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
     gives up (returns None) as soon as an iterate equals that call's at the same step: the
     iteration is deterministic, so the obstacles did not bind and the rest would repeat the
     earlier failure (the square peg's entry spent a tenth of a second per point on such repeats).
+    ``shortest``: each step the shortest that keeps half the margin (:func:`_shortest_step`), up
+    to :data:`SHORT_STEPS` of them; by default full steps, up to :data:`REFINE_STEPS`.
+    ``iterations`` overrides either count.
 
     Near a degenerate configuration (a corner at a rim, where the critical point of an entry
     sits) the linear model at the nominal pose misplaces a contact by its second-order error;
@@ -305,6 +354,9 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
     members_pairs = [(contacts[i].kind, contacts[i].pair.insertor, contacts[i].pair.container)
                      for i in combination.contacts]
     dq = np.asarray(combination.witness, dtype=float).copy()
+    half = 0.5 * (perturbation.upper - perturbation.lower)
+    if iterations is None:
+        iterations = SHORT_STEPS if shortest else REFINE_STEPS
     for step_index in range(iterations):
         P = perturbed_pose(pose0, dq)
         cp = replace(critical_point, pose=P)
@@ -325,6 +377,9 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
                         box_reach(insertor, P, box))
         try:
             t, step, _, _, _ = prob.best_margin(members)
+            if shortest and step is not None and t > prob.tol:
+                t, step = _shortest_step(prob, cands, guards, box, half, members, t, step, geometric_tolerance,
+                                         box_reach(insertor, P, box), tol, backend)
         except BackendError:
             # HiGHS gave no answer on every retry (a program of the relinearised rows at a witness
             # of a peg entering a horizontal hole: "model status Unknown, primal Infeasible"):
