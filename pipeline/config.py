@@ -89,7 +89,7 @@ import numpy as np
 
 from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
-from .trajectory import (Pose, Trajectory, _face_axis, end_section_area, find_cavity, hole_sections,
+from .trajectory import (Pose, Trajectory, _face_axis, end_section_area, find_cavity, find_pin, hole_sections,
                          nominal_trajectory, part_axis)
 
 __all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts",
@@ -700,12 +700,18 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                 if key not in seen:
                     seen.add(key)
                     yield tuple(h.axis), flip, h
+        # No cavity in the container: the insertor's (a sleeve over a pin), each axis both ways.
+        for axis, flip in base:
+            yield axis, flip, PIN
 
     failed, first_error = [], None
     for axis, flip, hole in attempts():
         try:
-            cavity = (find_cavity(container, axis, point=None if hole is None else hole.centre)
-                      if axis is not None else None)
+            if hole is PIN:
+                cavity = find_pin(container, axis)
+            else:
+                cavity = (find_cavity(container, axis, point=None if hole is None else hole.centre)
+                          if axis is not None else None)
             traj = nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start,
                                       cavity=cavity, flip=flip)
         except (InputError, MeshError) as exc:
@@ -720,14 +726,20 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
         seated = _seat_before(insertor, container, traj, tol) if check and spec.depth is None else None
         if seated is not None:
             traj, travel = seated
+            where = ("over the pin (on the face it stands on, or a blind bore on its tip)" if hole is PIN else
+                     "before the cavity's far end (a shoulder or a step on a face ahead of it)")
             warnings.warn(f"{config.source}: trajectory: the insertor seats {travel * 1e3:.4g} mm along the "
-                          "insertion, before the cavity's far end (a shoulder or a step on a face ahead of "
-                          "it): the trajectory ends there", GeometryWarning, stacklevel=2)
+                          f"insertion, {where}: the trajectory ends there", GeometryWarning, stacklevel=2)
         if check and path_penetrations(insertor, container, traj, tol, first=True):
             failed.append(traj)
             continue
         axis_text = np.round(traj.twist()[:3] / max(traj.length, 1e-300), 6).tolist()
-        if hole is not None:
+        if hole is PIN:
+            warnings.warn(f"{config.source}: trajectory: no cavity opens in the container along its axes; inserting "
+                          f"along {axis_text} over the container's pin at "
+                          f"{np.round(cavity.point * 1e3, 4).tolist()} mm (the insertor's bore over it)"
+                          + (" with the insertor turned end for end" if flip else ""), GeometryWarning, stacklevel=2)
+        elif hole is not None:
             warnings.warn(f"{config.source}: trajectory: the line through the container's centroid gives no clear "
                           f"insertion; inserting along {axis_text} through the centre of the hole in the container's "
                           f"section at {np.round(hole.centre * 1e3, 4).tolist()} mm"
@@ -748,6 +760,9 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
     raise ConfigError(f"{config.source}: trajectory: no principal axis of the container gives a clear insertion "
                       f"({_failure_text(failed, first_error, insertor, container, tol)} along the first); give "
                       "trajectory.axis or the trajectory as poses")
+
+
+PIN = "pin"  # build_trajectory's attempt over a protrusion of the container (find_pin)
 
 
 def _by_fit(holes, area):

@@ -29,7 +29,7 @@ from .polyhedron import check_matrix, check_vector
 from .statics import skew
 
 __all__ = ["Pose", "Trajectory", "Cavity", "HoleSection", "part_axis", "hole_sections", "end_section_area",
-           "find_cavity", "nominal_trajectory"]
+           "find_cavity", "find_pin", "nominal_trajectory"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -367,6 +367,52 @@ def find_cavity(container: Part, axis=None, *, point=None) -> Cavity:
         return Cavity(-a, centre, -lo, float(-hits.min()), -hi)
     raise MeshError(f"{container.source or container.name}: the container's axis line meets material at both ends, "
                     "so no cavity opens along it; give the trajectory in the configuration")
+
+
+PIN_RATIO = 0.8
+"""A container's end section is a pin (:func:`find_pin`) when its material is one loop whose area
+is at most this fraction of the other end's: a prism's two ends are equal, a pin on a base is
+much smaller than the base."""
+
+
+def find_pin(container: Part, axis=None) -> Cavity:
+    """A protrusion at one end of the container along the axis, for an insertor with the cavity:
+    a sleeve, a bearing or a gear put over a pin or a shaft.
+
+    The container is cut :data:`SECTION_DEPTH` of its extent inside each end (as
+    :func:`hole_sections`); an end whose material is a single loop of at most :data:`PIN_RATIO`
+    of the other end's area is the pin's. The result reads as a through cavity whose opening is
+    the pin's end and whose far side is the container's other end, on the line through the pin
+    section's area centroid: the insertor's leading end goes from clear of the pin's tip to the
+    far end, and the caller stops it where it first seats (on the base, or with a blind bore on
+    the pin's tip; :func:`pipeline.config.build_trajectory`).
+
+    Raises
+    ------
+    MeshError
+        When neither end is such a pin (naming the sections' areas).
+    """
+    mesh = container.trimesh()
+    a = _face_axis(mesh, part_axis(container)) if axis is None else check_vector(axis, "axis", size=3)
+    a = _face_axis(mesh, a / np.linalg.norm(a))
+    proj = mesh.vertices @ a
+    lo, hi = float(proj.min()), float(proj.max())
+    ends = []
+    for level, flat, u, v in _end_sections(mesh, a):
+        outer = [Q for i, Q in enumerate(flat) if not any(j != i and _inside_loop(Q[0], P) for j, P in enumerate(flat))]
+        areas = [_loop_area_centroid(Q) for Q in outer]
+        total = sum(abs(x) for x, _ in areas)
+        centre = areas[0][1] if len(areas) == 1 else None
+        ends.append((level, total, None if centre is None else level * a + centre[0] * u + centre[1] * v))
+    if len(ends) == 2:
+        (l0, a0, c0), (l1, a1, c1) = sorted(ends, key=lambda e: e[1])
+        if c0 is not None and a0 > 0 and a0 <= PIN_RATIO * a1:
+            d = a if l0 > 0.5 * (lo + hi) else -a
+            return Cavity(d, c0, float((mesh.vertices @ d).max()), None, float((mesh.vertices @ d).min()))
+    text = ", ".join(f"{x * 1e6:.4g} mm^2" for _, x, _ in ends) or "none could be cut"
+    raise MeshError(f"{container.source or container.name}: no pin at either end of the container along "
+                    f"{np.round(a, 6).tolist()} (its end sections' material areas: {text}; a pin is one loop at "
+                    f"most {PIN_RATIO:g} of the other end's)")
 
 
 def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:

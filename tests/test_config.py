@@ -459,3 +459,55 @@ def test_hole_sections_are_the_inner_loops_largest_first():
     assert holes[1].centre[:2] == pytest.approx([0.012, 0.003], abs=1e-7)
     solid = trimesh.creation.box(extents=[0.04, 0.02, 0.005])
     assert hole_sections(part_from_arrays(solid.vertices, solid.faces, name="solid"), [0, 0, 1]) == []
+
+
+def _sleeve_pair(tmp_path, bore):
+    """A tube (bore radius ``bore`` mm, outer 6 mm, 10 mm long) and a 20 x 20 x 5 mm base with
+    an 8 mm pin of radius 3 mm standing 4 mm off the base's centre."""
+    import trimesh
+
+    tube = trimesh.creation.revolve(np.array([[bore, 0], [6, 0], [6, 10], [bore, 10], [bore, 0]], float), sections=72)
+    tube.export(tmp_path / "sleeve.stl")
+    base = trimesh.creation.box(extents=(20, 20, 5))
+    base.apply_translation([0, 0, -2.5])
+    pin = trimesh.creation.revolve(np.array([[0, -1], [3, -1], [3, 8], [0, 8]], float), sections=72)
+    pin.apply_translation([4, 0, 0])
+    base.union(pin, engine="manifold").export(tmp_path / "base.stl")
+    return load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'sleeve.stl').as_posix()}, unit: mm}}\n"
+                                       f"container: {{mesh: {(tmp_path / 'base.stl').as_posix()}, unit: mm}}\n"))
+
+
+def test_a_sleeve_goes_over_a_pin(tmp_path):
+    """The cavity in the insertor: a tube over a pin that stands off its base's centre. The
+    container's axis lines meet material at both ends (no cavity opens in it) and the line
+    through its centroid beside the pin runs the tube into the pin: the automatic trajectory
+    puts the tube's axis through the pin's section centre (4 mm off, by construction) and ends
+    where the tube's end meets the base's top face (found by FCL), said in one line. A block
+    without a pin gets find_pin's error."""
+    from pipeline.criticalpoints import fcl_distance, path_penetrations, penetration_depth
+    from pipeline.errors import GeometryWarning, MeshError
+    from pipeline.trajectory import find_pin
+
+    config = _sleeve_pair(tmp_path, 3.05)
+    ins, con = build_parts(config)
+    with pytest.warns(GeometryWarning, match="over the container's pin") as said:
+        traj = build_trajectory(config, ins, con)
+    assert any("seats" in str(w.message) and "over the pin" in str(w.message) for w in said)
+    goal = traj.goal.apply(ins.vertices)
+    # The parts' frames are moved onto their bounding boxes' centres: the base's top face is
+    # 6.5 mm above the block's centre (z from -5 to 8), the pin's axis 2 mm off it (x from -10 to 7).
+    top = con.vertices[:, 2].min() + 5e-3
+    assert np.abs(goal[:, 2].min() - top) < 1e-7  # the tube's end on the base's top face
+    axis_x = con.vertices[:, 0].min() + 14e-3
+    assert np.allclose(goal[:, :2].mean(axis=0), [axis_x, 0.0], atol=1e-6)  # coaxial with the pin
+    assert np.allclose(traj.twist()[:3] / traj.length, [0, 0, -1], atol=1e-9)
+    assert fcl_distance(ins, con, traj.goal) < 1e-7 and penetration_depth(ins, con, traj.goal) <= 1e-8
+    assert not path_penetrations(ins, con, traj, 1e-8)
+    import trimesh
+
+    trimesh.creation.box(extents=(20, 20, 5)).export(tmp_path / "plain.stl")
+    plain = build_parts(load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'sleeve.stl').as_posix()}, "
+                                                    f"unit: mm}}\ncontainer: {{mesh: {(tmp_path / 'plain.stl').as_posix()}, "
+                                                    "unit: mm}\n")))[1]
+    with pytest.raises(MeshError, match="no pin at either end"):
+        find_pin(plain, [0, 0, 1])
