@@ -561,6 +561,10 @@ def _print_schedule(config, scheduled, out) -> None:
                 steps = ("level, " if level else "") + ("search for the opening if it stalls on the face, " if centre else "")
                 if slid:
                     state += f", {slid} with a recovery (slide back, {steps}then the command)"
+                searched = sum(r.wrench is None and r.centre is not None for r in m.get("recoveries", ()))
+                if searched:
+                    state += (f", {searched} with a search for the opening (nothing to slide back: level, search, "
+                              f"then the command)")
             shares = m.get("share_summary")
             if shares and m.get("uncovered"):
                 state += (f"; covers the states of {shares['covered']:.0%} of the perturbations, "

@@ -21,7 +21,9 @@ wrench metric, onto the twists that keep the state's contacts closed
 (:func:`pipeline.motion.compatible_twist`): the insertor slides on the face it rests on, and
 turns, towards where the trajectory meant it, until its contacts leave the face. Its *size* is
 the projected twist's ``|v| + l |w|`` (metres, ``l`` the schedule's ``torque_scale``); a state
-whose size is below the point's resolution has no recovery (nothing to undo).
+whose size is below the point's resolution has no slide (nothing to undo): its recovery is the
+level and the centring alone (below), which search for the opening from wherever the real error
+left the insertor (its ``wrench`` is None).
 
 The wrench. The sum of a *press* and a *drive*. The press is the wrench that balances the state's
 contact forces when each contact presses with ``p / K`` newtons and slides under the twist
@@ -111,7 +113,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Recovery", "recovery", "recoveries", "level_parameters", "centre_parameters", "PRESSES", "RATIOS",
+__all__ = ["Recovery", "recovery", "recoveries", "sequenced", "level_parameters", "centre_parameters", "PRESSES", "RATIOS",
            "LEVEL_SAFETY", "LEVEL_FRACTION", "CENTRE_RATIO", "CENTRE_STEPS",
            "CENTRE_TRAVEL", "CENTRE_FLOOR", "CENTRE_BAND", "CENTRE_SEARCHES", "lateral_reach", "lateral_axes"]
 
@@ -157,8 +159,9 @@ class Recovery:
     distance : float
         Metres: the slide's size (the configuration error it undoes, in ``|v| + l |w|``).
     wrench : ndarray, shape (6,) or None
-        The recovery wrench, insertor frame, about the reference point; None when no candidate
-        is predicted to slide (``note`` says why).
+        The slide's wrench, insertor frame, about the reference point; None when there is no
+        slide (``note`` says why): no candidate is predicted to slide, or the error is within the
+        resolution, when the recovery is its ``level`` and ``centre`` alone (if it has them).
     signature : ndarray, shape (6,)
         Unit reaction wrench of the state's contacts on the insertor (module docstring).
     outcome : pipeline.motion.Outcome or None
@@ -358,19 +361,27 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
     scale = wrench_scaling(options)
     t, size, x, n = _slide(states, combo, ref, length)
     signature = _signature(x, n, ref, scale)
-    if t is None or size <= resolution:
-        return Recovery(index, np.zeros(6) if t is None else t, size, None, signature, None,
-                        f"its configuration error ({size:.3g} m) is within the resolution ({resolution:.3g} m): "
-                        f"nothing to undo")
     f = options.forces
-    mu = f.mu
     k = x.shape[0]
+    cap = min(options.force_bound, (f.f_max or np.inf) * k)
+    if t is None or size <= resolution:
+        # Nothing to slide back: the state's witness is within the resolution of the nominal
+        # pose (the square peg's edge on the 1 um strip of the top face beside the opening). The
+        # error that put a real insertor there is not the witness's, so the search for the
+        # opening does the work: the level (at the smallest press) and the centring.
+        note = (f"its configuration error ({size:.3g} m) is within the resolution ({resolution:.3g} m): "
+                f"nothing to slide back")
+        level, centre = _level_and_centre(states, options, ref, min(PRESSES[0], cap))
+        if centre is not None:
+            note += "; the level and the search for the opening, then the command"
+        return Recovery(index, np.zeros(6) if t is None else t, size, None, signature, None, note,
+                        level=level, centre=centre)
+    mu = f.mu
     predictor = StatePredictor(t, ref, length, mu=mu, f_min=f.f_min, f_max=f.f_max, slip_angle=options.slip_angle)
     keys = list(range(k))
     metric = np.r_[np.ones(3), np.full(3, length ** 2)]
     drive = metric * t / float(np.linalg.norm(np.r_[t[:3], length * t[3:]]))  # unit force-equivalent along t
     bound = np.r_[[options.force_bound] * 3, [options.torque_bound] * 3]
-    cap = min(options.force_bound, (f.f_max or np.inf) * k)
     want = options.robustness
     best = None
     for p in [q for q in PRESSES if q <= cap] or [min(PRESSES[0], cap)]:
@@ -388,14 +399,27 @@ def recovery(states, index: int, options, resolution: float = 0.0) -> Recovery:
         why = "no candidate within the bound" if best is None else best[2].reason
         return Recovery(index, t, size, None, signature, None if best is None else best[2],
                         f"no candidate recovery wrench is predicted to slide it: {why}")
-    level = centre = None
-    twist = getattr(states, "twist", None)
-    if twist is not None and np.linalg.norm(twist[:3]) > 0:
-        axis = states.pose.rotation.T @ np.asarray(twist[:3], dtype=float)
-        level = level_parameters(best[4], axis, options)
-        centre = centre_parameters(level, options, lateral_reach(states.perturbation, states.pose, ref, twist[:3]),
-                                   axis)
+    level, centre = _level_and_centre(states, options, ref, best[4])
     return Recovery(index, t, size, best[1], signature, best[2], drive=best[3], level=level, centre=centre)
+
+
+def _level_and_centre(states, options, reference, press: float):
+    """The level and centring steps (:func:`level_parameters`, :func:`centre_parameters`) at a
+    press of ``press`` newtons along the point's insertion, or ``(None, None)`` without one."""
+    twist = getattr(states, "twist", None)
+    if twist is None or not np.linalg.norm(twist[:3]) > 0:
+        return None, None
+    axis = states.pose.rotation.T @ np.asarray(twist[:3], dtype=float)
+    level = level_parameters(press, axis, options)
+    return level, centre_parameters(level, options, lateral_reach(states.perturbation, states.pose, reference,
+                                                                  twist[:3]), axis)
+
+
+def sequenced(recovery) -> bool:
+    """Whether a recovery (a :class:`Recovery` or its schedule.json dict) has steps for the
+    command sequence: a slide, or the level and the centring without one."""
+    get = recovery.get if isinstance(recovery, dict) else lambda key: getattr(recovery, key)
+    return get("wrench") is not None or get("centre") is not None
 
 
 def recoveries(states, blocked, options, resolution: float = 0.0) -> tuple:

@@ -25,6 +25,7 @@ import matplotlib
 import numpy as np
 
 from .polyhedron import Polyhedron
+from .recovery import sequenced
 
 __all__ = ["render_report", "region_slice", "Report"]
 
@@ -617,12 +618,14 @@ class Report:
         why = _why(cp)
         if why:
             parts.append("<ul>" + "".join(f"<li>{w}</li>" for w in why) + "</ul>")
-        recs = [r for r in cp.get("recoveries") or () if r.get("wrench") is not None]
+        recs = [r for r in cp.get("recoveries") or () if sequenced(r)]
         if recs:
             rows = "".join(f"<tr><td>{r['combination']}</td><td>{r['distance'] * 1e6:.3g}</td>"
-                           f"<td>{_vector(r['twist'][:3])}</td><td>{_vector(r['twist'][3:])}</td>"
-                           f"<td>{_vector(r['wrench'][:3])}</td><td>{_vector(r['wrench'][3:], 1e3)}</td>"
-                           f"<td>{_vector(r['signature'][:3], fmt='.2f')} / {_vector(r['signature'][3:], 1e3, fmt='.2f')}"
+                           + (f"<td>{_vector(r['twist'][:3])}</td><td>{_vector(r['twist'][3:])}</td>"
+                              f"<td>{_vector(r['wrench'][:3])}</td><td>{_vector(r['wrench'][3:], 1e3)}</td>"
+                              if r.get("wrench") is not None else
+                              "<td colspan='4'>no slide: its error is within the resolution</td>")
+                           + f"<td>{_vector(r['signature'][:3], fmt='.2f')} / {_vector(r['signature'][3:], 1e3, fmt='.2f')}"
                            f"</td><td>{_level_cell(r.get('level'))}</td><td>{_centre_cell(r.get('centre'))}</td></tr>"
                            for r in recs)
             levelled = any(r.get("level") for r in recs)
@@ -720,7 +723,7 @@ class Report:
                 push = "&ndash;" if u is None else f"{W[:3] @ u:.3g} N along {_axis_words(u)}"
             n = len(cp["combinations"])
             cov = f"{len(cp.get('covers', cp.get('merged', [])))} / {n}" if n else "no states"
-            slid = sum(r.get("wrench") is not None for r in cp.get("recoveries") or ())
+            slid = sum(sequenced(r) for r in cp.get("recoveries") or ())
             if slid:
                 cov += f"; {slid} blocked with a recovery"
             sim = self.sim_rates.get(round(cp["s"], 9))

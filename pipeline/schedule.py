@@ -53,7 +53,7 @@ __all__ = ["SCHEMA_VERSION", "ScheduleOptions", "CombinationRegion", "ScheduledP
            "partial_command", "canonical_or_stacked", "image_region", "schedule_to_dict", "point_to_dict", "blocked_states",
            "command_candidates"]
 
-SCHEMA_VERSION = "2.11"
+SCHEMA_VERSION = "2.12"
 
 
 @dataclass(frozen=True)
@@ -1301,26 +1301,34 @@ def schedule_to_dict(points, *, config: str = "", options: ScheduleOptions = Sch
 def _sequence(command, merge: dict):
     """The point's command sequence (docs/schedule.md, 2.5): the command, and per blocked state
     with a recovery the step that applies it when the insertor stalls with that state's
-    signature; None when there is no recovery."""
-    recs = [r for r in merge.get("recoveries", ()) if r.wrench is not None]
+    signature (its slide, or its level where it has no slide); None when there is no recovery."""
+    from .recovery import sequenced
+
+    recs = [r for r in merge.get("recoveries", ()) if sequenced(r)]
     if command is None or not recs:
         return None
     steps = [{"step": "command", "wrench": np.asarray(command, dtype=float).tolist(),
               "until": "the goal, or a stall (no progress along the insertion)"}]
     for r in recs:
-        steps.append({"step": "recovery", "combination": int(r.combination),
-                      "when": "stalled, the reaction wrench along this state's signature",
-                      "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
-                      "until": "the reaction leaves this signature (the state's contacts have left their faces)",
-                      "limit": {"distance": float(r.distance),
-                                "then": "level: still on the face after sliding back by the error this state's "
-                                        "witness has, the error is not that one (the centring searches for the "
-                                        "opening)" if r.centre is not None else
-                                        "stop: still on the face after sliding back by the error this state's "
-                                        "witness has, the error is not that one (a search is needed)"},
-                      "then": "level" if r.level is not None else "command"})
+        # Without a slide (the error within the resolution: nothing to slide back) the level is
+        # the state's first step.
+        first = {} if r.wrench is not None else {"when": "stalled, the reaction wrench along this state's signature",
+                                                 "signature": r.signature.tolist()}
+        if r.wrench is not None:
+            steps.append({"step": "recovery", "combination": int(r.combination),
+                          "when": "stalled, the reaction wrench along this state's signature",
+                          "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
+                          "until": "the reaction leaves this signature (the state's contacts have left their faces)",
+                          "limit": {"distance": float(r.distance),
+                                    "then": "level: still on the face after sliding back by the error this state's "
+                                            "witness has, the error is not that one (the centring searches for the "
+                                            "opening)" if r.centre is not None else
+                                            "stop: still on the face after sliding back by the error this state's "
+                                            "witness has, the error is not that one (a search is needed)"},
+                          "then": "level" if r.level is not None else "command"})
         if r.level is not None:
-            steps.append({"step": "level", "combination": int(r.combination), "wrench": list(r.level["wrench"]),
+            steps.append({"step": "level", "combination": int(r.combination), **first,
+                          "wrench": list(r.level["wrench"]),
                           "stiffness": float(r.level["stiffness"]),
                           "hold": "the nominal orientation, with this rotational stiffness (N m / rad) about "
                                   "the reference point, compliant in translation",

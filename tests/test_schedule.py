@@ -193,7 +193,7 @@ def test_cli_run_writes_a_versioned_schedule(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(cfg), "-o", str(out), "--max-size", "3", "-q"]) == 0
     data = json.loads((out / "schedule.json").read_text())
-    assert data["schema"] == "pipeline.schedule" and data["version"] == "2.11"
+    assert data["schema"] == "pipeline.schedule" and data["version"] == "2.12"
     assert set(data["parts"]) == {"insertor", "container", "clearance"}
     assert data["parts"]["insertor"]["sha256"] != data["parts"]["container"]["sha256"]
     assert data["options"]["merge"] == "command" and data["options"]["torque_scale"] > 0

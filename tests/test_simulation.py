@@ -701,3 +701,37 @@ def test_pipeline_simulate_errors_writes_them_per_point_and_in_the_report(square
     for p, e in zip(points[:-1], summaries):
         m = e["meaningful"]
         assert f"<tr><td>{p['s']:.6f}</td><td>1 ({m})</td>" in page
+
+
+def test_a_strip_state_within_the_resolution_is_brought_in_by_the_level_and_the_search(square_simulation):
+    """The square peg's first entry point: four blocked states rest the peg's end on the 1 um strip
+    of the top face beside the opening, their witnesses 2 um off the nominal pose, below the
+    6 um resolution, so there is nothing to slide back. Their recovery is the level and the
+    search for the opening without a slide: schedule.json's sequence starts them at the level,
+    keyed by the state's signature. In MuJoCo the command alone holds the peg there (as the
+    model says); the sequence from the witness brings it in (the search advancing it into the
+    opening), where the 10 N push as long leaves it on the face. Before, these states had no
+    recovery ("nothing to undo")."""
+    from pipeline.simulation import campaign as C
+
+    sched = json.loads((square_simulation / "schedule.json").read_text())
+    cp = sched["critical_points"][0]
+    strip = [r for r in cp["recoveries"] if r["wrench"] is None]
+    assert len(strip) == 4
+    for r in strip:
+        assert 0 < r["distance"] <= cp["resolution"]["resolution"] and "nothing to slide back" in r["note"]
+        assert r["level"] is not None and r["centre"] is not None
+        steps = [x for x in cp["sequence"] if x.get("combination") == r["combination"]]
+        assert [x["step"] for x in steps] == ["level", "centre"]
+        assert steps[0]["signature"] == r["signature"] and steps[0]["when"].startswith("stalled")
+    sim = _schedule_model(sched, ROOT / "configs" / "square_peg.yaml")
+    camp = C.CampaignOptions(samples=0, seed=0)
+    ctx = C._context(sim, 0, cp, sched["options"], camp)
+    combo = next(c for c in cp["combinations"] if c["index"] == strip[0]["combination"])
+    trials = {t["kind"]: t for t in C.combination_trials(sim, ctx, combo, camp)}
+    assert trials["command"]["observed"]["outcome"] == "stuck" and trials["command"]["success"] is True  # held
+    seq = trials["recovery"]
+    assert seq["success"] is True and seq["observed"]["outcome"] == "in"
+    assert seq["observed"]["centre"]["ended"] == "advanced"
+    assert trials["blocked_baseline"]["success"] is False
+    assert trials["blocked_baseline"]["observed"]["outcome"] == "on the face"

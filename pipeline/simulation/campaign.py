@@ -62,7 +62,7 @@ from ..errors import InputError
 from ..polyhedron import Polyhedron
 from ..processes import can_fork, worker_pool
 from ..realisation import ContactSpec, realise_witness
-from ..recovery import CENTRE_STEPS, CENTRE_TRAVEL, lateral_axes
+from ..recovery import CENTRE_STEPS, CENTRE_TRAVEL, lateral_axes, sequenced
 from ..trajectory import Pose
 from .model import SimulationModel
 from .trial import classify, run_trial
@@ -407,7 +407,7 @@ def _context(sim: SimulationModel, k: int, point: dict, options: dict, campaign:
                          float(options.get("slip_angle") or np.radians(10.0)), overlap,
                          int(((point.get("contact_stats") or {}).get("revolution") or {}).get("sectors", 0)),
                          _resolution(point) + overlap,
-                         {int(r["combination"]): r for r in point.get("recoveries") or () if r.get("wrench") is not None},
+                         {int(r["combination"]): r for r in point.get("recoveries") or () if sequenced(r)},
                          _resolution(point), frozenset(int(i) for i in point.get("blocked") or ()))
 
 
@@ -542,7 +542,7 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
     if rec is not None and ctx.command is not None and campaign.sequences:
         push = np.r_[campaign.push * (pose.rotation.T @ ctx.insertion), np.zeros(3)]
         taken = 1.0  # spans the recovery's steps before its command may take: the push gets as long
-        for kind, first in (("recovery", np.asarray(rec["wrench"], dtype=float)), ("blocked_baseline", push)):
+        for kind, first in (("recovery", first_wrench(rec)), ("blocked_baseline", push)):
             entry = {"combination": combo["index"], "kind": kind, "blocked": True, "wrench": first.tolist(),
                      "predicted": {"outcome": "in", "recovery": rec}, "agrees": None, "success": None,
                      "push_success": None}
@@ -567,6 +567,21 @@ def combination_trials(sim: SimulationModel, ctx: _PointContext, combo: dict, ca
             if progress is not None:
                 progress()
     return trials
+
+
+def first_wrench(rec: dict) -> np.ndarray:
+    """A recovery's first wrench (schedule.json's dict): its slide's, or its level's press where
+    it has no slide (the error within the resolution)."""
+    return np.asarray(rec["wrench"] if rec.get("wrench") is not None else rec["level"]["wrench"], dtype=float)
+
+
+def _sequence_distance(rec: dict) -> float:
+    """Metres: the distance a recovery's phases are timed by (:func:`sequence_trial`): its slide's
+    size, or without a slide the box's lateral reach (the centring's first step times
+    :data:`CENTRE_STEPS`), the error the search may have to cover."""
+    if rec.get("wrench") is not None or not rec.get("centre"):
+        return float(rec["distance"])
+    return max(float(rec["distance"]), float(rec["centre"]["step"]) * CENTRE_STEPS)
 
 
 RECOVERY_SPAN = 20.0
@@ -777,7 +792,11 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     w = np.asarray(first, dtype=float)
     span = RECOVERY_SPAN * sim.options.duration
     chunks = max(1, int(round(RECOVERY_CHUNKS * spans)))
-    spn = float(rec["distance"]) / (max(float(rec.get("drive") or 0.0), 1e-3) * span)
+    distance = _sequence_distance(rec)
+    # The slide's admittance moves the insertor by its size in a span under its drive; without a
+    # slide, under the level's press.
+    force = float(rec.get("drive") or 0.0) if rec.get("wrench") is not None else float(np.linalg.norm(w[:3]))
+    spn = distance / (max(force, 1e-3) * span)
     depth = max(1e-6, 2.0 * ctx.resolution)
     # The first wrench until the state's contacts have left their faces (the state has changed,
     # as the schedule's sequence says; progress along the insertion alone is not it: a peg
@@ -795,7 +814,9 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
         return left
 
     slide = _Phase(obs1.progress, obs1.largest_force, obs1.penetration, 1)
-    if not off_face(obs1, slide):
+    # Without a slide (nothing to slide back) the first part only presses the start pose into
+    # its contacts; the level follows.
+    if not off_face(obs1, slide) and (rec.get("wrench") is not None or level is None):
         obs1 = _continue_phase(sim, obs1, w, ctx.insertion, spn, span / RECOVERY_CHUNKS, chunks, slide, off_face)
         if not obs1.realised:
             return {"observed": {"outcome": "not meaningful", "note": obs1.note}, "speed_per_newton": spn}
@@ -803,7 +824,7 @@ def sequence_trial(sim: SimulationModel, ctx: _PointContext, start, claimed, fir
     excess1 = ctx.f_max is not None and obs1.settled_force > ctx.f_max * (1.0 + 1e-3)
     # The command then runs as long, at the admittance that would move the free insertor by the
     # slide's size: it must take the insertor deeper by the depth, not only creep.
-    spn2 = float(rec["distance"]) / (max(float(np.linalg.norm(ctx.command[:3])), 1e-3) * span)
+    spn2 = distance / (max(float(np.linalg.norm(ctx.command[:3])), 1e-3) * span)
     before, levelled = obs1, None
     if level is not None:
         wl, hold = np.asarray(level["wrench"], dtype=float), (ctx.pose.rotation, float(level["stiffness"]))

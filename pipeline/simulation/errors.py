@@ -189,7 +189,7 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
         for as long), ``seconds`` (the robot's time), ``depth`` (m, under the command, from the
         nominal pose along the insertion), ``note`` (why the error is not meaningful, or None).
     """
-    from .campaign import RECOVERY_SPAN, sequence_trial
+    from .campaign import RECOVERY_SPAN, first_wrench, sequence_trial
 
     dq = np.asarray(dq, dtype=float).reshape(6)
     entry = {"dq": dq.tolist(), "command": None, "sequence": None, "identified": None, "sequence_outcome": None,
@@ -223,7 +223,7 @@ def error_trial(sim, ctx, point: dict, goal: float, dq, *, push: float = 10.0, o
             combo = next(c for c in owner_point["combinations"] if c["index"] == rec["combination"])
             claimed = [ContactSpec.from_dict(c, owner.pose.rotation) for c in combo["contacts"]]
             entry["identified"] = [int(owner.index), int(rec["combination"])]
-            seq = sequence_trial(sim, owner, obs.end_pose, claimed, np.asarray(rec["wrench"], dtype=float), rec,
+            seq = sequence_trial(sim, owner, obs.end_pose, claimed, first_wrench(rec), rec,
                                  realise_tol=1.0, level=rec.get("level"), centre=rec.get("centre"), end_pose=True)
             entry["sequence"] = bool(seq.get("success"))
             o = seq.get("observed") or {}
