@@ -713,7 +713,8 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                 cavity = (find_cavity(container, axis, point=None if hole is None else hole.centre)
                           if axis is not None else None)
             traj = nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start,
-                                      cavity=cavity, flip=flip)
+                                      cavity=cavity, flip=flip,
+                                      insertor_point=_bore_centre(insertor) if hole is PIN else None)
         except (InputError, MeshError) as exc:
             if first_error is None:
                 first_error = exc
@@ -763,6 +764,17 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
 
 
 PIN = "pin"  # build_trajectory's attempt over a protrusion of the container (find_pin)
+
+
+def _bore_centre(insertor: Part):
+    """The centre of the insertor's largest hole in its sections near its ends along its axis
+    (:func:`pipeline.trajectory.hole_sections`, insertor frame): a sleeve's bore, put on the
+    pin's line (it may be off the sleeve's centroid); None without a hole or a distinct axis."""
+    try:
+        holes = hole_sections(insertor, part_axis(insertor))
+    except MeshError:
+        return None
+    return holes[0].centre if holes else None
 
 
 def _by_fit(holes, area):

@@ -431,7 +431,7 @@ def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None = None,
                        clearance_start: float | None = None, cavity: Cavity | None = None,
-                       flip: bool = False) -> Trajectory:
+                       flip: bool = False, insertor_point=None) -> Trajectory:
     """The straight insertion along the container's cavity axis.
 
     Parameters
@@ -450,6 +450,9 @@ def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None =
     flip : bool
         Turn the insertor end for end (the larger of the two turns that align its axis): for a
         part modelled the other way up, like a cap whose open end faces away from its peg.
+    insertor_point : array-like, shape (3,), optional
+        A point of the insertor (its frame, metres) put on the cavity's axis line instead of its
+        centroid: the centre of a sleeve's bore that is off the sleeve's centroid.
 
     Returns
     -------
@@ -472,7 +475,7 @@ def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None =
     target = cav.axis if (a_ins @ cav.axis >= 0) != bool(flip) else -cav.axis
     R = _snap_rotation(_rotation_between(a_ins, target))
     verts = insertor.vertices @ R.T
-    centroid = np.asarray(ins_mesh.center_mass) @ R.T
+    centroid = np.asarray(ins_mesh.center_mass if insertor_point is None else insertor_point, dtype=float) @ R.T
     # Leading end: the insertor's extreme point against the cavity axis (it enters first).
     along = verts @ cav.axis
     leading, trailing = float(along.min()), float(along.max())
@@ -488,7 +491,7 @@ def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None =
         goal_level = cav.opening - float(depth)
         if cav.floor is not None and goal_level < cav.floor - 1e-12:
             raise InputError(f"depth {depth} goes past the blind hole's floor ({cav.opening - cav.floor:.6g} deep)")
-    # Lateral: the insertor's centroid on the cavity axis line.
+    # Lateral: the insertor's centroid (or ``insertor_point``) on the cavity axis line.
     lateral = (cav.point - (cav.point @ cav.axis) * cav.axis) - (centroid - (centroid @ cav.axis) * cav.axis)
     size = float(max(np.ptp(container.vertices, axis=0).max(), np.ptp(insertor.vertices, axis=0).max()))
     lateral = _snap(lateral, SNAP * size)

@@ -461,12 +461,20 @@ def test_hole_sections_are_the_inner_loops_largest_first():
     assert hole_sections(part_from_arrays(solid.vertices, solid.faces, name="solid"), [0, 0, 1]) == []
 
 
-def _sleeve_pair(tmp_path, bore):
-    """A tube (bore radius ``bore`` mm, outer 6 mm, 10 mm long) and a 20 x 20 x 5 mm base with
-    an 8 mm pin of radius 3 mm standing 4 mm off the base's centre."""
+def _sleeve_pair(tmp_path, bore, offset=0.0):
+    """A tube (bore radius ``bore`` mm, ``offset`` mm off its axis along x; outer radius 6 mm,
+    10 mm long) and a 20 x 20 x 5 mm base with an 8 mm pin of radius 3 mm standing 4 mm off the
+    base's centre."""
     import trimesh
 
-    tube = trimesh.creation.revolve(np.array([[bore, 0], [6, 0], [6, 10], [bore, 10], [bore, 0]], float), sections=72)
+    if offset:
+        outer = trimesh.creation.revolve(np.array([[0, 0], [6, 0], [6, 10], [0, 10]], float), sections=72)
+        hole = trimesh.creation.revolve(np.array([[0, -1], [bore, -1], [bore, 11], [0, 11]], float), sections=72)
+        hole.apply_translation([offset, 0, 0])
+        tube = outer.difference(hole, engine="manifold")
+    else:
+        tube = trimesh.creation.revolve(np.array([[bore, 0], [6, 0], [6, 10], [bore, 10], [bore, 0]], float),
+                                        sections=72)
     tube.export(tmp_path / "sleeve.stl")
     base = trimesh.creation.box(extents=(20, 20, 5))
     base.apply_translation([0, 0, -2.5])
@@ -483,7 +491,8 @@ def test_a_sleeve_goes_over_a_pin(tmp_path):
     through its centroid beside the pin runs the tube into the pin: the automatic trajectory
     puts the tube's axis through the pin's section centre (4 mm off, by construction) and ends
     where the tube's end meets the base's top face (found by FCL), said in one line. A block
-    without a pin gets find_pin's error."""
+    without a pin gets find_pin's error. A tube whose bore is 1.5 mm off its axis has the bore,
+    not its centroid, put on the pin's line."""
     from pipeline.criticalpoints import fcl_distance, path_penetrations, penetration_depth
     from pipeline.errors import GeometryWarning, MeshError
     from pipeline.trajectory import find_pin
@@ -511,3 +520,15 @@ def test_a_sleeve_goes_over_a_pin(tmp_path):
                                                     "unit: mm}\n")))[1]
     with pytest.raises(MeshError, match="no pin at either end"):
         find_pin(plain, [0, 0, 1])
+    # A bore 1.5 mm off the tube's axis: the bore's centre goes on the pin's line, not the
+    # tube's centroid (about 0.5 mm from it, ten clearances: the path would run into the pin).
+    eccentric = _sleeve_pair(tmp_path, 3.05, offset=1.5)
+    ins, con = build_parts(eccentric)
+    with pytest.warns(GeometryWarning, match="over the container's pin"):
+        traj = build_trajectory(eccentric, ins, con)
+    goal = traj.goal.apply(ins.vertices)
+    lowest = goal[:, 2] < goal[:, 2].min() + 1e-9
+    inner = lowest & (np.hypot(goal[:, 0] - axis_x, goal[:, 1]) < 3.2e-3)  # the bore's rim at the tube's end
+    assert inner.sum() >= 36
+    assert np.allclose(np.hypot(goal[inner, 0] - axis_x, goal[inner, 1]), 3.05e-3, atol=2e-6)  # coaxial with the pin
+    assert not path_penetrations(ins, con, traj, 1e-8)
