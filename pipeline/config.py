@@ -839,9 +839,18 @@ def horizon_choice(config: Config, container: Part, insertor: Part | None = None
     Raises
     ------
     ConfigError
-        When the configured horizon is a tenth of the container's size or more (units).
+        When the configured horizon is a tenth of the container's size or more (units); when a
+        configured ``contacts.geometric_tolerance`` exceeds the parts' measured clearance (with
+        the insertor and the trajectory): no state inside the cavity could be told apart.
     """
     size = _size(container)
+    geo = config.contacts.geometric_tolerance
+    if geo is not None and insertor is not None and trajectory is not None:
+        c = _clearance(insertor, container, trajectory)
+        if not c.touching and np.isfinite(c.distance) and 0 < c.distance < geo:
+            raise ConfigError(f"{config.source}: contacts.geometric_tolerance ({geo:.3g} m) exceeds the parts' "
+                              f"clearance ({c.distance:.3g} m, their nearest lateral approach along the insertion, "
+                              f"at s = {c.s:.3g}): no contact state inside the cavity could be told apart")
     if config.contact_horizon is not None:
         if config.contact_horizon >= 0.1 * size:
             raise ConfigError(f"{config.source}: contact_horizon {config.contact_horizon:g} m is "

@@ -532,3 +532,23 @@ def test_a_sleeve_goes_over_a_pin(tmp_path):
     assert inner.sum() >= 36
     assert np.allclose(np.hypot(goal[inner, 0] - axis_x, goal[inner, 1]), 3.05e-3, atol=2e-6)  # coaxial with the pin
     assert not path_penetrations(ins, con, traj, 1e-8)
+
+
+def test_a_geometric_tolerance_above_the_measured_clearance_is_refused(tmp_path):
+    """Without ``contacts.clearance`` the parts' own clearance is measured (a 3 mm pin in a
+    3.03 mm hole: 30 um); a geometric tolerance above it makes every state inside the cavity
+    indistinguishable, and is refused naming the field and both figures; one below it is not."""
+    from pipeline.config import horizon_choice
+
+    config = _revolved_pair(tmp_path, [[0, 0], [3, 0], [3, 15], [0, 15]], 3.03)
+    ins, con = build_parts(config)
+    traj = build_trajectory(config, ins, con)
+    text = (tmp_path / "c.yaml").read_text()
+    for geo, bad in ((1e-4, True), (1e-6, False)):
+        cfg = load_config(write(tmp_path, text + f"contacts: {{geometric_tolerance: {geo}}}\n"))
+        if bad:
+            with pytest.raises(ConfigError, match=r"contacts.geometric_tolerance \(0.0001 m\) exceeds the parts' "
+                                                  r"clearance \(3e-05 m"):
+                horizon_choice(cfg, con, ins, traj)
+        else:
+            assert horizon_choice(cfg, con, ins, traj)[0] > 0
