@@ -90,7 +90,7 @@ import numpy as np
 from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
 from .trajectory import (Pose, Trajectory, _face_axis, end_section_area, find_cavity, find_pin, hole_sections,
-                         nominal_trajectory, part_axis)
+                         nominal_trajectory, part_axis, tilted_holes)
 
 __all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts",
            "build_trajectory", "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation",
@@ -695,7 +695,9 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
             holes = hole_sections(container, a)
             if holes and not fit:
                 fit.append(end_section_area(insertor))
-            for h in _by_fit(holes, fit[0] if fit else None):
+            # A through hole tilted from the axis first (its two ends' centres off one line
+            # along it): a path along the axis into it would stop against its wall.
+            for h in _by_fit(tilted_holes(holes), fit[0] if fit else None) + _by_fit(holes, fit[0] if fit else None):
                 key = (tuple(np.round(h.axis, 9)), tuple(np.round(h.centre / size, 9)), flip)
                 if key not in seen:
                     seen.add(key)
@@ -741,9 +743,12 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                           f"{np.round(cavity.point * 1e3, 4).tolist()} mm (the insertor's bore over it)"
                           + (" with the insertor turned end for end" if flip else ""), GeometryWarning, stacklevel=2)
         elif hole is not None:
+            where = (f", the axis of a tilted through hole (the line through its two ends' centres, midway at "
+                     f"{np.round(hole.centre * 1e3, 4).tolist()} mm)" if hole.tilted else
+                     f" through the centre of the hole in the container's section at "
+                     f"{np.round(hole.centre * 1e3, 4).tolist()} mm")
             warnings.warn(f"{config.source}: trajectory: the line through the container's centroid gives no clear "
-                          f"insertion; inserting along {axis_text} through the centre of the hole in the container's "
-                          f"section at {np.round(hole.centre * 1e3, 4).tolist()} mm"
+                          f"insertion; inserting along {axis_text}{where}"
                           + (" with the insertor turned end for end" if flip else ""), GeometryWarning, stacklevel=2)
         elif failed:
             warnings.warn(f"{config.source}: trajectory: the container's most distinct principal axis gives a path "

@@ -28,7 +28,8 @@ from .parts import Part
 from .polyhedron import check_matrix, check_vector
 from .statics import skew
 
-__all__ = ["Pose", "Trajectory", "Cavity", "HoleSection", "part_axis", "hole_sections", "end_section_area",
+__all__ = ["Pose", "Trajectory", "Cavity", "HoleSection", "part_axis", "hole_sections", "tilted_holes",
+           "end_section_area",
            "find_cavity", "find_pin", "nominal_trajectory"]
 
 
@@ -213,12 +214,17 @@ class HoleSection:
     area : float
         Square metres.
     axis : ndarray, shape (3,)
-        The (snapped) axis of the section's plane.
+        The (snapped) axis of the section's plane; for a tilted through hole
+        (:func:`tilted_holes`) the hole's own axis.
+    tilted : bool
+        Whether it is a tilted through hole of :func:`tilted_holes` (``centre`` the midpoint of
+        its two ends' centres).
     """
 
     centre: np.ndarray
     area: float
     axis: np.ndarray
+    tilted: bool = False
 
 
 def _loop_area_centroid(Q: np.ndarray) -> tuple[float, np.ndarray]:
@@ -309,6 +315,40 @@ def hole_sections(container: Part, axis) -> list:
                    for k in kept):
             kept.append(h)
     return kept
+
+
+TILT_AREAS = 0.02
+"""Relative: two holes at opposite ends of the container whose areas agree within this are read
+as the two ends of one through hole (:func:`tilted_holes`)."""
+
+
+def tilted_holes(holes) -> list:
+    """Through holes tilted from the sections' axis: pairs of :func:`hole_sections` at opposite
+    ends of the container, of equal areas (within :data:`TILT_AREAS`), whose centres are not on
+    one line along the axis (a straight through hole's two ends are kept once by
+    :func:`hole_sections`). The hole's axis is the line through the two centres.
+
+    Returns
+    -------
+    list of HoleSection
+        Per pair: ``centre`` the midpoint of the two centres, ``axis`` the unit direction from
+        one to the other (towards the first's end), ``area`` the mean of the two sections'
+        areas times the cosine of the tilt (the hole's own cross-section); largest first.
+    """
+    out = []
+    for i, h in enumerate(holes):
+        a = np.asarray(h.axis, dtype=float)
+        for k in holes[i + 1:]:
+            d = np.asarray(h.centre, dtype=float) - np.asarray(k.centre, dtype=float)
+            along = float(d @ a)
+            if abs(along) <= 1e-12 or abs(h.area - k.area) > TILT_AREAS * max(h.area, k.area):
+                continue
+            lateral = float(np.linalg.norm(d - along * a))
+            if lateral <= 1e-3 * np.sqrt(h.area):
+                continue
+            t = d / np.linalg.norm(d)
+            out.append(HoleSection(0.5 * (h.centre + k.centre), 0.5 * (h.area + k.area) * abs(float(t @ a)), t, True))
+    return sorted(out, key=lambda h: -h.area)
 
 
 def end_section_area(part: Part) -> float | None:

@@ -552,3 +552,36 @@ def test_a_geometric_tolerance_above_the_measured_clearance_is_refused(tmp_path)
                 horizon_choice(cfg, con, ins, traj)
         else:
             assert horizon_choice(cfg, con, ins, traj)[0] > 0
+
+
+def test_a_tilted_through_hole_is_followed_along_its_own_axis(tmp_path):
+    """A 30 x 30 x 15 mm block with a through hole tilted 20 degrees from its thickness (r
+    3.05 mm through the block's centre) and a round peg (r 3 mm): the principal axes and the
+    faces' normals miss the hole; the holes of the end sections are the hole's two ends, 5.5 mm
+    apart across the axis. Inserting along the thickness through one end's centre stopped after
+    2.8 mm against the hole's wall, read as a seat (exit 0). Now the line through the two ends'
+    centres is the insertion axis: within 2 mrad of the hole's (by construction), the path clear
+    of the block, said in one line."""
+    import trimesh
+
+    from pipeline.criticalpoints import path_penetrations
+    from pipeline.errors import GeometryWarning
+
+    tilt = np.radians(20.0)
+    block = trimesh.creation.box(extents=(30, 30, 15))
+    hole = trimesh.creation.revolve(np.array([[0, -30], [3.05, -30], [3.05, 30], [0, 30]], float), sections=72)
+    hole.apply_transform(trimesh.transformations.rotation_matrix(tilt, [0, 1, 0]))
+    block.difference(hole, engine="manifold").export(tmp_path / "block.stl")
+    trimesh.creation.revolve(np.array([[0, 0], [3, 0], [3, 20], [0, 20]], float), sections=72).export(
+        tmp_path / "peg.stl")
+    config = load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'peg.stl').as_posix()}, unit: mm}}\n"
+                                         f"container: {{mesh: {(tmp_path / 'block.stl').as_posix()}, unit: mm}}\n"))
+    ins, con = build_parts(config)
+    with pytest.warns(GeometryWarning, match="the axis of a tilted through hole") as said:
+        traj = build_trajectory(config, ins, con)
+    assert not any("seats" in str(w.message) for w in said)
+    d = traj.twist()[:3] / traj.length
+    axis = np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    assert np.arccos(min(1.0, abs(float(d @ axis)))) < 2e-3
+    assert traj.length > 15e-3  # through the block, not 2.8 mm into it
+    assert not path_penetrations(ins, con, traj, 1e-8)
