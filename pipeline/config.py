@@ -592,6 +592,8 @@ def _seat_before(insertor: Part, container: Part, traj: Trajectory, tol: float, 
     if length == 0 or lo <= 0:
         return None
     d = v / length
+    if not _faces_ahead(a, b, container, traj.pose(hi), d):
+        return None  # it meets a wall, not a face ahead of it (a hole tilted from the path)
     seat = traj.pose(lo)
     lead = float((seat.apply(insertor.vertices) @ d).max())
     entry = float((container.vertices @ d).min())
@@ -601,6 +603,27 @@ def _seat_before(insertor: Part, container: Part, traj: Trajectory, tol: float, 
     return Trajectory(traj.start, seat), lo * length
 
 
+SEAT_FACING = 0.5
+"""A seat's container face must face the insertor: its outward normal within 60 degrees of the
+insertion's reverse (``n . -d >= this``)."""
+
+
+def _faces_ahead(a, b, container: Part, pose, d) -> bool:
+    """Whether, with the insertor's collision object ``a`` at ``pose`` first meeting the
+    container's ``b``, some container triangle it meets faces it (:data:`SEAT_FACING`): a
+    shoulder's face or a floor, not the wall of a hole tilted from the path (whose normal is
+    nearly across the insertion ``d``, container frame)."""
+    import fcl
+
+    from .criticalpoints import place
+
+    result = fcl.CollisionResult()
+    fcl.collide(place(a, pose), b, fcl.CollisionRequest(num_max_contacts=256, enable_contact=True), result)
+    normals = np.asarray(container.trimesh().face_normals, dtype=float)
+    hit = [c.b2 for c in result.contacts if 0 <= c.b2 < len(normals)]
+    return bool(hit) and bool(np.any(normals[hit] @ -np.asarray(d, dtype=float) >= SEAT_FACING))
+
+
 def _penetration_text(hits, traj: Trajectory, insertor: Part, container: Part, tol: float) -> str:
     """Where and how far the insertor enters the container along ``traj`` (hits of path_penetrations)."""
     from .criticalpoints import penetration_depth
@@ -608,8 +631,20 @@ def _penetration_text(hits, traj: Trajectory, insertor: Part, container: Part, t
     s0, d0 = hits[0]
     if s0 == 0:
         return f"the insertor is {d0 * 1e3:.4g} mm inside the container at the start pose"
+    from .criticalpoints import collision_pair, meets, place
+
     lo, hi = max(0.0, s0 - 1.0 / 63), s0  # the samples are 64 apart in s; the entry is between
+    a, b = collision_pair(insertor, container)
+    if not meets(place(a, traj.pose(lo)), b):
+        # Apart there: the entry is where the meshes first meet (FCL's test, much cheaper than
+        # a depth), then the depth decides the rest of the way.
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if meets(place(a, traj.pose(mid)), b) else (mid, hi)
+        lo = max(lo, hi - 1e-6)
     for _ in range(40):
+        if hi - lo <= 1e-12:
+            break
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if penetration_depth(insertor, container, traj.pose(mid)) > tol else (mid, hi)
     s_end = hits[-1][0]
@@ -794,12 +829,21 @@ def _by_fit(holes, area):
 
 def _failure_text(failed, error, insertor: Part, container: Part, tol: float) -> str:
     """What went wrong with the first automatic path tried: where it enters material (measured
-    in full only here, for the message), or the error that refused its cavity."""
+    here, for the message, at its first penetrating pose and at the goal), or the error that
+    refused its cavity."""
     from .criticalpoints import path_penetrations
 
     if failed:
-        return _penetration_text(path_penetrations(insertor, container, failed[0], tol), failed[0], insertor,
-                                 container, tol)
+        from .criticalpoints import penetration_depth
+
+        # The first penetrating pose and the goal's depth: the full path's depths (every colliding
+        # pose's points at once) cost minutes and, on a 5,000-triangle block, more memory than
+        # the machine has, for a message.
+        hits = path_penetrations(insertor, container, failed[0], tol, first=True)
+        end = penetration_depth(insertor, container, failed[0].goal)
+        if hits and hits[0][0] < 1.0 and end > tol:
+            hits = hits + [(1.0, end)]
+        return _penetration_text(hits, failed[0], insertor, container, tol)
     return str(error)
 
 

@@ -235,12 +235,27 @@ def _point_depths(points: np.ndarray, part: Part) -> np.ndarray:
         off = d > _ON_SURFACE * max(float(np.ptp(tri.reshape(-1, 3), axis=0).max()), 1e-300)
         candidates = candidates[off]
         if candidates.size:
-            inside = candidates[np.asarray(mesh.contains(points[candidates]), dtype=bool)]
+            inside = candidates[_contains(mesh, points[candidates])]
             out[inside] = d[inside]
         return out
-    inside = np.flatnonzero(np.asarray(mesh.contains(points), dtype=bool))
+    inside = np.flatnonzero(_contains(mesh, points))
     if inside.size:
         out[inside] = distances(inside)
+    return out
+
+
+_CONTAINS_CHUNK = 20_000
+"""Points per call of trimesh's ray test: its candidate ray-triangle pairs are held at once (a
+path's 64 poses of a 5,000-triangle block, 500,000 points, needed 79 million of them, more than
+the machine's memory)."""
+
+
+def _contains(mesh, points: np.ndarray) -> np.ndarray:
+    """trimesh's inside test (``mesh.contains``), :data:`_CONTAINS_CHUNK` points at a time;
+    shape (n,) of bool."""
+    out = np.zeros(len(points), dtype=bool)
+    for lo in range(0, len(points), _CONTAINS_CHUNK):
+        out[lo:lo + _CONTAINS_CHUNK] = np.asarray(mesh.contains(points[lo:lo + _CONTAINS_CHUNK]), dtype=bool)
     return out
 
 

@@ -585,3 +585,40 @@ def test_a_tilted_through_hole_is_followed_along_its_own_axis(tmp_path):
     assert np.arccos(min(1.0, abs(float(d @ axis)))) < 2e-3
     assert traj.length > 15e-3  # through the block, not 2.8 mm into it
     assert not path_penetrations(ins, con, traj, 1e-8)
+
+
+def test_a_wall_met_along_the_path_is_not_a_seat(tmp_path):
+    """A round peg pushed straight down into a blind hole tilted 20 degrees meets the hole's
+    wall a few millimetres in. That is not a seat (a face ahead of the insertor, as a collar's
+    on the top face): the face the peg meets faces across the path (its normal 70 degrees from
+    the insertion's reverse), so ``_seat_before`` gives None and the caller's check refuses the
+    path (before, the automatic trajectory ended there, exit 0, its states those of a peg
+    jammed in the wall). The stepped pin's collar on the top face stays a seat."""
+    import trimesh
+
+    from pipeline.config import _seat_before, path_tolerance
+    from pipeline.trajectory import Pose, Trajectory
+
+    block = trimesh.creation.box(extents=(30, 30, 15))
+    block.apply_translation([0, 0, -7.5])
+    hole = trimesh.creation.revolve(np.array([[0, -10], [4.05, -10], [4.05, 10], [0, 10]], float), sections=72)
+    hole.apply_transform(trimesh.transformations.rotation_matrix(np.radians(20.0), [0, 1, 0]))
+    block.difference(hole, engine="manifold").export(tmp_path / "block.stl")
+    trimesh.creation.revolve(np.array([[0, 0], [4, 0], [4, 20], [0, 20]], float), sections=72).export(
+        tmp_path / "peg.stl")
+    config = load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'peg.stl').as_posix()}, unit: mm}}\n"
+                                         f"container: {{mesh: {(tmp_path / 'block.stl').as_posix()}, unit: mm}}\n"))
+    ins, con = build_parts(config)
+    # The parts' frames are their bounding boxes' centres: the block's top face at z = 7.5 mm.
+    top, bottom = con.vertices[:, 2].max(), ins.vertices[:, 2].min()
+    straight = Trajectory(Pose(np.eye(3), np.array([0.0, 0.0, top - bottom + 1e-3])),
+                          Pose(np.eye(3), np.array([0.0, 0.0, top - bottom - 9e-3])))
+    from pipeline.criticalpoints import path_penetrations
+
+    tol = path_tolerance(config, con)
+    assert path_penetrations(ins, con, straight, tol, first=True)  # it does run into the wall
+    assert _seat_before(ins, con, straight, tol) is None
+    collar = _revolved_pair(tmp_path, [[0, 0], [3, 0], [3, 5], [5, 5], [5, 15], [0, 15]], 3.03)
+    ci, cc = build_parts(collar)
+    along = build_trajectory(collar, ci, cc, check=False)
+    assert _seat_before(ci, cc, along, path_tolerance(collar, cc)) is not None
