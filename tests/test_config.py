@@ -554,6 +554,24 @@ def test_a_geometric_tolerance_above_the_measured_clearance_is_refused(tmp_path)
             assert horizon_choice(cfg, con, ins, traj)[0] > 0
 
 
+def _tilted_hole_pair(tmp_path, radius, half_length, peg_radius, block_z=0.0):
+    """A 30 x 30 x 15 mm block centred at ``block_z`` mm with a hole of ``radius`` mm tilted 20
+    degrees about y through the origin, ``half_length`` mm each way (30: through; 10 with the
+    block below the origin: blind), and a round peg of ``peg_radius`` mm, 20 mm long (72-gons)."""
+    import trimesh
+
+    block = trimesh.creation.box(extents=(30, 30, 15))
+    block.apply_translation([0, 0, block_z])
+    hole = trimesh.creation.revolve(np.array([[0, -half_length], [radius, -half_length], [radius, half_length],
+                                              [0, half_length]], float), sections=72)
+    hole.apply_transform(trimesh.transformations.rotation_matrix(np.radians(20.0), [0, 1, 0]))
+    block.difference(hole, engine="manifold").export(tmp_path / "block.stl")
+    trimesh.creation.revolve(np.array([[0, 0], [peg_radius, 0], [peg_radius, 20], [0, 20]], float),
+                             sections=72).export(tmp_path / "peg.stl")
+    return load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'peg.stl').as_posix()}, unit: mm}}\n"
+                                       f"container: {{mesh: {(tmp_path / 'block.stl').as_posix()}, unit: mm}}\n"))
+
+
 def test_a_tilted_through_hole_is_followed_along_its_own_axis(tmp_path):
     """A 30 x 30 x 15 mm block with a through hole tilted 20 degrees from its thickness (r
     3.05 mm through the block's centre) and a round peg (r 3 mm): the principal axes and the
@@ -562,20 +580,11 @@ def test_a_tilted_through_hole_is_followed_along_its_own_axis(tmp_path):
     2.8 mm against the hole's wall, read as a seat (exit 0). Now the line through the two ends'
     centres is the insertion axis: within 2 mrad of the hole's (by construction), the path clear
     of the block, said in one line."""
-    import trimesh
-
     from pipeline.criticalpoints import path_penetrations
     from pipeline.errors import GeometryWarning
 
     tilt = np.radians(20.0)
-    block = trimesh.creation.box(extents=(30, 30, 15))
-    hole = trimesh.creation.revolve(np.array([[0, -30], [3.05, -30], [3.05, 30], [0, 30]], float), sections=72)
-    hole.apply_transform(trimesh.transformations.rotation_matrix(tilt, [0, 1, 0]))
-    block.difference(hole, engine="manifold").export(tmp_path / "block.stl")
-    trimesh.creation.revolve(np.array([[0, 0], [3, 0], [3, 20], [0, 20]], float), sections=72).export(
-        tmp_path / "peg.stl")
-    config = load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'peg.stl').as_posix()}, unit: mm}}\n"
-                                         f"container: {{mesh: {(tmp_path / 'block.stl').as_posix()}, unit: mm}}\n"))
+    config = _tilted_hole_pair(tmp_path, 3.05, 30.0, 3.0)
     ins, con = build_parts(config)
     with pytest.warns(GeometryWarning, match="the axis of a tilted through hole") as said:
         traj = build_trajectory(config, ins, con)
@@ -594,20 +603,10 @@ def test_a_wall_met_along_the_path_is_not_a_seat(tmp_path):
     the insertion's reverse), so ``_seat_before`` gives None and the caller's check refuses the
     path (before, the automatic trajectory ended there, exit 0, its states those of a peg
     jammed in the wall). The stepped pin's collar on the top face stays a seat."""
-    import trimesh
-
     from pipeline.config import _seat_before, path_tolerance
     from pipeline.trajectory import Pose, Trajectory
 
-    block = trimesh.creation.box(extents=(30, 30, 15))
-    block.apply_translation([0, 0, -7.5])
-    hole = trimesh.creation.revolve(np.array([[0, -10], [4.05, -10], [4.05, 10], [0, 10]], float), sections=72)
-    hole.apply_transform(trimesh.transformations.rotation_matrix(np.radians(20.0), [0, 1, 0]))
-    block.difference(hole, engine="manifold").export(tmp_path / "block.stl")
-    trimesh.creation.revolve(np.array([[0, 0], [4, 0], [4, 20], [0, 20]], float), sections=72).export(
-        tmp_path / "peg.stl")
-    config = load_config(write(tmp_path, f"insertor: {{mesh: {(tmp_path / 'peg.stl').as_posix()}, unit: mm}}\n"
-                                         f"container: {{mesh: {(tmp_path / 'block.stl').as_posix()}, unit: mm}}\n"))
+    config = _tilted_hole_pair(tmp_path, 4.05, 10.0, 4.0, block_z=-7.5)
     ins, con = build_parts(config)
     # The parts' frames are their bounding boxes' centres: the block's top face at z = 7.5 mm.
     top, bottom = con.vertices[:, 2].max(), ins.vertices[:, 2].min()
