@@ -278,7 +278,7 @@ the margin the relinearised program allows."""
 _TRUST_HALVINGS = 5
 
 
-def _shortest_step(prob, cands, guards, box, half, members, t, step, geometric, reach, tol, backend):
+def _shortest_step(cands, guards, box, half, members, t, step, geometric, reach, tol, backend):
     """The shortest step of a refinement: the margin program solved again inside ever smaller
     boxes about the current witness (bisection on the step's largest component in units of the
     box's half-widths ``half``), keeping the smallest whose margin is at least ``REFINE_KEEP``
@@ -373,13 +373,13 @@ def refine_witness(insertor: Part, container: Part, critical_point, trajectory, 
         if any(key not in where for key in members_pairs):
             return None, 0.0
         members = tuple(sorted(where[key] for key in members_pairs))
-        prob = _Problem(list(cands) + list(guards), box, tol, backend, geometric_tolerance,
-                        box_reach(insertor, P, box))
+        reach = box_reach(insertor, P, box)
+        prob = _Problem(list(cands) + list(guards), box, tol, backend, geometric_tolerance, reach)
         try:
             t, step, _, _, _ = prob.best_margin(members)
             if shortest and step is not None and t > prob.tol:
-                t, step = _shortest_step(prob, cands, guards, box, half, members, t, step, geometric_tolerance,
-                                         box_reach(insertor, P, box), tol, backend)
+                t, step = _shortest_step(cands, guards, box, half, members, t, step, geometric_tolerance, reach, tol,
+                                         backend)
         except BackendError:
             # HiGHS gave no answer on every retry (a program of the relinearised rows at a witness
             # of a peg entering a horizontal hole: "model status Unknown, primal Infeasible"):
