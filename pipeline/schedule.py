@@ -1312,12 +1312,12 @@ def _sequence(command, merge: dict):
     for r in recs:
         # Without a slide (the error within the resolution: nothing to slide back) the level is
         # the state's first step.
-        first = {} if r.wrench is not None else {"when": "stalled, the reaction wrench along this state's signature",
-                                                 "signature": r.signature.tolist()}
+        keyed = {"when": "stalled, the reaction wrench along this state's signature",
+                 "signature": r.signature.tolist()}
+        first = {} if r.wrench is not None else keyed
         if r.wrench is not None:
-            steps.append({"step": "recovery", "combination": int(r.combination),
-                          "when": "stalled, the reaction wrench along this state's signature",
-                          "signature": r.signature.tolist(), "wrench": np.asarray(r.wrench, dtype=float).tolist(),
+            steps.append({"step": "recovery", "combination": int(r.combination), **keyed,
+                          "wrench": np.asarray(r.wrench, dtype=float).tolist(),
                           "until": "the reaction leaves this signature (the state's contacts have left their faces)",
                           "limit": {"distance": float(r.distance),
                                     "then": "level: still on the face after sliding back by the error this state's "
