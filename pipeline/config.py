@@ -710,6 +710,7 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
         return traj
     mesh = container.trimesh()
     fit = []  # the insertor's end section, measured when the first hole is tried
+    bore = []  # the insertor's bore centre, found when the first pin is tried (each pin attempt uses it)
 
     def attempts():
         """(axis, flip, hole) to try, in order: each axis through the container's centroid, then
@@ -751,7 +752,7 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
                           if axis is not None else None)
             traj = nominal_trajectory(insertor, container, depth=spec.depth, clearance_start=spec.clearance_start,
                                       cavity=cavity, flip=flip,
-                                      insertor_point=_bore_centre(insertor) if hole is PIN else None)
+                                      insertor_point=_pin_bore(bore, insertor) if hole is PIN else None)
         except (InputError, MeshError) as exc:
             if first_error is None:
                 first_error = exc
@@ -804,6 +805,13 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
 
 
 PIN = "pin"  # build_trajectory's attempt over a protrusion of the container (find_pin)
+
+
+def _pin_bore(cache: list, insertor: Part):
+    """:func:`_bore_centre`, found once per trajectory search (``cache`` holds it)."""
+    if not cache:
+        cache.append(_bore_centre(insertor))
+    return cache[0]
 
 
 def _bore_centre(insertor: Part):
