@@ -137,7 +137,8 @@ class Cavity:
     axis : ndarray, shape (3,)
         Unit vector in the container frame pointing out of the opening.
     point : ndarray, shape (3,)
-        A point of the axis line (the container's centroid), container frame.
+        A point of the axis line, container frame: the container's centroid, a hole's section
+        centre (:func:`hole_sections`) or a pin's (:func:`find_pin`).
     opening : float
         Axis coordinate (``axis . x``) of the opening face.
     floor : float or None
