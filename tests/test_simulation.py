@@ -82,6 +82,44 @@ def test_a_block_pushed_below_the_friction_limit_sticks(block):
     assert classify(obs, f_max=50, progress_threshold=1e-10, rotation_limit=0.1, duration=0.05)["outcome"] == "stuck"
 
 
+
+def test_a_loaded_sliding_corner_settles_at_its_quasi_static_force_whatever_the_sampling():
+    """A corner of a tilted 28 mm square peg sliding down a wall under a large wrench (the AGH
+    square entry's: 90 N across, 0.4 N m) runs a sawtooth in MuJoCo (its force ramping from
+    about 32 N to 59 N over some 80 steps, the contact opening for a step, again): the settled
+    force, its mean over every step of the second half, is the admittance model's quasi-static
+    force (52.1 N) within 1 % however the trial is sampled, while the last fifth's mean (what the
+    excess outcome was judged on before) reads it 1 to 4 % off by phase."""
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.motion import admittance_solution
+    from pipeline.realisation import ContactSpec
+
+    a, l = 0.0141421, 0.05385162936086521
+    peg = _box([2 * a, 2 * a, 0.1], [0, 0, 0])
+    wall = _box([0.2, 0.02, 0.2], [0, -0.01, 0])  # its face y = 0, normal +y
+    sim = build_model(peg, wall, mu=0.25, reference=(0, 0, 0), torque_scale=l)
+    R = Rotation.from_rotvec([-0.00445326, 0.00928477, -0.00079372]).as_matrix()
+    corner = np.array([a, -a, -0.05])
+    X = np.array([[sx * a, sy * a, sz * 0.05] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) @ R.T
+    assert np.allclose(X[np.argmin(X[:, 1])], R @ corner)  # the corner (a, -a, -0.05) is lowest
+    pose = Pose(R, np.array([0.0, -X[:, 1].min(), 0.0]))
+    w = np.array([-1.072, -88.74, -86.941, -0.387, 0.297, -0.322])
+    model = admittance_solution([corner], [R.T @ np.array([0, 1.0, 0])], [np.array([0, 0, -1.0])], [0, 0, 0], l, 0.25)
+    expected = float((model.L @ w)[0])
+    assert 51 < expected < 53
+    fi, fc = sim.insertor_features, sim.container_features
+    spec = ContactSpec("vertex-face", int(np.argmin(np.linalg.norm(fi.vertices - corner, axis=1))),
+                       int(np.argmax(fc.face_normals[:, 1])), (0.0, 1.0, 0.0))
+    last = []
+    for every in (3, 4, 5, 7):
+        obs = run_trial(sim, pose, w, [spec], [0, 0, -1], speed_per_newton=3.9264320183645865e-08, sample_every=every)
+        assert obs.held[0]
+        assert obs.largest_force > 1.1 * expected  # the sawtooth's peaks
+        assert obs.settled_force == pytest.approx(expected, rel=0.01)
+        last.append(obs.final_forces[0])
+    assert max(abs(f / expected - 1) for f in last) > 0.02
+
 def test_settling_backs_off_onto_every_face_it_came_onto():
     """A wedge pressed 1 um into a V-groove of the same 30 degree slopes: backing off along the
     push leaves it touching both faces, with no contact deeper than the surface error (closed

@@ -14,7 +14,7 @@ most 2 % of the insertor's size) with a normal within 45 degrees of its normal; 
 
 ``not meaningful``  the start pose was not realised (a claimed contact open, or the insertor
                     inside the container elsewhere, at the start);
-``excess force``    a contact force above ``f_max`` once settled (the last fifth of the trial);
+``excess force``    a contact force above ``f_max`` once settled (its mean over the second half);
 ``contact lost``    a claimed contact carried no force at the end, or opened (which are listed);
 ``rotated out``     the insertor turned by more than the trial's rotation limit;
 ``progress``        the reference point advanced along the insertion direction, in the second
@@ -80,9 +80,11 @@ class Observation:
         MuJoCo's contacts at the last sample: ``point`` (insertor frame, metres), ``normal``
         (container frame, container into insertor) and ``force`` (N).
     settled_force : float
-        The largest normal force of any contact over the last fifth of the trial, newtons: what
-        the excess-force outcome is judged on (the peaks of ``largest_force`` include the load's
-        step-to-step sharing among the soft contacts of a fast slide).
+        The largest of the contacts' mean normal forces over the second half of the trial,
+        newtons: what the excess-force outcome is judged on (the peaks of ``largest_force``
+        include the load's step-to-step sharing among the soft contacts of a fast slide, and a
+        loaded sliding contact's sawtooth; the mean over the second half is its quasi-static
+        force).
     friction_ratio : tuple of float
         Per claimed contact: its friction force over its normal force, over the last fifth of
         the trial (0 when it carries no load).
@@ -238,6 +240,35 @@ def _contacts(is_insertor: np.ndarray, data):
 
 
 _NONE = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+
+
+def _owners(pos, nrm, cp, cn, radius, claimed, R, t, line_pairs) -> np.ndarray:
+    """Per MuJoCo contact (``pos``, ``nrm``: container frame), the claimed contact it belongs to
+    (-1: none): within the claimed contact's ``radius`` of its current point ``cp`` with a normal
+    within 45 degrees of ``cn`` (module docstring), the insertor at ``(R, t)``."""
+    dd = np.linalg.norm(pos[:, None] - cp[None], axis=2)
+    align = nrm @ cn.T
+    # A rim's contact is wherever round its circle it has moved (one pair of smooth
+    # elements, pipeline.contacts.revolution): matched to the circle's nearest point.
+    for j, k in enumerate(claimed):
+        if k.geometry is not None and pos.shape[0]:
+            from ..contacts.revolution import nearest_on_circle
+
+            near, nn = nearest_on_circle(k.kind, k.geometry, R, t, pos)
+            dd[:, j] = np.linalg.norm(pos - near, axis=1)
+            align[:, j] = np.einsum("ij,ij->i", nrm, nn)
+    for j, k in line_pairs:  # on the segment between two ends of one line: the nearer end's
+        end0, along = cp[j], cp[k] - cp[j]
+        frac = np.clip((pos - end0) @ along / max(along @ along, 1e-300), 0.0, 1.0)
+        seg = np.linalg.norm(pos - (end0 + frac[:, None] * along), axis=1)
+        nearer = np.where(frac <= 0.5, j, k)
+        rows = np.flatnonzero(seg < dd[np.arange(pos.shape[0]), nearer])
+        dd[rows, nearer[rows]] = seg[rows]
+    score = np.where((dd <= radius[None]) & (align >= _COS45), dd - 1e-3 * radius[None] * align, np.inf)
+    if not score.shape[0]:
+        return np.zeros(0, dtype=int)
+    best = np.argmin(score, axis=1)
+    return np.where(np.isfinite(score[np.arange(pos.shape[0]), best]), best, -1)
 
 
 def _settle(sim: SimulationModel, data, is_insertor, claimed, R, p, distance: float):
@@ -432,6 +463,9 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     positions = np.empty((n_samples + 1, 3))
     positions[0] = data.xpos[body]
     radius = None
+    geometry = None  # the claimed contacts' points and normals at the last sample, and the pose
+    step_forces, step_count = np.zeros(K), 0  # claimed forces summed over the second half's steps
+    last_pairs, last_claims = np.zeros((0, 2), dtype=int), []  # the last sample's contacts, (contact, owner)
     groups = tuple(tuple(int(x) for x in g) for g in groups) if groups is not None else tuple((j,) for j in range(K))
     line_pairs = sorted({(g[a], g[b]) for g in groups for a in range(len(g)) for b in range(a + 1, len(g))})
     for s in range(n_samples):
@@ -444,12 +478,40 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             E = R @ hold[0].T
             data.xfrc_applied[body, 3:] -= hold[1] * 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0],
                                                                      E[1, 0] - E[0, 1]])
-        mujoco.mj_step(model, data, nstep=sample_every)
+        if s < half or not K or sample_every == 1:
+            mujoco.mj_step(model, data, nstep=sample_every)
+        else:
+            # In the second half every step's claimed forces count towards the settled force
+            # (a loaded sliding contact's sawtooth, below, is not read right one step in five).
+            for _ in range(sample_every - 1):
+                mujoco.mj_step(model, data)
+                if geometry is None:
+                    continue
+                step_count += 1
+                if data.ncon == 0:
+                    continue
+                con = data.contact
+                pairs = con.geom
+                if pairs.shape == last_pairs.shape and np.array_equal(pairs, last_pairs):
+                    # The same contacts as at the last sample (the common case): their owners
+                    # (elliptic cones: a contact's normal force is its first row's).
+                    force, address = data.efc_force, con.efc_address
+                    for q, o in last_claims:
+                        if address[q] >= 0:
+                            step_forces[o] += force[address[q]]
+                else:
+                    pos, nrm, frc, _ = _contacts(is_insertor, data)
+                    own = _owners(pos, nrm, *geometry[:2], radius, claimed, *geometry[2:], line_pairs)
+                    keep = own >= 0
+                    step_forces += np.bincount(own[keep], weights=frc[keep], minlength=K)
+            mujoco.mj_step(model, data)
         positions[s + 1] = data.xpos[body]
         if s + 1 == half:
             half_pose = (data.xmat[body].reshape(3, 3).copy(), data.xpos[body].copy())
         pos, nrm, frc, dist = _contacts(is_insertor, data)
         if not dist.size:
+            if s >= half and geometry is not None:
+                step_count += 1  # a step without contact: no force
             continue
         deepest = max(deepest, float(-dist.min()))
         if s < half:
@@ -462,28 +524,17 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
             cp, cn = _claimed_geometry(sim, claimed, R, t)
             if radius is None:
                 radius = _radii(cp, size)
-            dd = np.linalg.norm(pos[:, None] - cp[None], axis=2)
-            align = nrm @ cn.T
-            # A rim's contact is wherever round its circle it has moved (one pair of smooth
-            # elements, pipeline.contacts.revolution): matched to the circle's nearest point.
-            for j, k in enumerate(claimed):
-                if k.geometry is not None and pos.shape[0]:
-                    from ..contacts.revolution import nearest_on_circle
-
-                    near, nn = nearest_on_circle(k.kind, k.geometry, R, t, pos)
-                    dd[:, j] = np.linalg.norm(pos - near, axis=1)
-                    align[:, j] = np.einsum("ij,ij->i", nrm, nn)
-            for j, k in line_pairs:  # on the segment between two ends of one line: the nearer end's
-                end0, along = cp[j], cp[k] - cp[j]
-                frac = np.clip((pos - end0) @ along / max(along @ along, 1e-300), 0.0, 1.0)
-                seg = np.linalg.norm(pos - (end0 + frac[:, None] * along), axis=1)
-                nearer = np.where(frac <= 0.5, j, k)
-                rows = np.flatnonzero(seg < dd[np.arange(pos.shape[0]), nearer])
-                dd[rows, nearer[rows]] = seg[rows]
-            score = np.where((dd <= radius[None]) & (align >= _COS45), dd - 1e-3 * radius[None] * align, np.inf)
-            best = np.argmin(score, axis=1)
-            owner = np.where(np.isfinite(score[np.arange(pos.shape[0]), best]), best, -1)
+            owner = _owners(pos, nrm, cp, cn, radius, claimed, R, t, line_pairs)
+            geometry = (cp, cn, R, t)
+            # Every MuJoCo contact's owner (-1: not the insertor's, or no claimed one), for the
+            # steps until the next sample.
+            last_pairs = data.contact.geom.copy()
+            last_owner = np.full(data.ncon, -1)
+            last_owner[np.flatnonzero(is_insertor[last_pairs[:, 0]] ^ is_insertor[last_pairs[:, 1]])] = owner
+            last_claims = [(int(q), int(last_owner[q])) for q in np.flatnonzero(last_owner >= 0)]
             claimed_forces[i] = np.bincount(owner[owner >= 0], weights=frc[owner >= 0], minlength=K)
+            step_forces += claimed_forces[i]
+            step_count += 1
             fr = _friction(is_insertor, data)
             for q in np.flatnonzero(owner >= 0):
                 claimed_friction[i, owner[q]] += fr[q]
@@ -503,16 +554,25 @@ def run_trial(sim: SimulationModel, pose: Pose, wrench, claimed, insertion, *, s
     final = claimed_forces[-last:].mean(axis=0) if K else np.zeros(0)
     tangential = np.linalg.norm(claimed_friction[-last:].mean(axis=0), axis=1) if K else np.zeros(0)
     friction_ratio = tuple(float(t_ / f_) if f_ > 1e-6 else 0.0 for t_, f_ in zip(tangential, final))
-    new = []
+    new, new_keys = [], []
     for key, series in new_forces.items():
         if series[-last:].mean() > 1e-3 or smooth(series).max() > 1e-2:
+            new_keys.append(key)
             x_ins, n_ins = new_where[key]
             new.append({"point": x_ins.tolist(), "normal": n_ins.tolist(), "force": float(smooth(series).max()),
                         "final_force": float(series[-last:].mean())})
     largest = max([float(peaks.max()) if K else 0.0] + [c["force"] for c in new])
-    # The settled force of a line contact is its ends' mean (the model's limit is per end; where
-    # along the line the simulator puts the load is not the model's to say).
-    settled = max([max(float(final[list(g)].mean()) for g in groups) if K else 0.0] + [c["final_force"] for c in new])
+    # The settled force: each contact's mean over the second half of the trial (the contacts
+    # settled). Not the last fifth's: a soft contact sliding under a large load can run a
+    # sawtooth (its force ramping up over about 80 steps with the contact's time constant,
+    # dropping for a step, ramping again), whose mean over the second half is the quasi-static
+    # force (within 0.3 % on the AGH square's entry) while a window of about one period reads
+    # it up to 7 % off, by phase. The settled force of a line contact is its ends' mean (the
+    # model's limit is per end; where along the line the simulator puts the load is not the
+    # model's to say).
+    mean_half = step_forces / step_count if step_count else np.zeros(K)
+    settled = max([max(float(mean_half[list(g)].mean()) for g in groups) if K else 0.0]
+                  + [float(new_forces[key].mean()) for key in new_keys])
     mujoco.mj_kinematics(model, data)  # the end pose (the samples lag one step, all alike)
     R1 = data.xmat[body].reshape(3, 3).copy()
     end = Pose(R1, data.xpos[body] - R1 @ c)
