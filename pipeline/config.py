@@ -89,8 +89,8 @@ import numpy as np
 
 from .errors import ConfigError, InputError, MeshError
 from .parts import UNITS, Part, load_part
-from .trajectory import (Pose, Trajectory, _face_axis, end_section_area, find_cavity, find_pin, hole_sections,
-                         nominal_trajectory, part_axis, tilted_holes)
+from .trajectory import (Pose, Trajectory, _face_axis, coaxial_trajectory, end_section_area, find_cavity, find_pin,
+                         hole_sections, nominal_trajectory, part_axis, tilted_holes)
 
 __all__ = ["DEFAULT_TIME_LIMIT", "PartSpec", "TrajectorySpec", "ContactsSpec", "Config", "load_config", "build_parts",
            "build_trajectory", "contact_horizon", "horizon_choice", "HORIZON_CLEARANCES", "build_perturbation",
@@ -659,6 +659,16 @@ def _penetration_text(hits, traj: Trajectory, insertor: Part, container: Part, t
     return text + f" (up to {depth * 1e3:.4g} mm inside it)"
 
 
+def _profiles(cache: list, insertor: Part, container: Part) -> tuple:
+    """The parts' meridian profiles (:func:`pipeline.contacts.revolution.profile`), read once
+    into ``cache``."""
+    if not cache:
+        from .contacts.revolution import profile
+
+        cache.append((profile(insertor), profile(container)))
+    return cache[0]
+
+
 def build_trajectory(config: Config, insertor: Part, container: Part, *, check: bool = True) -> Trajectory:
     """The configuration's nominal trajectory, checked to keep the parts apart.
 
@@ -710,6 +720,7 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
         return traj
     mesh = container.trimesh()
     fit = []  # the insertor's end section, measured when the first hole is tried
+    profiles = []  # the parts' surfaces of revolution, read when the first trajectory is found
     bore = []  # the insertor's bore centre, found when the first pin is tried (each pin attempt uses it)
 
     def attempts():
@@ -762,6 +773,13 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
         if traj.length < 1e-9 * size:
             raise ConfigError(f"{config.source}: trajectory: the automatic trajectory has zero length (the insertor "
                               "starts at its goal); give trajectory.depth or poses")
+        if hole is not PIN:
+            coaxial = coaxial_trajectory(insertor, container, traj, profiles=_profiles(profiles, insertor, container))
+            if coaxial is not None:
+                traj = coaxial[0]
+                warnings.warn(f"{config.source}: trajectory: moved {coaxial[1] * 1e6:.4g} um (and turned) "
+                              f"to put the insertor's cylinder axis on the container's (their centroids are off "
+                              f"the axes by different amounts, as a D-shaped fit's)", GeometryWarning, stacklevel=2)
         seated = _seat_before(insertor, container, traj, tol) if check and spec.depth is None else None
         if seated is not None:
             traj, travel = seated

@@ -541,6 +541,74 @@ def nominal_trajectory(insertor: Part, container: Part, *, depth: float | None =
     return Trajectory(Pose(R, start_p), Pose(R, goal_p))
 
 
+COAXIAL_SNAP = 0.02
+"""Fraction of the container's largest cylinder or cone radius: an automatic trajectory
+whose insertor axis passes this close to the container's (both parts' surfaces of revolution
+parallel to the insertion) is moved onto it (:func:`coaxial_trajectory`)."""
+COAXIAL_TILT = 1e-3
+"""Radians: the largest turn of the insertor that :func:`coaxial_trajectory` makes."""
+
+
+def coaxial_trajectory(insertor: Part, container: Part, trajectory: Trajectory, profiles=None):
+    """The trajectory moved across the insertion so that the insertor's surfaces of revolution
+    are coaxial with the container's, when they nearly are; else None.
+
+    Why: an automatic trajectory puts the insertor's centroid on the hole section's centre. For a
+    round peg the centroid is on the axis, but for a D-shaped shaft (a cylinder with a flat) in a
+    D-shaped hole the two centroids sit off their cylinders' axes by amounts that differ with the
+    clearance (micrometres): the cylinders are then not coaxial, and the rims and cylinders are
+    not read as contacts of smooth elements (:mod:`pipeline.contacts.revolution`). The nominal
+    pose of such a fit is its cylinders' common axis.
+
+    Parameters
+    ----------
+    insertor, container : Part
+    trajectory : Trajectory
+        Straight, without rotation.
+    profiles : (Profile or None, Profile or None), optional
+        The parts' :func:`pipeline.contacts.revolution.profile` when the caller has them.
+
+    Returns
+    -------
+    (Trajectory, float) or None
+        The moved trajectory (turned by at most :data:`COAXIAL_TILT`) and how far its goal's
+        translation moved (metres); None when the parts have no
+        surfaces of revolution parallel to the insertion, are coaxial already (within the
+        revolution model's tolerance) or their axes are farther apart than
+        :data:`COAXIAL_SNAP` of the container's radius.
+    """
+    from .contacts.revolution import _PARALLEL, placed, profile
+
+    twist = trajectory.twist()
+    if np.linalg.norm(twist[3:]) > 0 or np.linalg.norm(twist[:3]) == 0:
+        return None
+    pi, pc = profiles if profiles is not None else (profile(insertor), profile(container))
+    if pi is None or pc is None:
+        return None
+    goal = trajectory.goal
+    u = twist[:3] / np.linalg.norm(twist[:3])
+    a = pc.axis
+    ai = goal.rotation @ pi.axis
+    if np.linalg.norm(np.cross(u, a)) > _PARALLEL or np.linalg.norm(np.cross(ai, a)) > COAXIAL_TILT:
+        return None
+    if placed(pi, pc, goal, 0.0) is not None:
+        return None  # coaxial already
+    # Turn the insertor's axis onto the container's (the principal axis of inertia that aligned
+    # it is off the cylinder's axis by micro-radians on a D-shaped shaft), about its own axis
+    # point at the goal, then move it across onto the container's axis.
+    R = _rotation_between(ai, a if ai @ a > 0 else -a) @ goal.rotation
+    pivot = goal.rotation @ pi.origin + goal.translation
+    d = pivot - pc.origin
+    d = d - (d @ a) * a  # the insertor's axis off the container's, across it
+    radius = max(float(np.abs(pc.segments[q][:, 0]).max()) for q in range(len(pc.kinds)) if pc.kinds[q] != "plane")
+    if np.linalg.norm(d) > COAXIAL_SNAP * radius:
+        return None
+
+    shift = pivot - d - R @ pi.origin - goal.translation  # the goal's translation change
+    out = Trajectory(Pose(R, trajectory.start.translation + shift), Pose(R, goal.translation + shift))
+    return out, float(np.linalg.norm(shift))
+
+
 SNAP = 1e-6
 """Relative to the parts' size: lateral offsets of an automatic trajectory below this are zero
 (the same fraction as the contact states' default geometric tolerance, the model's resolution)."""

@@ -382,8 +382,10 @@ def test_a_d_shaped_peg_is_centred_in_its_d_shaped_hole(tmp_path):
     """An 8 mm D-shaped shaft (a flat 3.2 mm from the axis) in a D-shaped hole 0.05 mm larger:
     the block's centroid is 0.2 mm from the hole's, so the peg centred on it went through the
     hole's wall and the automatic trajectory was refused. Now the line goes through the centre
-    of the hole's section, the peg's centroid on it (they differ by about 1 um), and the path is
-    clear."""
+    of the hole's section, and the path is clear; the peg's centroid there was 0.7 um off the
+    hole's (their offsets from the cylinders' axes differ with the clearance), so the trajectory
+    is then moved onto the cylinders' common axis (the contacts of smooth elements need them
+    coaxial, :func:`pipeline.trajectory.coaxial_trajectory`)."""
     import trimesh
 
     from pipeline.criticalpoints import path_penetrations
@@ -400,13 +402,20 @@ def test_a_d_shaped_peg_is_centred_in_its_d_shaped_hole(tmp_path):
                                      "dshaft")
     centroid_line = nominal_trajectory(ins, con, cavity=find_cavity(con, [0, 0, 1]))
     assert path_penetrations(ins, con, centroid_line, 1e-9, first=True)  # the old path: through the wall
-    with pytest.warns(GeometryWarning, match="through the centre of the hole"):
+    with pytest.warns(GeometryWarning) as said:
         traj = build_trajectory(cfg, ins, con)
+    assert any("through the centre of the hole" in str(w.message) for w in said)
+    assert any("cylinder axis on the container's" in str(w.message) for w in said)
     assert path_penetrations(ins, con, traj, 1e-9) == []
     (h,) = hole_sections(con, [0, 0, 1])
     lateral = traj.goal.translation[:2] + np.asarray(ins.trimesh().center_mass)[:2]
-    assert lateral == pytest.approx(h.centre[:2], abs=1e-12)
-    assert traj.goal.translation[2] == pytest.approx(-0.01, abs=1e-12)
+    assert lateral == pytest.approx(h.centre[:2], abs=2e-6)  # within the move
+    from pipeline.contacts.revolution import coaxial_profiles, placed
+
+    pi, pc = coaxial_profiles(ins, con, traj)
+    assert placed(pi, pc, traj.goal, 0.0) is not None  # the cylinders coaxial
+    assert np.hypot(pc.origin[0], pc.origin[1]) < 1e-7  # the hole's axis: the block's z axis (as fitted)
+    assert traj.goal.translation[2] == pytest.approx(-0.01, abs=1e-9)
 
 
 def test_the_tightest_hole_is_tried_first(tmp_path):

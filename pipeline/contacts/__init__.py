@@ -250,13 +250,16 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
             combos = tuple(sorted(tuple(combos) + faces, key=lambda c: (c.size, c.contacts)))
     smooth_done = ()
     if verify and combos and rev is not None:
+        # Combinations of sampled contacts are checked. Those that mix them with facet contacts
+        # are checked too where the surfaces go only partway round (a D-shaped shaft's flat: most
+        # of its states are mixed); on full surfaces of revolution with other features beside
+        # them they are kept unchecked, and counted.
+        partial = rev[0].partial or rev[1].partial
         combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc,
-                                    reach)
-        # Combinations of sampled contacts are checked; those that mix them with facet contacts
-        # (parts with other features beside their surfaces of revolution) are kept unchecked,
-        # and counted.
+                                    reach, fi=fi if partial else None)
         smooth_done = tuple(c for c in combos if any(contacts[i].geometry is not None for i in c.contacts))
-        stats["mixed_unchecked"] = sum(1 for c in smooth_done if any(contacts[i].geometry is None for i in c.contacts))
+        stats["mixed_unchecked"] = 0 if partial else sum(1 for c in smooth_done
+                                                         if any(contacts[i].geometry is None for i in c.contacts))
         combos = tuple(c for c in combos if all(contacts[i].geometry is None for i in c.contacts))
     if verify and combos:
         from .resolution import collision_objects
@@ -353,18 +356,22 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
                          **base)
 
 
-def _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc, reach):
+def _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc, reach,
+                       fi=None):
     """The combinations of sampled contacts checked on the exact surfaces
-    (:func:`.revolution.verify_revolution_witnesses`); the others pass unchanged (to the facet
-    checks). Returns the combinations kept, realised witnesses in place."""
+    (:func:`.revolution.verify_revolution_witnesses`); with ``fi`` (insertor features) those that
+    mix sampled and facet contacts too; the others pass unchanged (to the facet checks). Returns
+    the combinations kept, realised witnesses in place."""
     from .revolution import verify_revolution_witnesses
 
     pi, pc, K = rev[0], rev[1], rev[2]
     size = float(np.ptp(insertor.vertices, axis=0).max())
-    smooth = [c for c in combos if c.contacts and all(contacts[i].geometry is not None for i in c.contacts)]
+    smooth = [c for c in combos if c.contacts and (all(contacts[i].geometry is not None for i in c.contacts) or
+                                                   (fi is not None and any(contacts[i].geometry is not None
+                                                                           for i in c.contacts)))]
     checked = verify_revolution_witnesses(insertor, container, critical_point.pose, contacts, smooth, pi, pc, K,
                                           length=size, geometric_tolerance=geometric, chord=rev[5],
-                                          container_features=fc,
+                                          container_features=fc, insertor_features=fi,
                                           window=reach + geometric)
     kept, unrealised = [], stats.setdefault("unrealised", [])
     smooth_ids = {id(c) for c in smooth}

@@ -86,6 +86,8 @@ def face_pairs(pi, pc, pl, horizon: float) -> list:
         for j, (cseg, n_j) in enumerate(zip(pc.segments, pc.normals)):
             if pc.kinds[j] != "plane" or not _across(n_j) or n_i[1] * n_j[1] >= 0:
                 continue  # not a plane across the axis facing the insertor's
+            if any(p.segment_cover is not None and not p.segment_cover[q].all() for p, q in ((pi, i), (pc, j))):
+                continue  # a face partway round (a D-shaped shaft's): its crescent is not a ring's (not modelled)
             a_j, _ = sorted(cseg[:, 0])
             z_j = float(cseg[0, 1])
             if a_j <= b_i:

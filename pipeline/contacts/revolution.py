@@ -73,6 +73,9 @@ REVOLUTION_CHORD = 5e-3
 SECTOR_OVERLAP = 1e-3
 """Neighbouring sectors overlap by this fraction of a sector's half-width (metres of the rim)."""
 
+COVER_BINS = 720
+"""Bins of azimuth (half a degree) in which a profile's partial surfaces are recorded."""
+
 _PARALLEL = 1e-6  # |a x b| below this: parallel axes
 _CONVEX = 1e-9
 
@@ -107,6 +110,12 @@ class Profile:
         meridian arc, :data:`ARC_SAGITTA`; its samples are one element, one state).
     sagitta : float
         Metres: how far the arcs' chords are inside the exact arcs, at most (0 without arcs).
+    segment_cover, circle_cover : ndarray of bool, shapes (S, M) and (C, M), or None
+        Where round the axis each segment's surface and each circle exist, in :data:`COVER_BINS`
+        bins of azimuth (from ``_basis(axis)``'s first vector); None: all round. A D-shaped
+        shaft's cylinder and the circles on it stop at its flat (:func:`profile`).
+    plane_triangles : ndarray of bool, shape (t,), or None
+        With partial surfaces, the mesh triangles on the planar segments (:func:`facet_filter`).
     """
 
     origin: np.ndarray
@@ -122,6 +131,23 @@ class Profile:
     segment_element: np.ndarray | None = None
     circle_element: np.ndarray | None = None
     sagitta: float = 0.0
+    segment_cover: np.ndarray | None = None
+    circle_cover: np.ndarray | None = None
+    plane_triangles: np.ndarray | None = None  # partial profiles: the triangles on planar segments
+
+    @property
+    def partial(self) -> bool:
+        """Whether some segment goes only partway round the axis."""
+        return self.segment_cover is not None and not bool(self.segment_cover.all())
+
+    def covers(self, which: str, index: int, X) -> np.ndarray:
+        """Whether ``which`` (``"segment"`` or ``"circle"``) ``index`` exists at the azimuths of
+        the points ``X`` (m, 3), this part's frame."""
+        cover = self.segment_cover if which == "segment" else self.circle_cover
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if cover is None:
+            return np.ones(len(X), dtype=bool)
+        return cover[index][azimuth_bins(X, self.origin, self.axis)]
 
     def family(self, circle: int | None = None, segment: int | None = None):
         """The smooth element of a circle or a segment (see ``circle_element``)."""
@@ -145,6 +171,29 @@ def _meridian(X, origin, axis):
     return rho, z
 
 
+def azimuth_bins(X, origin, axis) -> np.ndarray:
+    """The :data:`COVER_BINS` bin of each point's azimuth about the axis (``_basis(axis)``)."""
+    b1, b2 = _basis(axis)
+    D = np.atleast_2d(X) - origin
+    ang = np.arctan2(D @ b2, D @ b1) % (2 * np.pi)
+    return np.minimum((ang * (COVER_BINS / (2 * np.pi))).astype(int), COVER_BINS - 1)
+
+
+def _triangle_cover(V, tri_faces, o, a) -> np.ndarray:
+    """The azimuth bins a patch's triangles span (each triangle from its vertices' smallest to
+    largest azimuth, unwrapped about its first vertex's)."""
+    b1, b2 = _basis(a)
+    D = V - o
+    ang = np.arctan2(D @ b2, D @ b1)[tri_faces]  # (t, 3)
+    ang = ang[:, :1] + (ang - ang[:, :1] + np.pi) % (2 * np.pi) - np.pi
+    lo = np.floor(ang.min(axis=1) * COVER_BINS / (2 * np.pi)).astype(int)
+    hi = np.floor(ang.max(axis=1) * COVER_BINS / (2 * np.pi)).astype(int)
+    cover = np.zeros(COVER_BINS, dtype=bool)
+    for x, y in zip(lo, hi):
+        cover[np.arange(x, y + 1) % COVER_BINS] = True
+    return cover
+
+
 def _segment_distance(P, A, B):
     """2-D distance of points P (n, 2) from segment AB, and the foot's parameter (unclipped)."""
     t = B - A
@@ -154,14 +203,31 @@ def _segment_distance(P, A, B):
     return np.linalg.norm(P - foot, axis=1), lam
 
 
+_PROFILES = None  # a weakref.WeakKeyDictionary: Part -> its default profile (read once per part)
+
+
 def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Profile | None:
-    """The part's meridian profile, or None when it has no cylinder or cone.
+    """The part's meridian profile, or None when it has no cylinder or cone (with the default
+    patches and tolerance, read once per part and kept while the part lives).
 
     The axis is the largest curved patch's; curved patches on it (parallel within 1e-6, their axis
     lines within ``tolerance``, default the surfaces' fit tolerance) and planar patches across it
     are kept. A segment's ends are its patch's extreme points along the meridian; a planar patch's
     outer end is the largest circle about the axis inside it (the distance to its outer boundary).
     """
+    global _PROFILES
+    if patches is None and tolerance is None:
+        import weakref
+
+        if _PROFILES is None:
+            _PROFILES = weakref.WeakKeyDictionary()
+        if part not in _PROFILES:
+            _PROFILES[part] = (_profile(part, None, tolerance=None),)
+        return _PROFILES[part][0]
+    return _profile(part, patches, tolerance=tolerance)
+
+
+def _profile(part: Part, patches=None, *, tolerance: float | None = None) -> Profile | None:
     from ..surfaces import FIT_TOLERANCE, brep_patches, smooth_patches
 
     mesh = part.trimesh()
@@ -253,6 +319,30 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
         elements.append(None)
     if not any(k != "plane" for k in kinds):
         return None
+    # Partial surfaces (a D-shaped shaft: a cylinder stopped by a flat, an end face that reaches
+    # the cylinder only beside the flat): where round the axis each segment exists.
+    covers = []
+    for j, (kind, tris) in enumerate(zip(kinds, owner_tris)):
+        if kind != "plane":
+            covers.append(_triangle_cover(V, faces[tris], o, a))
+            continue
+        tri_faces = faces[tris]
+        inner, outer = segments[j][:, 0]
+        z0 = float(segments[j][0, 1])
+        top = float(np.linalg.norm(_plane_points(V, tri_faces, o, a)[0][np.unique(tri_faces)], axis=1).max())
+        # A face that reaches a cylinder or cone partway round ends at that surface (with its
+        # circle there), not at the largest circle it covers all round (which it covers by
+        # construction, :func:`_plane_span`): it exists where it covers a circle a quarter of
+        # the way in from that end (clear of the tessellation's chords along the end).
+        cover = np.ones(COVER_BINS, dtype=bool)
+        if top > outer + tol:
+            ends = [e for q, k in enumerate(kinds) if k != "plane" for e in segments[q]
+                    if abs(e[1] - z0) <= tol and outer + tol < e[0] <= top + tol]
+            if ends:
+                reach = float(max(e[0] for e in ends))
+                cover = _plane_cover(V, tri_faces, o, a, reach - max(2 * tol, 0.25 * (reach - outer)))
+                segments[j] = np.array([[inner, z0], [reach, z0]])
+        covers.append(cover)
     # A canonical order (by height, then radius, of the segments' middles), so that the elements'
     # numbers do not depend on the mesh.
     mid = np.array([e.mean(axis=0) for e in segments])
@@ -262,6 +352,7 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
     kinds = [kinds[k] for k in order]
     owner_tris = [owner_tris[k] for k in order]
     elements = [elements[k] for k in order]
+    covers = [covers[k] for k in order]
     seg_element = np.array([j if e is None else e for j, e in enumerate(elements)], dtype=int)
     segments, normals = np.array(segments), np.array(normals)
     # Circles: segment ends that coincide, where the material corner is convex.
@@ -298,10 +389,33 @@ def profile(part: Part, patches=None, *, tolerance: float | None = None) -> Prof
     mask[np.unique(faces[tris])] = True
     tmask = np.zeros(len(faces), dtype=bool)
     tmask[tris] = True
+    segment_cover = np.array(covers, dtype=bool).reshape(len(segments), COVER_BINS)
+    circle_cover = np.array([segment_cover[i] & segment_cover[j] for i, j in pairs],
+                            dtype=bool).reshape(len(circles), COVER_BINS)
+    if segment_cover.all():
+        segment_cover = circle_cover = None
+    else:
+        # The facet features where the surfaces stop (the flat of a D-shaped shaft, its end
+        # face's straight edge, the corner lines where the flat meets the cylinder) keep the
+        # facet model: a vertex is a smooth element's only where its own segments cover it and
+        # no triangle off the profile meets it.
+        bins = azimuth_bins(V, o, a)
+        own = np.zeros(len(V), dtype=bool)
+        for j, t in enumerate(owner_tris):
+            ids = np.unique(faces[t])
+            own[ids[segment_cover[j][bins[ids]]]] = True
+        off = np.zeros(len(V), dtype=bool)
+        off[np.unique(faces[~tmask])] = True
+        mask = mask & own & ~off
+        plane_tris = np.zeros(len(faces), dtype=bool)
+        for kind, t in zip(kinds, owner_tris):
+            if kind == "plane":
+                plane_tris[t] = True
     deviation = _deviation(V, faces, tris, o, a, segments, kinds, owner_tris, seg_element)
     return Profile(o, a, segments, normals, tuple(kinds), np.array(circles).reshape(-1, 2),
                    np.array(pairs, dtype=int).reshape(-1, 2), mask, tmask, deviation, seg_element,
-                   np.array(circle_element, dtype=int), sagitta)
+                   np.array(circle_element, dtype=int), sagitta, segment_cover, circle_cover,
+                   None if segment_cover is None else plane_tris)
 
 
 def _facet_meridian(V, faces, fn, tris, o, a):
@@ -362,6 +476,14 @@ def facet_filter(pi: Profile, pc: Profile, fi, fc):
     face_on_c = np.zeros(len(fc.face_normals), dtype=bool)
     np.logical_or.at(face_on_i, fi.triangle_face, pi.triangle_mask)
     np.logical_or.at(face_on_c, fc.triangle_face, pc.triangle_mask)
+    # Partial surfaces (a D-shaped shaft): the facet vertices where they stop (the flat's) keep
+    # their pairs with the other part's planar faces across the axis, which are exact as facets
+    # (the end face's straight edge landing on the top face beside the hole, or on the floor).
+    for on, prof, feats in ((face_on_i, pi, fi), (face_on_c, pc, fc)):
+        if prof.plane_triangles is not None:
+            plane = np.zeros(len(on), dtype=bool)
+            np.logical_or.at(plane, feats.triangle_face, prof.plane_triangles)
+            on &= ~plane
 
     def keep(kind, a, b) -> bool:
         if kind == "vertex-face":
@@ -374,12 +496,9 @@ def facet_filter(pi: Profile, pc: Profile, fi, fc):
     return keep
 
 
-def _plane_span(V, tri_faces, o, a, tol, samples: int = 720):
-    """``(inner, outer)`` radii of a planar face across the axis: inner 0 for a disc the axis
-    pierces, else the smallest radius of its vertices (a round hole's rim); outer the largest
-    circle about the axis that the face covers all round (bisection). None when the face does not
-    go round the axis (a piece of a face, or a face beside the axis). Coverage is tested at
-    ``samples`` azimuths, so that folds and cracks of a mesh's boundary do not matter."""
+def _plane_points(V, tri_faces, o, a):
+    """The face's vertices in the plane across the axis (``_basis(a)`` coordinates, (n, 2)) and a
+    test of 2-D points ``Q`` (m, 2) for lying on its triangles."""
     b1, b2 = _basis(a)
     P = np.stack([(V - o) @ b1, (V - o) @ b2], axis=1)
     T = P[tri_faces]  # (t, 3, 2)
@@ -396,6 +515,23 @@ def _plane_span(V, tri_faces, o, a, tol, samples: int = 720):
             out[lo:lo + 256] = inside.any(axis=1)
         return out
 
+    return P, covered
+
+
+def _plane_cover(V, tri_faces, o, a, rho: float) -> np.ndarray:
+    """The azimuth bins at whose centres the planar face covers the circle of radius ``rho``."""
+    _, covered = _plane_points(V, tri_faces, o, a)
+    ang = 2 * np.pi * (np.arange(COVER_BINS) + 0.5) / COVER_BINS
+    return covered(rho * np.stack([np.cos(ang), np.sin(ang)], axis=1))
+
+
+def _plane_span(V, tri_faces, o, a, tol, samples: int = 720):
+    """``(inner, outer)`` radii of a planar face across the axis: inner 0 for a disc the axis
+    pierces, else the smallest radius of its vertices (a round hole's rim); outer the largest
+    circle about the axis that the face covers all round (bisection). None when the face does not
+    go round the axis (a piece of a face, or a face beside the axis). Coverage is tested at
+    ``samples`` azimuths, so that folds and cracks of a mesh's boundary do not matter."""
+    P, covered = _plane_points(V, tri_faces, o, a)
     ang = 2 * np.pi * (np.arange(samples) + 0.5) / samples
     ring = np.stack([np.cos(ang), np.sin(ang)], axis=1)
     rho = np.linalg.norm(P[np.unique(tri_faces)], axis=1)
@@ -506,14 +642,22 @@ def smooth_critical_points(insertor: Part, container: Part, trajectory, horizon:
     shift = float(end.ins_circles[0, 1] - start.ins_circles[0, 1]) if len(pi.circles) else \
         float(end.ins_segments[0, 0, 1] - start.ins_segments[0, 0, 1])
     pairs = []  # (description, point (2,) at s = 0, moving sign, segment (2, 2))
+
+    def meet(circle_cover, segment_cover) -> bool:  # partial surfaces: somewhere round the axis both
+        return circle_cover is None or segment_cover is None or bool((circle_cover & segment_cover).any())
+
     for i, c in enumerate(start.ins_circles):
         for j, seg in enumerate(pc.segments):
-            pairs.append(((f"insertor circle {pi.family(circle=i)}", f"container surface {pc.family(segment=j)}"),
-                          c, 1.0, seg))
+            if meet(None if start.ins_circle_cover is None else start.ins_circle_cover[i],
+                    None if pc.segment_cover is None else pc.segment_cover[j]):
+                pairs.append(((f"insertor circle {pi.family(circle=i)}", f"container surface {pc.family(segment=j)}"),
+                              c, 1.0, seg))
     for w, c in enumerate(pc.circles):
         for j, seg in enumerate(start.ins_segments):
-            pairs.append(((f"container circle {pc.family(circle=w)}", f"insertor surface {pi.family(segment=j)}"),
-                          c, -1.0, seg))
+            if meet(None if pc.circle_cover is None else pc.circle_cover[w],
+                    None if start.ins_segment_cover is None else start.ins_segment_cover[j]):
+                pairs.append(((f"container circle {pc.family(circle=w)}", f"insertor surface {pi.family(segment=j)}"),
+                              c, -1.0, seg))
     travel = float(np.linalg.norm(trajectory.goal.translation - trajectory.start.translation))
     s_tol = 1e-9 if travel == 0 else max(1e-9, 1e-12 / travel)
     events, labels = [], {}
@@ -600,6 +744,19 @@ class _Placed:
     ins_circles: np.ndarray
     ins_neighbours: list
     con: object
+    ins_segment_cover: np.ndarray | None = None  # the insertor's covers in the container's bins
+    ins_circle_cover: np.ndarray | None = None
+
+    def sample_covered(self, which: str, owner: str, index: int, k: int, K: int) -> bool:
+        """Whether the insertor's or the container's (``owner``) segment or circle (``which``)
+        exists at the ``k``-th of ``K`` sampled azimuths (the container's)."""
+        if owner == "insertor":
+            cover = self.ins_segment_cover if which == "segment" else self.ins_circle_cover
+        else:
+            cover = self.con.segment_cover if which == "segment" else self.con.circle_cover
+        if cover is None:
+            return True
+        return bool(cover[index][int(np.floor(k * COVER_BINS / K + 1e-9)) % COVER_BINS])
 
 
 def _place(pi: Profile, pc: Profile, pose, tol: float):
@@ -624,8 +781,15 @@ def _place(pi: Profile, pc: Profile, pose, tol: float):
     nrm = pi.normals.copy()
     nrm[:, 1] *= sign
     b1, b2 = _basis(a)
+    seg_cover = circ_cover = None
+    if pi.segment_cover is not None:
+        # Each container bin's centre direction, in the insertor frame: the insertor's bin there.
+        ang = 2 * np.pi * (np.arange(COVER_BINS) + 0.5) / COVER_BINS
+        U = np.outer(np.cos(ang), b1) + np.outer(np.sin(ang), b2)
+        where = azimuth_bins((U @ R) + pi.origin, pi.origin, pi.axis)
+        seg_cover, circ_cover = pi.segment_cover[:, where], pi.circle_cover[:, where]
     return _Placed(pc.origin, a, b1, b2, mapped(pi.segments), nrm, mapped(pi.circles),
-                   [mapped(pi.neighbours(c)) for c in range(len(pi.circles))], pc)
+                   [mapped(pi.neighbours(c)) for c in range(len(pi.circles))], pc, seg_cover, circ_cover)
 
 
 def placed(pi: Profile, pc: Profile, pose, geometric: float):
@@ -696,7 +860,12 @@ def revolution_contacts(pi: Profile, pc: Profile, critical_point, trajectory, pe
             np.abs(perturbation.lower), np.abs(perturbation.upper))), geometric, 1e-300)
         scale = circle[0] * K / (2 * np.pi * scale_d)
         overlap = SECTOR_OVERLAP * circle[0] * np.pi / K
+        circle_owner, surface_owner = ("insertor", "container") if moving_circle else ("container", "insertor")
         for k in range(K):
+            # Partial surfaces (a D-shaped shaft): no sample where the circle or the surface stops.
+            if not (pl.sample_covered("circle", circle_owner, elements[0], k, K)
+                    and pl.sample_covered("segment", surface_owner, elements[1], k, K)):
+                continue
             x, n, G = rows[k]
             u = U[k]
             t = t2[0] * u + t2[1] * pl.a
@@ -910,22 +1079,30 @@ def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(
         for i, circle in enumerate(circ_prof.circles):
             pts = (circ_prof.origin + circle[0] * (np.outer(np.cos(theta), b1) + np.outer(np.sin(theta), b2))
                    + circle[1] * circ_prof.axis)
+            if circ_prof.circle_cover is not None:  # a partial circle: where it exists
+                pts = pts[circ_prof.covers("circle", i, pts)]
+                if not len(pts):
+                    continue
             X = pts @ R.T + p if which == 0 else (pts - p) @ R  # into the surface's part frame
             rho, z = _meridian(X, surf_prof.origin, surf_prof.axis)
             P = np.column_stack([rho, z])
             for j, (A, B) in enumerate(surf_prof.segments):
                 d, lam = _segment_distance(P, A, B)
+                if surf_prof.segment_cover is not None:  # nothing of a partial surface where it stops
+                    d = np.where(surf_prof.covers("segment", j, X), d, np.inf)
                 L = float(np.linalg.norm(B - A))
-                over = (lam * L >= band) & ((1 - lam) * L >= band)
+                over = (lam * L >= band) & ((1 - lam) * L >= band) & np.isfinite(d)
                 near = over & (d <= window)
                 if near.any():
                     deepest = min(deepest, float(((P[near] - A) @ surf_prof.normals[j]).min()))
                 if (which, circ_prof.family(circle=i), surf_prof.family(segment=j)) not in skip:
                     best = min(best, float(d.min()))
-            for C, d1, d2 in corners:  # beyond a reflex corner, over neither of its segments
+            for C, d1, d2, (j1, j2) in corners:  # beyond a reflex corner, over neither of its segments
                 v = P - C
                 dist = np.linalg.norm(v, axis=1)
                 inside = (v @ d1 < 0) & (v @ d2 < 0) & (dist > band) & (dist <= window)
+                if surf_prof.segment_cover is not None:  # the corner only where both surfaces are
+                    inside &= surf_prof.covers("segment", j1, X) & surf_prof.covers("segment", j2, X)
                 if inside.any():
                     deepest = min(deepest, -float(dist[inside].max()))
     return best, deepest
@@ -933,9 +1110,10 @@ def _all_pair_gaps(pi: Profile, pc: Profile, R, p, samples: int, skip=frozenset(
 
 def reflex_corners(prof: Profile, tol: float = 1e-9) -> list:
     """The profile's reflex corners (two segments meeting with more than 180 degrees of material
-    between them, as a blind hole's floor meets its wall): ``(corner (2,), d1, d2)`` with the
-    segments' unit directions away from it. A point near such a corner beyond both segments'
-    extents (``(x - C) . d1 < 0`` and ``(x - C) . d2 < 0``) is inside the material, over neither."""
+    between them, as a blind hole's floor meets its wall): ``(corner (2,), d1, d2, (j1, j2))`` with the
+    segments' unit directions away from it, and the two segments. A point near such a corner beyond
+    both segments' extents (``(x - C) . d1 < 0`` and ``(x - C) . d2 < 0``) is inside the material,
+    over neither."""
     scale = max(1.0, float(np.abs(prof.segments).max()))
     ends = [(j, e) for j in range(len(prof.segments)) for e in (0, 1)]
     out = []
@@ -951,14 +1129,21 @@ def reflex_corners(prof: Profile, tol: float = 1e-9) -> list:
             d2 = prof.segments[j2][1 - e2] - C
             d1, d2 = d1 / np.linalg.norm(d1), d2 / np.linalg.norm(d2)
             if d2 @ prof.normals[j1] > 1e-9 and d1 @ prof.normals[j2] > 1e-9:
-                out.append((C.copy(), d1, d2))
+                out.append((C.copy(), d1, d2, (j1, j2)))
     return out
 
 
 def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts, combinations, pi: Profile,
                                 pc: Profile, K: int, *, length: float, geometric_tolerance: float,
-                                window: float, chord: float = 0.0, container_features=None) -> dict:
+                                window: float, chord: float = 0.0, container_features=None,
+                                insertor_features=None) -> dict:
     """Each searched combination's witness checked on the exact surfaces (module docstring).
+
+    With ``insertor_features``, combinations that mix sampled contacts with facet contacts (the
+    parts' other features: a D-shaped shaft's flat) are checked too: every contact closed at the
+    realised pose (the facet ones by their exact gaps), each facet contact's two features within
+    the resolution of each other there (its point on its feature), and the rest as for sampled
+    contacts alone. Without it they are skipped (not in the result).
 
     Returns
     -------
@@ -997,18 +1182,32 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
         if combo.image is not None:
             continue
         members = [contacts[i] for i in combo.contacts]
-        if any(c.kind not in REVOLUTION_KINDS for c in members):
+        facet = [c for c in members if c.kind not in REVOLUTION_KINDS]
+        if facet and insertor_features is None:
             continue
         specs = [ContactSpec(c.kind, c.pair.insertor, c.pair.container, tuple(c.normal.tolist()), c.geometry)
                  for c in members]
-        dq, residual = realise_witness(pose, combo.witness, specs, None, None, length=length, tol=1e-3 * geo)
+        dq, residual = realise_witness(pose, combo.witness, specs, insertor_features, fc, length=length,
+                                       tol=1e-3 * geo)
         if not np.isfinite(residual) or residual > geo:
             out[combo.contacts] = (None, None, f"its contacts do not close as a finite pose (a gap of {residual:.3g} m "
                                                f"is left)")
             continue
         P = perturbed_pose(pose, dq)
+        if facet:
+            from ..realisation import feature_distance
+
+            off = max(feature_distance(ContactSpec(c.kind, c.pair.insertor, c.pair.container,
+                                                   tuple(c.normal.tolist())), P, insertor, insertor_features,
+                                       container, fc) for c in facet)
+            if off > geo + chord:
+                out[combo.contacts] = (None, None, f"as a finite pose a claimed facet contact's point lies {off:.3g} m "
+                                                   f"off its feature")
+                continue
         skip = set()
         for c in members:
+            if c.geometry is None:
+                continue
             fam = tuple(c.geometry.get("family", c.geometry["elements"]))
             skip.add((0 if c.kind == "circle-surface" else 1,) + fam)
         if is_face_combination(members):  # the face contact's own boundary too (:mod:`.faces`)
