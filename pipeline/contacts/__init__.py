@@ -250,16 +250,13 @@ def contact_states(insertor: Part, container: Part, critical_point: CriticalPoin
             combos = tuple(sorted(tuple(combos) + faces, key=lambda c: (c.size, c.contacts)))
     smooth_done = ()
     if verify and combos and rev is not None:
-        # Combinations of sampled contacts are checked. Those that mix them with facet contacts
-        # are checked too where the surfaces go only partway round (a D-shaped shaft's flat: most
-        # of its states are mixed); on full surfaces of revolution with other features beside
-        # them they are kept unchecked, and counted.
-        partial = rev[0].partial or rev[1].partial
+        # Combinations of sampled contacts are checked, and so are those that mix them with facet
+        # contacts (a D-shaped shaft's flat: most of its states are mixed): "mixed_unchecked" is
+        # 0 (before 2026-12-21 such combinations were kept unchecked, and counted there).
         combos = _verify_revolution(insertor, container, critical_point, contacts, combos, rev, geometric, stats, fc,
-                                    reach, fi=fi if partial else None)
+                                    reach, fi=fi)
         smooth_done = tuple(c for c in combos if any(contacts[i].geometry is not None for i in c.contacts))
-        stats["mixed_unchecked"] = 0 if partial else sum(1 for c in smooth_done
-                                                         if any(contacts[i].geometry is None for i in c.contacts))
+        stats["mixed_unchecked"] = 0
         combos = tuple(c for c in combos if all(contacts[i].geometry is None for i in c.contacts))
     if verify and combos:
         from .resolution import collision_objects
