@@ -188,10 +188,14 @@ def _triangle_cover(V, tri_faces, o, a) -> np.ndarray:
     ang = ang[:, :1] + (ang - ang[:, :1] + np.pi) % (2 * np.pi) - np.pi
     lo = np.floor(ang.min(axis=1) * COVER_BINS / (2 * np.pi)).astype(int)
     hi = np.floor(ang.max(axis=1) * COVER_BINS / (2 * np.pi)).astype(int)
-    cover = np.zeros(COVER_BINS, dtype=bool)
-    for x, y in zip(lo, hi):
-        cover[np.arange(x, y + 1) % COVER_BINS] = True
-    return cover
+    # Each triangle's bins lo..hi, marked at once on a doubled circle (a span wraps at most once).
+    start = lo % COVER_BINS
+    end = np.minimum(start + (hi - lo), 2 * COVER_BINS - 1)
+    marks = np.zeros(2 * COVER_BINS + 1, dtype=int)
+    np.add.at(marks, start, 1)
+    np.add.at(marks, end + 1, -1)
+    covered = np.cumsum(marks)[:2 * COVER_BINS] > 0
+    return covered[:COVER_BINS] | covered[COVER_BINS:]
 
 
 def _segment_distance(P, A, B):
@@ -333,14 +337,15 @@ def _profile(part: Part, patches=None, *, tolerance: float | None = None) -> Pro
         # A face that reaches a cylinder or cone partway round ends at that surface (with its
         # circle there), not at the largest circle it covers all round (which it covers by
         # construction, :func:`_plane_span`): it exists where it covers a circle a quarter of
-        # the way in from that end (clear of the tessellation's chords along the end).
+        # the way in from that end, and at least 5 % of its radius in (clear of the
+        # tessellation's chords along the end).
         cover = np.ones(COVER_BINS, dtype=bool)
         if top > outer + tol:
             ends = [e for q, k in enumerate(kinds) if k != "plane" for e in segments[q]
                     if abs(e[1] - z0) <= tol and outer + tol < e[0] <= top + tol]
             if ends:
                 reach = float(max(e[0] for e in ends))
-                cover = _plane_cover(V, tri_faces, o, a, reach - max(2 * tol, 0.25 * (reach - outer)))
+                cover = _plane_cover(V, tri_faces, o, a, reach - max(2 * tol, 0.25 * (reach - outer), 0.05 * reach))
                 segments[j] = np.array([[inner, z0], [reach, z0]])
         covers.append(cover)
     # A canonical order (by height, then radius, of the segments' middles), so that the elements'
