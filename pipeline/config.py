@@ -659,16 +659,6 @@ def _penetration_text(hits, traj: Trajectory, insertor: Part, container: Part, t
     return text + f" (up to {depth * 1e3:.4g} mm inside it)"
 
 
-def _profiles(cache: list, insertor: Part, container: Part) -> tuple:
-    """The parts' meridian profiles (:func:`pipeline.contacts.revolution.profile`), read once
-    into ``cache``."""
-    if not cache:
-        from .contacts.revolution import profile
-
-        cache.append((profile(insertor), profile(container)))
-    return cache[0]
-
-
 def build_trajectory(config: Config, insertor: Part, container: Part, *, check: bool = True) -> Trajectory:
     """The configuration's nominal trajectory, checked to keep the parts apart.
 
@@ -720,7 +710,6 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
         return traj
     mesh = container.trimesh()
     fit = []  # the insertor's end section, measured when the first hole is tried
-    profiles = []  # the parts' surfaces of revolution, read when the first trajectory is found
     bore = []  # the insertor's bore centre, found when the first pin is tried (each pin attempt uses it)
 
     def attempts():
@@ -774,7 +763,7 @@ def build_trajectory(config: Config, insertor: Part, container: Part, *, check: 
             raise ConfigError(f"{config.source}: trajectory: the automatic trajectory has zero length (the insertor "
                               "starts at its goal); give trajectory.depth or poses")
         if hole is not PIN:
-            coaxial = coaxial_trajectory(insertor, container, traj, profiles=_profiles(profiles, insertor, container))
+            coaxial = coaxial_trajectory(insertor, container, traj)  # the profiles are read once per part
             if coaxial is not None:
                 traj = coaxial[0]
                 warnings.warn(f"{config.source}: trajectory: moved {coaxial[1] * 1e6:.4g} um (and turned) "

@@ -1202,9 +1202,8 @@ def verify_revolution_witnesses(insertor: Part, container: Part, pose, contacts,
         if facet:
             from ..realisation import feature_distance
 
-            off = max(feature_distance(ContactSpec(c.kind, c.pair.insertor, c.pair.container,
-                                                   tuple(c.normal.tolist())), P, insertor, insertor_features,
-                                       container, fc) for c in facet)
+            off = max(feature_distance(spec, P, insertor, insertor_features, container, fc)
+                      for spec in specs if spec.geometry is None)
             if off > geo + chord:
                 out[combo.contacts] = (None, None, f"as a finite pose a claimed facet contact's point lies {off:.3g} m "
                                                    f"off its feature")
